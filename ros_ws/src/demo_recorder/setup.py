@@ -1,0 +1,32 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'demo_recorder'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    package_data={package_name: ['data/*']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/launch', glob('launch/*.py')),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/data', glob(package_name + '/data/*')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='micrl developers',
+    maintainer_email='dev@micrl.invalid',
+    description='Demonstrations as rosbag2/MCAP: recorder, dataset generator, loader, replay.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'record = demo_recorder.record_node:main',
+            'generate = demo_recorder.generate:main',
+            'replay = demo_recorder.replay:main',
+        ],
+    },
+)

@@ -1,0 +1,83 @@
+"""Conversions between the arena's plain data and ROS messages (common_interfaces only).
+
+Used by the sim node, the recorder, the dataset generator and the bag loader, so the
+/arena/markers encoding of a layout exists once. Imports ROS message types, not rclpy.
+"""
+
+from __future__ import annotations
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped, Vector3
+from visualization_msgs.msg import Marker, MarkerArray
+
+from drone_sim.arena import ARENA, Layout
+
+FRAME = 'map'
+
+
+def stamp(t_ns: int) -> Time:
+    return Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
+
+
+def pose_msg(x: float, y: float, z: float, t_ns: int) -> PoseStamped:
+    """PoseStamped in `map`, level attitude (the hull does not yaw)."""
+    msg = PoseStamped()
+    msg.header.frame_id = FRAME
+    msg.header.stamp = stamp(t_ns)
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = float(x), float(y), float(z)
+    msg.pose.orientation.w = 1.0
+    return msg
+
+
+def heading_msg(direction) -> Vector3:
+    return Vector3(x=float(direction[0]), y=float(direction[1]), z=float(direction[2]))
+
+
+def _box(ns: str, idx: int, centre, size, rgba, t_ns: int) -> Marker:
+    m = Marker()
+    m.header.frame_id = FRAME
+    m.header.stamp = stamp(t_ns)
+    m.ns, m.id, m.type, m.action = ns, idx, Marker.CUBE, Marker.ADD
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in centre)
+    m.pose.orientation.w = 1.0
+    m.scale.x, m.scale.y, m.scale.z = (float(v) for v in size)
+    m.color.r, m.color.g, m.color.b, m.color.a = (float(v) for v in rgba)
+    return m
+
+
+def layout_markers(layout: Layout, t_ns: int = 0) -> MarkerArray:
+    """MarkerArray with namespaces `goal`, `obstacle`, `walls` (design.md)."""
+    a = ARENA
+    gx0, gx1, gy0, gy1 = layout.goal_box()
+    ox0, ox1, oy0, oy1 = layout.obstacle_box()
+    t = 0.1
+    markers = [
+        _box('goal', 0, ((gx0 + gx1) / 2, (gy0 + gy1) / 2, 0.005), (gx1 - gx0, gy1 - gy0, 0.01),
+             (0.1, 0.8, 0.2, 0.6), t_ns),
+        _box('obstacle', 0, ((ox0 + ox1) / 2, (oy0 + oy1) / 2, a.obstacle_height / 2),
+             (ox1 - ox0, oy1 - oy0, a.obstacle_height), (0.8, 0.2, 0.1, 0.9), t_ns),
+    ]
+    h = a.wall_height
+    walls = [((a.x_max / 2, -t / 2, h / 2), (a.x_max, t, h)),
+             ((a.x_max / 2, a.y_max + t / 2, h / 2), (a.x_max, t, h)),
+             ((-t / 2, a.y_max / 2, h / 2), (t, a.y_max, h)),
+             ((a.x_max + t / 2, a.y_max / 2, h / 2), (t, a.y_max, h))]
+    grey = (0.6, 0.6, 0.6, 0.3)
+    markers += [_box('walls', i, c, s, grey, t_ns) for i, (c, s) in enumerate(walls)]
+    return MarkerArray(markers=markers)
+
+
+def markers_layout(msg) -> Layout | None:
+    """The Layout encoded by a MarkerArray from `layout_markers`, or None if it lacks one.
+
+    Accepts any object with the MarkerArray fields (rclpy messages or rosbags' dataclasses).
+    """
+    goal = obstacle = None
+    for m in msg.markers:
+        if m.ns == 'goal':
+            goal = (m.pose.position.x, m.pose.position.y)
+        elif m.ns == 'obstacle':
+            obstacle = (m.pose.position.x - m.scale.x / 2, m.pose.position.y - m.scale.y / 2)
+    if goal is None or obstacle is None:
+        return None
+    return Layout(goal=goal, obstacle=obstacle)

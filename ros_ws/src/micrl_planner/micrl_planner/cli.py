@@ -1,0 +1,43 @@
+"""`micrl <cmd>`: the console scripts of all three packages, without ROS's `ros2` CLI.
+
+Each command maps to the same `main()` that `ros2 run <pkg> <cmd>` starts.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+#: command -> (package, 'module:function'); the same targets as the setup.py console scripts.
+COMMANDS = {
+    'sim': ('drone_sim', 'drone_sim.sim_node:main'),
+    'fly': ('drone_sim', 'drone_sim.fly:main'),
+    'record': ('demo_recorder', 'demo_recorder.record_node:main'),
+    'generate': ('demo_recorder', 'demo_recorder.generate:main'),
+    'replay': ('demo_recorder', 'demo_recorder.replay:main'),
+    'train': ('micrl_planner', 'micrl_planner.train:main'),
+    'adapt': ('micrl_planner', 'micrl_planner.adapt:main'),
+    'evaluate': ('micrl_planner', 'micrl_planner.evaluate:main'),
+    'demo': ('micrl_planner', 'micrl_planner.demo:main'),
+}
+
+
+def usage() -> str:
+    lines = ['usage: micrl <command> [args...]', '', 'commands:']
+    lines += [f'  {name:<10} ({pkg})' for name, (pkg, _) in COMMANDS.items()]
+    return '\n'.join(lines)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ('-h', '--help'):
+        print(usage())
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f'micrl: unknown command {name!r}\n{usage()}', file=sys.stderr)
+        return 2
+    module, func = COMMANDS[name][1].split(':')
+    target = getattr(importlib.import_module(module), func)
+    sys.argv = [f'micrl {name}'] + rest
+    return target(rest) or 0

@@ -1,0 +1,40 @@
+"""Shared test settings: an isolated DDS domain, the install tree on the path, deadlines."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+INSTALL = ROOT / 'ros_ws' / 'install'
+PKGS = ('drone_sim', 'demo_recorder', 'micrl_planner')
+SITE = f'lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages'
+
+# One DDS domain per test session, so parallel sessions on one machine never hear each other;
+# discovery stays on this host (127.0.0.1).
+os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 200))
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+os.environ.setdefault('MPLBACKEND', 'Agg')
+
+
+def ros_env() -> dict:
+    """Environment of a shell that sourced install/setup.bash (for installed executables)."""
+    env = dict(os.environ)
+    site = [str(INSTALL / p / SITE) for p in PKGS]
+    env['PYTHONPATH'] = os.pathsep.join(site + [env.get('PYTHONPATH', '')]).rstrip(os.pathsep)
+    prefixes = [str(INSTALL / p) for p in PKGS] + [sys.prefix]
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join(prefixes)
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def executable(pkg: str, name: str) -> pathlib.Path:
+    """The file `ros2 run <pkg> <name>` would start."""
+    path = INSTALL / pkg / 'lib' / pkg / name
+    if not path.exists():
+        pytest.fail(f'{path} missing: run `make build` first')
+    return path
