@@ -41,3 +41,7 @@ def main(argv=None) -> int:
     target = getattr(importlib.import_module(module), func)
     sys.argv = [f'micrl {name}'] + rest
     return target(rest) or 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
