@@ -1,0 +1,442 @@
+"""The arena of design.md in PyBullet, and a step environment with two modes.
+
+No ROS imports. Every PyBullet call names this environment's own ``physicsClientId``, so
+several environments live side by side in one process.
+
+World: floor, four walls (``ARENA.wall_height`` high, outside the floor rectangle), a goal
+pad with a visual shape only (nothing collides with it), the obstacle box and the AR.Drone
+2.0 body, a box with the indoor hull's collision shape (``ARENA.drone_size``) and mass
+``ARENA.drone_mass``. The drone does not yaw.
+
+Events (design.md, 'The arena'), the same in both modes:
+
+- ``OBSTACLE``: any hull-obstacle contact (a crash, the episode ends),
+- ``WALL``: any hull-wall contact,
+- ``GOAL``: the centre inside the goal square (``Layout.in_goal``) after a step with no
+  contact before,
+- ``TIMEOUT``: ``max_steps`` steps without any of the above.
+
+A contact is a PyBullet closest-point distance d(hull, body) <= ``CONTACT_TOL`` (boxes are
+exact in Bullet: d is the true separation, negative when they overlap); never a point-in-box
+test. A kinematic step (or push) is swept by conservative advancement: with clearance d at
+the current pose, any move shorter than d cannot touch (every hull point moves at most that
+far), so the drone advances by max(d, ``SWEEP_MIN``) and queries again. A step therefore
+cannot tunnel, and in open space it costs one query per body. The dynamic mode queries after
+every 240 Hz physics tick, where the drone moves at most a few millimetres.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+
+import numpy as np
+import pybullet as pb
+
+from drone_sim.arena import (
+    ARENA,
+    DEFAULT_N_HEADINGS,
+    SUPPORTED_N_HEADINGS,
+    Event,
+    Layout,
+    headings,
+    sample_start,
+)
+from drone_sim.episode import Episode
+
+log = logging.getLogger(__name__)
+
+MODES = ('kinematic', 'dynamic')
+#: Separation (m) at or below which the hull touches a body.
+CONTACT_TOL = 1e-4
+#: Smallest advance (m) of the conservative sweep; bounds its cost and any overlap.
+SWEEP_MIN = 0.005
+#: Physics rate of the dynamic mode (Hz) and the AR.Drone-like speed limit (m/s).
+PHYSICS_HZ = 240
+MAX_SPEED = 1.0
+#: Dynamic controller: position gain (1/s), velocity gain (1/s), setpoint tolerance (m),
+#: simulated-time cap per step (s) and vertical position/velocity gains (1/s^2, 1/s).
+POS_GAIN = 8.0
+VEL_GAIN = 12.0
+SETPOINT_TOL = 0.01
+STEP_TIME_CAP = 1.0
+Z_GAINS = (40.0, 12.0)
+#: A dynamic gust pushes for this long (s); the hull then coasts under velocity hold.
+GUST_TIME = 0.1
+GRAVITY = 9.81
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Settings of one environment.
+
+    mode: 'kinematic' (exact ``ARENA.step`` moves) or 'dynamic' (PyBullet physics at 240 Hz
+    with a position controller); n_headings: size of the heading set; gust_prob: chance per
+    step of a lateral gust; gust_range: (lo, hi) metres a gust pushes the drone off its plan;
+    gui: open PyBullet's GUI instead of DIRECT; max_steps: steps before TIMEOUT.
+    """
+
+    mode: str = 'kinematic'
+    n_headings: int = DEFAULT_N_HEADINGS
+    gust_prob: float = 0.0
+    gust_range: tuple[float, float] = (0.1, 0.3)
+    gui: bool = False
+    max_steps: int = ARENA.max_steps
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f'mode must be one of {MODES}, got {self.mode!r}')
+        if self.n_headings not in SUPPORTED_N_HEADINGS:
+            raise ValueError(f'n_headings must be one of {SUPPORTED_N_HEADINGS}, '
+                             f'got {self.n_headings!r}')
+        if not (isinstance(self.gust_prob, int | float) and 0.0 <= self.gust_prob <= 1.0):
+            raise ValueError(f'gust_prob must lie in [0, 1], got {self.gust_prob!r}')
+        gr = tuple(float(v) for v in self.gust_range)
+        if len(gr) != 2 or not (0.0 < gr[0] <= gr[1] < math.inf):
+            raise ValueError(f'gust_range must be (lo, hi) with 0 < lo <= hi, got '
+                             f'{self.gust_range!r}')
+        object.__setattr__(self, 'gust_range', gr)
+        object.__setattr__(self, 'gust_prob', float(self.gust_prob))
+        if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int) \
+                or self.max_steps < 1:
+            raise ValueError(f'max_steps must be a positive integer, got {self.max_steps!r}')
+
+
+class DroneEnv:
+    """The arena and the drone in one PyBullet client.
+
+    ``reset(layout, seed, start)`` -> pose (3,); ``step(action)`` -> (pose (3,), Event).
+    An action is a heading index into ``headings(n_headings)`` or a direction vector (3,)
+    whose horizontal part is normalised (the altitude is held: the paper fixes z).
+    """
+
+    def __init__(self, config: SimConfig | None = None):
+        self.config = SimConfig() if config is None else config
+        self.headings = headings(self.config.n_headings)
+        self._cid = pb.connect(pb.GUI if self.config.gui else pb.DIRECT)
+        if self._cid < 0:
+            raise RuntimeError('could not connect to PyBullet')
+        self._layout: Layout | None = None
+        self._pose = np.zeros(3)
+        self._ref = np.zeros(3)
+        self._z_ref = ARENA.altitude
+        self._steps = 0
+        self._event = Event.NONE
+        self._rng = np.random.default_rng(0)
+        self.sim_time = 0.0
+        self._build()
+
+    # -- world -----------------------------------------------------------------------------
+    def _build(self) -> None:
+        c = self._cid
+        a = ARENA
+        pb.resetSimulation(physicsClientId=c)
+        pb.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=c)
+        pb.setTimeStep(1.0 / PHYSICS_HZ, physicsClientId=c)
+        t = 0.1  # wall and floor thickness, outside the floor rectangle
+        floor = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[a.x_max / 2 + t,
+                                        a.y_max / 2 + t, t / 2], physicsClientId=c)
+        self.floor_id = pb.createMultiBody(0.0, floor, basePosition=[a.x_max / 2, a.y_max / 2,
+                                                                      -t / 2],
+                                           physicsClientId=c)
+        h = a.wall_height
+        centres = [[a.x_max / 2, -t / 2, h / 2], [a.x_max / 2, a.y_max + t / 2, h / 2],
+                   [-t / 2, a.y_max / 2, h / 2], [a.x_max + t / 2, a.y_max / 2, h / 2]]
+        halves = [[a.x_max / 2 + t, t / 2, h / 2], [a.x_max / 2 + t, t / 2, h / 2],
+                  [t / 2, a.y_max / 2 + t, h / 2], [t / 2, a.y_max / 2 + t, h / 2]]
+        walls = pb.createCollisionShapeArray([pb.GEOM_BOX] * 4, halfExtents=halves,
+                                             collisionFramePositions=centres,
+                                             physicsClientId=c)
+        wall_vis = pb.createVisualShapeArray([pb.GEOM_BOX] * 4, halfExtents=halves,
+                                             visualFramePositions=centres,
+                                             rgbaColors=[[0.6, 0.6, 0.6, 0.3]] * 4,
+                                             physicsClientId=c) if self.config.gui else -1
+        self.walls_id = pb.createMultiBody(0.0, walls, wall_vis, physicsClientId=c)
+        ow, od = a.obstacle_size
+        obs = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[ow / 2, od / 2,
+                                      a.obstacle_height / 2], physicsClientId=c)
+        obs_vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[ow / 2, od / 2,
+                                       a.obstacle_height / 2], rgbaColor=[0.8, 0.2, 0.1, 1.0],
+                                       physicsClientId=c)
+        self.obstacle_id = pb.createMultiBody(0.0, obs, obs_vis, basePosition=[-10, -10, 0],
+                                              physicsClientId=c)
+        g = a.goal_size / 2
+        goal_vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[g, g, 0.005],
+                                        rgbaColor=[0.1, 0.8, 0.2, 0.6], physicsClientId=c)
+        # Visual only: baseCollisionShapeIndex -1, nothing can touch the pad.
+        self.goal_id = pb.createMultiBody(0.0, -1, goal_vis, basePosition=[-10, -10, 0],
+                                          physicsClientId=c)
+        dx, dy, dz = a.drone_size
+        hull = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[dx / 2, dy / 2, dz / 2],
+                                       physicsClientId=c)
+        hull_vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[dx / 2, dy / 2, dz / 2],
+                                        rgbaColor=[0.2, 0.3, 0.9, 1.0], physicsClientId=c)
+        self.drone_id = pb.createMultiBody(a.drone_mass, hull, hull_vis,
+                                           basePosition=[a.start[0], a.start[1], a.altitude],
+                                           physicsClientId=c)
+        pb.changeDynamics(self.drone_id, -1, linearDamping=0.0, angularDamping=0.0,
+                          physicsClientId=c)
+        self._bodies = ((self.obstacle_id, Event.OBSTACLE), (self.walls_id, Event.WALL))
+
+    def _place_layout(self, layout: Layout) -> None:
+        """Move obstacle and goal pad to the layout (cheap; the world is built once)."""
+        if layout == self._layout:
+            return
+        x0, x1, y0, y1 = layout.obstacle_box()
+        q = [0.0, 0.0, 0.0, 1.0]
+        pb.resetBasePositionAndOrientation(
+            self.obstacle_id, [(x0 + x1) / 2, (y0 + y1) / 2, ARENA.obstacle_height / 2], q,
+            physicsClientId=self._cid)
+        pb.resetBasePositionAndOrientation(self.goal_id, [layout.goal[0], layout.goal[1],
+                                                          0.005], q,
+                                           physicsClientId=self._cid)
+        self._layout = layout
+
+    # -- contacts --------------------------------------------------------------------------
+    def _place_drone(self, p) -> None:
+        pb.resetBasePositionAndOrientation(self.drone_id, [float(p[0]), float(p[1]),
+                                                           float(p[2])], [0, 0, 0, 1],
+                                           physicsClientId=self._cid)
+
+    def clearance(self, reach: float) -> tuple[float, Event]:
+        """Separation (m) of the hull at its current pose from obstacle and walls.
+
+        Returns (d, body event) of the nearer body, or (inf, NONE) when both are farther
+        than ``reach``. d <= CONTACT_TOL is a contact.
+        """
+        best, what = math.inf, Event.NONE
+        for body, event in self._bodies:
+            pts = pb.getClosestPoints(self.drone_id, body, reach, physicsClientId=self._cid)
+            for pt in pts:
+                if pt[8] < best:
+                    best, what = pt[8], event
+        return best, what
+
+    def _sweep(self, p0: np.ndarray, move: np.ndarray) -> tuple[np.ndarray, Event]:
+        """Translate the hull from p0 by ``move`` (3,), stopping at the first contact.
+
+        Conservative advancement on PyBullet closest points (module docstring). Returns the
+        final centre and OBSTACLE / WALL on contact, NONE otherwise.
+        """
+        length = float(np.linalg.norm(move))
+        u = move / length if length > 0 else move
+        s = 0.0
+        p = p0.copy()
+        self._place_drone(p)
+        while True:
+            d, what = self.clearance(length - s + CONTACT_TOL)
+            if d <= CONTACT_TOL:
+                return p, what
+            if d > length - s:
+                p = p0 + u * length
+                self._place_drone(p)
+                return p, Event.NONE
+            s = min(length, s + max(d, SWEEP_MIN))
+            p = p0 + u * s
+            self._place_drone(p)
+
+    # -- episode ---------------------------------------------------------------------------
+    def reset(self, layout: Layout, seed: int = 0, start=None) -> np.ndarray:
+        """Start an episode on ``layout``; returns the pose (x, y, z), shape (3,).
+
+        start: (x, y) or (x, y, z) inside the free arena (z defaults to the flight altitude);
+        None draws ``sample_start`` from the seeded generator. A start whose hull touches a
+        wall or the obstacle raises ValueError. All randomness of the episode (start, gusts)
+        comes from ``np.random.default_rng(seed)``.
+        """
+        if not isinstance(layout, Layout):
+            raise TypeError(f'reset needs a Layout, got {type(layout).__name__}')
+        self._rng = np.random.default_rng(seed)
+        self._place_layout(layout)
+        if start is None:
+            start = sample_start(self._rng)
+        p = np.asarray(start, dtype=float).reshape(-1)
+        if p.shape == (2,):
+            p = np.array([p[0], p[1], ARENA.altitude])
+        if p.shape != (3,) or not np.isfinite(p).all():
+            raise ValueError(f'start must be finite (x, y) or (x, y, z), got {start!r}')
+        half_z = ARENA.drone_size[2] / 2
+        if not (ARENA.inside(p[0], p[1]) and half_z < p[2] < ARENA.wall_height - half_z):
+            raise ValueError(f'start {tuple(p)} lies outside the arena')
+        self._place_drone(p)
+        pb.resetBaseVelocity(self.drone_id, [0, 0, 0], [0, 0, 0], physicsClientId=self._cid)
+        d, what = self.clearance(CONTACT_TOL)
+        if d <= CONTACT_TOL:
+            raise ValueError(f'start {tuple(p)} puts the hull in contact with the {what.value} '
+                             f'(clearance {d:.4f} m)')
+        self._pose = p
+        self._ref = p.copy()
+        self._z_ref = float(p[2])
+        self._steps = 0
+        self._event = Event.NONE
+        self.sim_time = 0.0
+        return p.copy()
+
+    @property
+    def pose(self) -> np.ndarray:
+        return self._pose.copy()
+
+    @property
+    def layout(self) -> Layout | None:
+        return self._layout
+
+    @property
+    def steps(self) -> int:
+        return self._steps
+
+    @property
+    def event(self) -> Event:
+        return self._event
+
+    def direction(self, action) -> np.ndarray:
+        """Unit horizontal direction (3,) of an action (heading index or vector)."""
+        if isinstance(action, int | np.integer) and not isinstance(action, bool):
+            if not 0 <= int(action) < self.config.n_headings:
+                raise ValueError(f'heading index {action} outside 0..'
+                                 f'{self.config.n_headings - 1}')
+            return self.headings[int(action)]
+        v = np.asarray(action, dtype=float).reshape(-1)
+        if v.shape != (3,) or not np.isfinite(v).all():
+            raise ValueError(f'action must be a heading index or a finite (3,) vector, '
+                             f'got {action!r}')
+        n = math.hypot(v[0], v[1])
+        if n < 1e-9:
+            raise ValueError(f'action {tuple(v)} has no horizontal direction')
+        return np.array([v[0] / n, v[1] / n, 0.0])
+
+    def step(self, action) -> tuple[np.ndarray, Event]:
+        """Fly one ``ARENA.step`` along the action's heading; returns (pose (3,), event)."""
+        if self._layout is None:
+            raise RuntimeError('call reset(layout) before step')
+        if self._event.terminal:
+            raise RuntimeError(f'episode ended ({self._event.value}); call reset')
+        u = self.direction(action)
+        # Draw the gust every step, so the stream does not depend on earlier outcomes.
+        gust_draw = self._rng.random()
+        gust_ang = self._rng.uniform(0.0, 2.0 * math.pi)
+        gust_len = self._rng.uniform(*self.config.gust_range)
+        gust = None
+        if gust_draw < self.config.gust_prob:
+            gust = np.array([math.cos(gust_ang), math.sin(gust_ang), 0.0]) * gust_len
+        if self.config.mode == 'kinematic':
+            p, event = self._sweep(self._pose, u * ARENA.step)
+            self.sim_time += ARENA.step / MAX_SPEED
+            if event is Event.NONE and gust is not None:
+                p, event = self._sweep(p, gust)
+        else:
+            p, event = self._fly_dynamic(u, gust)
+        self._steps += 1
+        if event is Event.NONE and self._layout.in_goal(p[0], p[1]):
+            event = Event.GOAL
+        if event is Event.NONE and self._steps >= self.config.max_steps:
+            event = Event.TIMEOUT
+        self._pose = p
+        self._event = event
+        return p.copy(), event
+
+    # -- dynamic mode ----------------------------------------------------------------------
+    def _tick(self, force_xy) -> tuple[np.ndarray, np.ndarray, Event]:
+        """One 240 Hz physics tick with gravity compensated and a horizontal force (N)."""
+        c = self._cid
+        pos, _ = pb.getBasePositionAndOrientation(self.drone_id, physicsClientId=c)
+        vel, _ = pb.getBaseVelocity(self.drone_id, physicsClientId=c)
+        m = ARENA.drone_mass
+        kz, kvz = Z_GAINS
+        fz = m * (GRAVITY + kz * (self._z_ref - pos[2]) - kvz * vel[2])
+        pb.applyExternalForce(self.drone_id, -1, [float(force_xy[0]), float(force_xy[1]), fz],
+                              pos, pb.WORLD_FRAME, physicsClientId=c)
+        pb.stepSimulation(physicsClientId=c)
+        self.sim_time += 1.0 / PHYSICS_HZ
+        pos, _ = pb.getBasePositionAndOrientation(self.drone_id, physicsClientId=c)
+        vel, _ = pb.getBaseVelocity(self.drone_id, physicsClientId=c)
+        d, what = self.clearance(CONTACT_TOL)
+        return np.array(pos), np.array(vel), (what if d <= CONTACT_TOL else Event.NONE)
+
+    def _fly_dynamic(self, u: np.ndarray, gust) -> tuple[np.ndarray, Event]:
+        """Track the setpoint ref + step * u at <= MAX_SPEED, then apply a gust if any.
+
+        ref is the previous setpoint (the plan), so the SETPOINT_TOL left at each step does
+        not accumulate; after a gust it is re-based on the pose the gust left.
+
+        Controller (per tick): v* = u_e min(MAX_SPEED, POS_GAIN |e|) toward the setpoint error
+        e, force F = m VEL_GAIN (v* - v). The step returns once |e| < SETPOINT_TOL or after
+        STEP_TIME_CAP simulated seconds. A gust of length L is a force F_g = m VEL_GAIN L /
+        GUST_TIME for GUST_TIME seconds under velocity hold (v* = 0): the hold integrates to
+        exactly L of drift, int v dt = F_g GUST_TIME / (m VEL_GAIN), which then stays.
+        """
+        m = ARENA.drone_mass
+        target = self._ref + u * ARENA.step
+        self._ref = target
+        pos = self._pose
+        vel, _ = pb.getBaseVelocity(self.drone_id, physicsClientId=self._cid)
+        vel = np.array(vel)
+        ticks_cap = int(round(STEP_TIME_CAP * PHYSICS_HZ))
+        for _ in range(ticks_cap):
+            e = (target - pos)[:2]
+            dist = float(np.hypot(*e))
+            if dist < SETPOINT_TOL:
+                break
+            v_ref = e / dist * min(MAX_SPEED, POS_GAIN * dist)
+            pos, vel, event = self._tick(m * VEL_GAIN * (v_ref - vel[:2]))
+            if event is not Event.NONE:
+                return pos, event
+        if gust is not None:
+            length = float(np.linalg.norm(gust))
+            f_gust = gust[:2] / length * (m * VEL_GAIN * length / GUST_TIME)
+            n_push = int(round(GUST_TIME * PHYSICS_HZ))
+            for i in range(ticks_cap):
+                hold = -m * VEL_GAIN * vel[:2]
+                pos, vel, event = self._tick(hold + (f_gust if i < n_push else 0.0))
+                if event is not Event.NONE:
+                    return pos, event
+                if i >= n_push and float(np.hypot(*vel[:2])) < 0.02:
+                    break
+            self._ref = pos.copy()
+        return pos, Event.NONE
+
+    # -- lifetime --------------------------------------------------------------------------
+    def close(self) -> None:
+        if self._cid is not None and self._cid >= 0:
+            try:
+                pb.disconnect(physicsClientId=self._cid)
+            except pb.error:
+                pass
+            self._cid = -1
+
+    def __enter__(self) -> 'DroneEnv':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
+
+
+def policy_rng(seed: int) -> np.random.Generator:
+    """The policy's generator for an episode of ``seed``, independent of the env's."""
+    return np.random.default_rng([int(seed), 1])
+
+
+def fly(env: DroneEnv, layout: Layout, policy, seed: int = 0, start=None) -> Episode:
+    """Fly one episode: reset, then ``policy(pose (3,), rng) -> heading index`` until an event.
+
+    The environment draws from ``default_rng(seed)``, the policy from ``policy_rng(seed)``.
+    Returns an Episode with path (T+1, 3), actions (T,), the terminal event.
+    """
+    pose = env.reset(layout, seed=seed, start=start)
+    rng = policy_rng(seed)
+    path = [pose]
+    actions = []
+    event = Event.NONE
+    while not event.terminal:
+        a = int(policy(pose, rng))
+        pose, event = env.step(a)
+        path.append(pose)
+        actions.append(a)
+    return Episode(layout=layout, path=np.array(path), actions=np.array(actions, dtype=int),
+                   event=event, n_headings=env.config.n_headings)
