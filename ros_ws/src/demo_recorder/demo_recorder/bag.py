@@ -1,0 +1,260 @@
+"""rosbag2/MCAP bags: a crash-tolerant streaming writer and the episode → bag writer.
+
+A bag is a rosbag2 directory (version 9) holding ``metadata.yaml`` and ``<name>.mcap``,
+storage ``mcap``, ``cdr`` messages with ``ros2msg`` schemas and the offered QoS of every
+topic in both the metadata and the MCAP channel metadata, so latched topics replay latched.
+The bytes are produced by rosbags' rosbag2 ``Writer`` (a maintained writer, not a hand-made
+format); this module only adds periodic durability on top of it:
+
+``BagWriter.flush()`` closes the pending MCAP chunk, appends a provisional
+``DataEnd`` + ``Footer`` (summary offset 0, i.e. "no summary, scan the data section") + magic
+and rewrites ``metadata.yaml`` atomically. The next chunk overwrites the provisional tail.
+So a recorder killed with SIGKILL between flushes leaves a directory that rosbags' reader
+and mcap's reader both open, holding every message up to the last flush; calling
+``flush`` at least once a second bounds the loss to one second of messages. (A kill during
+the few microseconds of a flush's own write can still leave a torn tail.)
+
+Only rosbags and rclpy's message serializer are used; nothing here starts a node.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import pathlib
+import time
+from collections.abc import Iterable, Sequence
+from io import StringIO
+
+from rosbags.interfaces import (
+    Connection,
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.metadata import dump_qos_v9
+from rosbags.typesys import Stores, get_typestore
+from ruamel.yaml import YAML
+
+from drone_sim.arena import ARENA
+
+log = logging.getLogger(__name__)
+
+POSE_TOPIC = '/drone/pose'
+MARKERS_TOPIC = '/arena/markers'
+POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
+MARKERS_TYPE = 'visualization_msgs/msg/MarkerArray'
+#: rosbag2 metadata version written (Jazzy reads 9).
+BAG_VERSION = 9
+#: Sim-time period of one expert step in generated bags: one 0.1 m step per 0.1 s (1 m/s).
+STEP_PERIOD_NS = 100_000_000
+
+_MAGIC = b'\x89MCAP0\r\n'
+# DataEnd (op 0x0F, crc 0) + Footer (op 0x02, summary_start 0, summary_offset_start 0, crc 0).
+_PROVISIONAL_TAIL = (b'\x0f' + (4).to_bytes(8, 'little') + bytes(4)
+                     + b'\x02' + (20).to_bytes(8, 'little') + bytes(20) + _MAGIC)
+_INFINITE = QosTime(sec=9223372036, nsec=854775807)
+_ZERO = QosTime(sec=0, nsec=0)
+
+_TYPESTORE = None
+
+
+def typestore():
+    """rosbags' Jazzy type store (message definitions and RIHS01 hashes), loaded once."""
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    return _TYPESTORE
+
+
+def make_qos(depth: int = 100, reliable: bool = True, transient_local: bool = False,
+             keep_all: bool = False) -> Qos:
+    """A rosbags QoS record (what rosbag2 stores as ``offered_qos_profiles``)."""
+    return Qos(history=QosHistory.KEEP_ALL if keep_all else QosHistory.KEEP_LAST,
+               depth=int(depth),
+               reliability=QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
+               durability=(QosDurability.TRANSIENT_LOCAL if transient_local
+                           else QosDurability.VOLATILE),
+               deadline=_INFINITE, lifespan=_INFINITE, liveliness=QosLiveliness.AUTOMATIC,
+               liveliness_lease_duration=_INFINITE, avoid_ros_namespace_conventions=False)
+
+
+#: QoS of /drone/pose (reliable stream) and of /arena/markers (latched, depth 1; design.md).
+POSE_QOS = make_qos(depth=100)
+LATCHED_QOS = make_qos(depth=1, transient_local=True)
+
+
+class BagWriter:
+    """Streaming rosbag2 (v9, MCAP) writer that survives SIGKILL up to its last flush.
+
+    Use as a context manager. ``path`` must not exist (never overwrites: rosbags raises
+    ``WriterError``, re-raised as ``FileExistsError``). ``flush_period_s``: ``write`` calls
+    ``flush`` itself once that much wall time has passed since the last one (None: only
+    explicit flushes, as the deterministic dataset writer wants).
+    """
+
+    def __init__(self, path, flush_period_s: float | None = 1.0,
+                 custom_data: dict[str, str] | None = None):
+        self.path = pathlib.Path(path)
+        if self.path.exists() or self.path.is_symlink():
+            raise FileExistsError(f'{self.path}: exists already, not overwriting')
+        self.flush_period_s = flush_period_s
+        self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        for key, value in (custom_data or {}).items():
+            self._writer.set_custom_data(key, str(value))
+        self._last_flush = time.monotonic()
+        self._dirty = False
+        self.count = 0
+
+    @property
+    def mcap_path(self) -> pathlib.Path:
+        return self.path / f'{self.path.name}.mcap'
+
+    def open(self) -> BagWriter:
+        self._writer.open()
+        return self
+
+    def add_topic(self, topic: str, msgtype: str, qos: Sequence[Qos] = ()) -> Connection:
+        """Register a topic of a type in rosbags' Jazzy store (schema = its ros2msg text)."""
+        return self._writer.add_connection(topic, msgtype, typestore=typestore(),
+                                           offered_qos_profiles=list(qos))
+
+    def write(self, connection: Connection, t_ns: int, data: bytes) -> None:
+        """Append one CDR-serialised message with receive/log time t_ns (ns)."""
+        self._writer.write(connection, int(t_ns), data)
+        self.count += 1
+        self._dirty = True
+        if (self.flush_period_s is not None
+                and time.monotonic() - self._last_flush >= self.flush_period_s):
+            self.flush()
+
+    def flush(self) -> None:
+        """Make everything written so far readable after a crash (see module docstring)."""
+        self._last_flush = time.monotonic()
+        storage = self._writer.storage
+        if storage is None:
+            return
+        if self._dirty and storage.chunk.msgs:
+            storage.close_chunk()
+        tail = storage.bio.tell()
+        storage.bio.write(_PROVISIONAL_TAIL)
+        storage.bio.flush()
+        storage.bio.seek(tail)
+        self._write_provisional_metadata()
+        self._dirty = False
+
+    def _write_provisional_metadata(self) -> None:
+        w = self._writer
+        count = sum(w.counts.values())
+        start = w.min_timestamp if count else 0
+        duration = max(0, w.max_timestamp - w.min_timestamp) if count else 0
+        name = self.mcap_path.name
+        info = {
+            'version': w.version, 'storage_identifier': 'mcap', 'relative_file_paths': [name],
+            'duration': {'nanoseconds': duration},
+            'starting_time': {'nanoseconds_since_epoch': start}, 'message_count': count,
+            'topics_with_message_count': [
+                {'topic_metadata': {'name': c.topic, 'type': c.msgtype,
+                                    'serialization_format': c.ext.serialization_format,
+                                    'offered_qos_profiles': dump_qos_v9(
+                                        c.ext.offered_qos_profiles),
+                                    'type_description_hash': c.digest},
+                 'message_count': w.counts[c.id]} for c in w.connections],
+            'compression_format': '', 'compression_mode': '',
+            'files': [{'path': name, 'starting_time': {'nanoseconds_since_epoch': start},
+                       'duration': {'nanoseconds': duration}, 'message_count': count}],
+            'custom_data': w.custom_data or None, 'ros_distro': 'rosbags',
+        }
+        yaml = YAML(typ='safe')
+        yaml.default_flow_style = False
+        text = StringIO()
+        yaml.dump({'rosbag2_bagfile_information': info}, text)
+        tmp = self.path / 'metadata.yaml.tmp'
+        tmp.write_text(text.getvalue(), 'utf8')
+        os.replace(tmp, self.path / 'metadata.yaml')
+
+    def close(self) -> None:
+        """Write the MCAP summary and the final metadata.yaml (rosbags' own close)."""
+        if self._writer.storage is not None:
+            self._writer.close()
+
+    def __enter__(self) -> BagWriter:
+        return self.open()
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is None:
+            self.close()
+        else:
+            self._writer.abort()
+        return False
+
+
+def write_episode_bag(path, episode, t0_ns: int = 0, period_ns: int = STEP_PERIOD_NS,
+                      custom_data: dict[str, str] | None = None) -> pathlib.Path:
+    """Write one Episode as a bag: the latched layout markers, then one pose per path point.
+
+    episode.path (T + 1, 3) becomes T + 1 PoseStamped messages on /drone/pose stamped
+    t0_ns + k · period_ns (sim time: one 0.1 m step per period, default 0.1 s), preceded by
+    the MarkerArray of episode.layout on /arena/markers at t0_ns. Same episode → same bytes.
+    Returns the bag directory.
+    """
+    from rclpy.serialization import serialize_message
+
+    from drone_sim.ros_msgs import layout_markers, pose_msg
+
+    extra = {'micrl_event': str(episode.event), 'micrl_step_m': repr(ARENA.step)}
+    extra.update(custom_data or {})
+    with BagWriter(path, flush_period_s=None, custom_data=extra) as bag:
+        markers = bag.add_topic(MARKERS_TOPIC, MARKERS_TYPE, [LATCHED_QOS])
+        poses = bag.add_topic(POSE_TOPIC, POSE_TYPE, [POSE_QOS])
+        bag.write(markers, t0_ns, serialize_message(layout_markers(episode.layout, t0_ns)))
+        for k, (x, y, z) in enumerate(episode.path):
+            t = t0_ns + k * period_ns
+            bag.write(poses, t, serialize_message(pose_msg(x, y, z, t)))
+    return bag.path
+
+
+def write_pose_bag(path, t_ns: Iterable[int], xyz, layout=None,
+                   topic: str = POSE_TOPIC) -> pathlib.Path:
+    """Write a bag of PoseStamped samples xyz (N, 3) at times t_ns (N,), plus markers if given.
+
+    The pose stream of a real flight (e.g. Vicon at 100 Hz) has this shape; used by tests and
+    benches to build such bags with the same writer as everything else.
+    """
+    from rclpy.serialization import serialize_message
+
+    from drone_sim.ros_msgs import layout_markers, pose_msg
+
+    times = [int(t) for t in t_ns]
+    with BagWriter(path, flush_period_s=None) as bag:
+        if layout is not None:
+            markers = bag.add_topic(MARKERS_TOPIC, MARKERS_TYPE, [LATCHED_QOS])
+            bag.write(markers, times[0] if times else 0,
+                      serialize_message(layout_markers(layout, times[0] if times else 0)))
+        poses = bag.add_topic(topic, POSE_TYPE, [POSE_QOS])
+        for t, (x, y, z) in zip(times, xyz, strict=True):
+            bag.write(poses, t, serialize_message(pose_msg(x, y, z, t)))
+    return bag.path
+
+
+def bag_files(path) -> list[pathlib.Path]:
+    """The regular files of a bag directory, sorted by name."""
+    return sorted(p for p in pathlib.Path(path).iterdir() if p.is_file())
+
+
+def bag_sha256(path) -> str:
+    """SHA-256 (hex) of a bag directory: over each file, sorted by name, as name NUL bytes NUL.
+
+    This is the checksum stored per bag in a dataset manifest.
+    """
+    h = hashlib.sha256()
+    for f in bag_files(path):
+        h.update(f.name.encode() + b'\0')
+        h.update(f.read_bytes())
+        h.update(b'\0')
+    return h.hexdigest()

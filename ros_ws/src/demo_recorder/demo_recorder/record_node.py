@@ -1,0 +1,207 @@
+"""`record`: subscribe to topics and write them to a rosbag2/MCAP bag (see demo_recorder.bag).
+
+    record --out BAG [--topics /drone/pose /arena/markers] [--duration S] [--ros-args ...]
+
+Topics are subscribed as soon as a publisher appears (polled every 0.1 s), with the
+publishers' QoS mirrored the way rosbag2 does it (transient-local when every publisher is,
+reliable when every publisher is), and messages are stored as the raw CDR bytes received
+(no decode/encode). The offered QoS of the publishers is stored with each topic so a latched
+topic replays latched. The bag is flushed every ``flush_period`` seconds (default 0.5), so
+a recorder killed with SIGKILL loses at most that much. An existing output path is never
+overwritten: one line on stderr and exit code 2.
+
+Parameters (override with --ros-args -p name:=value): output, topics, flush_period,
+qos_depth, duration (0 = until interrupted).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+
+from demo_recorder.bag import MARKERS_TOPIC, POSE_TOPIC, BagWriter, typestore
+
+
+@dataclasses.dataclass(frozen=True)
+class RecordConfig:
+    """What to record where (copied from the node's parameters)."""
+
+    output: str
+    topics: tuple[str, ...] = (POSE_TOPIC, MARKERS_TOPIC)
+    flush_period: float = 0.5
+    qos_depth: int = 1000
+    duration: float = 0.0
+
+    def __post_init__(self):
+        if not self.output:
+            raise ValueError('parameter output (the bag directory to create) is required')
+        if not self.topics:
+            raise ValueError('parameter topics must name at least one topic')
+        if not 0.0 < self.flush_period <= 1.0:
+            raise ValueError(f'flush_period must be in (0, 1] s, got {self.flush_period}')
+        if self.qos_depth < 1:
+            raise ValueError(f'qos_depth must be ≥ 1, got {self.qos_depth}')
+
+
+def message_class(msgtype: str):
+    """The rclpy message class of 'pkg/msg/Name'."""
+    pkg, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+def _qos_time(duration) -> QosTime:
+    ns = int(duration.nanoseconds)
+    return QosTime(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
+
+
+def to_bag_qos(profile: QoSProfile) -> Qos:
+    """An rclpy QoSProfile as the rosbags Qos record stored in offered_qos_profiles."""
+    return Qos(history=QosHistory[profile.history.name],
+               depth=int(profile.depth),
+               reliability=QosReliability[profile.reliability.name],
+               durability=QosDurability[profile.durability.name],
+               deadline=_qos_time(profile.deadline), lifespan=_qos_time(profile.lifespan),
+               liveliness=QosLiveliness[profile.liveliness.name],
+               liveliness_lease_duration=_qos_time(profile.liveliness_lease_duration),
+               avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def subscription_qos(offered: list[QoSProfile], depth: int) -> QoSProfile:
+    """rosbag2's adaptive choice: latched if all publishers latch, reliable if all are."""
+    latched = bool(offered) and all(
+        p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+    reliable = bool(offered) and all(
+        p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                    else DurabilityPolicy.VOLATILE))
+
+
+class Recorder(Node):
+    """Thin node: discovered topics → raw CDR → BagWriter."""
+
+    def __init__(self, defaults: RecordConfig | None = None):
+        super().__init__('recorder')
+        d = defaults or RecordConfig(output='unset')
+        self.config = RecordConfig(
+            output=self.declare_parameter('output', d.output).value,
+            topics=tuple(self.declare_parameter('topics', list(d.topics)).value),
+            flush_period=float(self.declare_parameter('flush_period', d.flush_period).value),
+            qos_depth=int(self.declare_parameter('qos_depth', d.qos_depth).value),
+            duration=float(self.declare_parameter('duration', d.duration).value))
+        self.bag = BagWriter(self.config.output, flush_period_s=self.config.flush_period).open()
+        self.subscriptions_by_topic = {}
+        self.connections = {}
+        self.counts = {t: 0 for t in self.config.topics}
+        self._skipped = set()
+        self._start = self.get_clock().now()
+        self.create_timer(0.1, self._discover)
+        self.create_timer(self.config.flush_period, self.bag.flush)
+        self._discover()
+        self.get_logger().info(f'recording {", ".join(self.config.topics)} to '
+                               f'{self.config.output}')
+
+    def _discover(self) -> None:
+        if self.config.duration > 0.0:
+            elapsed = (self.get_clock().now() - self._start).nanoseconds * 1e-9
+            if elapsed >= self.config.duration:
+                self.get_logger().info(f'duration {self.config.duration} s reached')
+                self.context.try_shutdown()
+                return
+        types = dict(self.get_topic_names_and_types())
+        for topic in self.config.topics:
+            if topic in self.subscriptions_by_topic or topic in self._skipped:
+                continue
+            if topic not in types:
+                continue
+            msgtype = types[topic][0]
+            if msgtype not in typestore().fielddefs:
+                self.get_logger().error(f'{topic}: type {msgtype} unknown to the bag writer; '
+                                        'not recorded')
+                self._skipped.add(topic)
+                continue
+            offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
+            if not offered:
+                continue
+            qos = subscription_qos(offered, self.config.qos_depth)
+            conn = self.bag.add_topic(topic, msgtype, [to_bag_qos(p) for p in offered])
+            self.connections[topic] = conn
+            self.subscriptions_by_topic[topic] = self.create_subscription(
+                message_class(msgtype), topic, self._callback(topic, conn), qos, raw=True)
+            self.get_logger().info(f'subscribed {topic} [{msgtype}] '
+                                   f'{qos.durability.name.lower()}')
+
+    def _callback(self, topic, conn):
+        clock = self.get_clock()
+
+        def write(data: bytes) -> None:
+            self.bag.write(conn, clock.now().nanoseconds, data)
+            self.counts[topic] += 1
+        return write
+
+    def destroy_node(self) -> None:
+        self.bag.close()
+        counts = ', '.join(f'{t} {n}' for t, n in self.counts.items())
+        self.get_logger().info(f'closed {self.config.output}: {counts}')
+        super().destroy_node()
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog='record', description=__doc__.split('\n')[0])
+    p.add_argument('--out', '-o', required=True, help='bag directory to create (must not exist)')
+    p.add_argument('--topics', nargs='+', default=list(RecordConfig.topics))
+    p.add_argument('--duration', type=float, default=0.0, help='seconds; 0 = until Ctrl-C')
+    p.add_argument('--flush-period', type=float, default=RecordConfig.flush_period)
+    p.add_argument('--qos-depth', type=int, default=RecordConfig.qos_depth)
+    return p.parse_args(argv)
+
+
+def main(args=None) -> int:
+    argv = list(sys.argv[1:] if args is None else args)
+    ros_args = []
+    if '--ros-args' in argv:
+        i = argv.index('--ros-args')
+        argv, ros_args = argv[:i], argv[i:]
+    ns = parse_args(argv)
+    try:
+        defaults = RecordConfig(output=ns.out, topics=tuple(ns.topics), duration=ns.duration,
+                                flush_period=ns.flush_period, qos_depth=ns.qos_depth)
+    except ValueError as err:
+        print(f'record: {err}', file=sys.stderr)
+        return 2
+    rclpy.init(args=['record'] + ros_args)
+    try:
+        node = Recorder(defaults)
+    except (FileExistsError, ValueError) as err:
+        print(f'record: {err}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
