@@ -1,0 +1,620 @@
+"""Constrained soft Bellman solver on the arena lattice (issue 4, section 1; paper eq. (13)).
+
+Pure torch / NumPy / SciPy; no ROS.
+
+API summary (names other modules code against; extended, never renamed)
+-----------------------------------------------------------------------
+::
+
+    lat = Lattice.build(resolution=0.1, n_headings=8)        # micrl_planner.lattice
+    task = Task.build(lat, goal_box=layout.goal_box(), gamma=0.99)
+    feats = features(lat)                                     # (S, A, 6) network inputs
+    sol = soft_solve(r_sa, c_sa, task, V0=None, tol=1e-6)     # r, c: (S, A) tensors
+    sol.Q (S, A), sol.V (S,), sol.log_pi (S, A), sol.pi, sol.sweeps, sol.task
+    rho = occupancy(sol, task, d0)                            # (S, A), d0 (S,)
+    lin = sol.linearisation()          # cached LU of (I - gamma P_pi): occupancy, tangents
+    lin.occupancy(d0), lin.tangent(d0, dx), lin.value_tangent(dx)
+    p = policy_at(sol, r_fn, c_fn, states)                    # (N, A) pi at continuous states
+    lp = log_policy_at(sol, r_fn, c_fn, states)               # (N, A) log pi
+    d0 = start_distribution(lat, starts)                      # (S,) from (N, 3) starts
+    w = demo_occupancy(lat, states, actions_idx, gamma)       # (S, A) empirical weights
+    f, g = demo_features(states, actions_idx, n, gamma)       # (T, 6) inputs, (T,) gamma^t
+
+    sol = soft_solve(r, c, task, dense=True)   # exact, differentiable (float64 advised):
+    rho = occupancy(sol, task, d0)             # autograd works end to end on small lattices
+
+r_fn / c_fn map features (..., 6) to values (...): the networks of ``networks.py``.
+
+The model (eq. (13), Appendix A.2)
+----------------------------------
+With x(s, a) = r(s, a) - c(s, a) on the lattice of ``lattice.py``::
+
+    Q(s, a) = x(s, a) + gamma * (1 - term(s, a)) * sum_k w[s, a, k] V(idx[s, a, k])
+    V(s)    = log sum_{a not blocked} exp Q(s, a),      pi(a | s) = exp(Q(s, a) - V(s))
+
+* term(s, a): the exact next position lies in the goal box; the episode ends there, so the
+  goal is absorbing with V = 0 (lattice states inside the goal box also hold V = 0 and have
+  no successors). ``goal_box=None`` gives a task without a goal.
+* blocked(s, a): moves into a wall are removed from the action set (pi = 0), see lattice.py.
+* Discounted state-action occupancy from d0 (S,): rho(s, a) = d(s) pi(a | s) with
+  (I - gamma P_pi^T) d = d0, P_pi[s, s'] = sum_a pi(a|s) P(s'|s, a); rho = 0 on goal states.
+  sum rho = expected discounted episode length (1 / (1 - gamma) when nothing terminates),
+  and rho = dPhi/dx for Phi(x) = d0 . V(x), so its tangent map is a symmetric Hessian.
+
+Solving
+-------
+``method='newton'`` (default): a few value-iteration sweeps, then Newton steps on
+V - T(V) = 0 (soft policy iteration), V <- V + (I - gamma P_pi)^-1 (T(V) - V), each one
+sparse LU (SciPy SuperLU, float64). It converges quadratically, so cold solves need a handful
+of steps and warm starts (``V0``) one or two. ``method='vi'``: plain soft value iteration in
+torch (input dtype). Both stop on the relative residual
+max|T(V) - V| <= tol * max(1, max|V|). The fast path is not differentiable (use
+``gradients.py``); ``dense=True`` is: it converges with dense Newton steps under no_grad and
+then takes two differentiable Newton steps from the detached fixed point, so first to third
+derivatives of V, Q, log pi (and of the dense occupancy) are those of the exact fixed point.
+
+Discretisation error (soft values at the lattice points of the 0.2 m lattice, which are also
+points of the 0.1 m and 0.05 m lattices; reference 0.05 m; r - c = -6 per step, a goal at
+(3.5, 10.5); ``bench/solver.py`` prints them): see ``bench/solver.py`` output in the README;
+measured on this machine: 0.1 m mean |dV| 0.07, max 1.6; 0.2 m mean 0.39, max 6.8
+(|V| up to ~600; the maxima sit at the goal edge).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import torch
+
+from drone_sim.arena import ARENA
+from micrl_planner.lattice import Lattice
+
+log = logging.getLogger(__name__)
+
+__all__ = ['Task', 'SoftSolution', 'Linearisation', 'soft_solve', 'occupancy', 'features',
+           'state_features', 'policy_at', 'log_policy_at', 'start_distribution',
+           'demo_occupancy', 'demo_features', 'discounts']
+
+
+# --------------------------------------------------------------------------------------------
+# Task
+# --------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True, eq=False)
+class Task:
+    """One navigation task on a lattice: discount, absorbing goal, transition table.
+
+    goal (S,) bool: lattice states inside the goal box (absorbing, V = 0).
+    term (S, A) bool: moves whose exact next position is inside the goal box (episode ends).
+    w_eff (S, A, 4): bilinear weights, zero on terminating and blocked moves.
+    P (S * A, S) scipy CSR: P[s * A + a, s'] = w_eff summed per successor.
+    """
+
+    lattice: Lattice
+    gamma: float
+    goal_box: tuple[float, float, float, float] | None
+    goal: np.ndarray
+    term: np.ndarray
+    w_eff: np.ndarray
+    P: sp.csr_matrix
+    _cache: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    @classmethod
+    def build(cls, lat: Lattice, goal_box=None, gamma: float = 0.99) -> 'Task':
+        g = float(gamma)
+        if not (0.0 < g < 1.0):
+            raise ValueError(f'discount gamma must lie in (0, 1), got {gamma}')
+        S, A = lat.n_states, lat.n_actions
+        if goal_box is None:
+            goal = np.zeros(S, dtype=bool)
+            term = np.zeros((S, A), dtype=bool)
+            box = None
+        else:
+            box = tuple(float(v) for v in goal_box)
+            if len(box) != 4 or not (box[0] < box[1] and box[2] < box[3]):
+                raise ValueError(f'goal_box must be (x0, x1, y0, y1) with x0 < x1, y0 < y1, '
+                                 f'got {goal_box}')
+            goal = lat.in_box(box)
+            term = lat.in_box(box, lat.next_pos)
+        w_eff = lat.next_w * (~(term | lat.blocked))[..., None]
+        w_eff[goal] = 0.0
+        rows = np.repeat(np.arange(S * A), 4)
+        P = sp.csr_matrix((w_eff.ravel(), (rows, lat.next_idx.ravel())), shape=(S * A, S))
+        P.sum_duplicates()
+        return cls(lattice=lat, gamma=g, goal_box=box, goal=goal, term=term, w_eff=w_eff, P=P)
+
+    @property
+    def n_states(self) -> int:
+        return self.lattice.n_states
+
+    @property
+    def n_actions(self) -> int:
+        return self.lattice.n_actions
+
+    def torch_tables(self, dtype: torch.dtype, device=None):
+        """(idx (S, A, 4) long, w_eff (S, A, 4), blocked (S, A), goal (S,)) as tensors."""
+        key = ('tables', dtype, str(device))
+        if key not in self._cache:
+            lat = self.lattice
+            self._cache[key] = (torch.as_tensor(lat.next_idx, device=device),
+                                torch.as_tensor(self.w_eff, dtype=dtype, device=device),
+                                torch.as_tensor(lat.blocked, device=device),
+                                torch.as_tensor(self.goal, device=device))
+        return self._cache[key]
+
+    def dense_P(self, dtype: torch.dtype, device=None) -> torch.Tensor:
+        """Dense transition tensor P[s, a, s'] (S, A, S) for the exact path (small lattices)."""
+        key = ('denseP', dtype, str(device))
+        if key not in self._cache:
+            S, A = self.n_states, self.n_actions
+            dense = torch.as_tensor(self.P.toarray(), dtype=dtype, device=device)
+            self._cache[key] = dense.reshape(S, A, S)
+        return self._cache[key]
+
+
+# --------------------------------------------------------------------------------------------
+# Solution and its linearisation
+# --------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True, eq=False)
+class SoftSolution:
+    """Soft values of eq. (13). Q (S, A) (-inf on blocked moves), V (S,), log_pi (S, A).
+
+    sweeps: value-iteration sweeps + Newton steps used; residual: final max|T(V) - V|;
+    dense: True when produced by the exact differentiable path.
+    """
+
+    Q: torch.Tensor
+    V: torch.Tensor
+    log_pi: torch.Tensor
+    sweeps: int
+    task: Task
+    residual: float = 0.0
+    dense: bool = False
+    _cache: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    @property
+    def pi(self) -> torch.Tensor:
+        """pi(a | s), shape (S, A); rows sum to 1."""
+        return self.log_pi.exp()
+
+    def linearisation(self) -> 'Linearisation':
+        """The (cached) sparse LU of I - gamma P_pi for occupancies and tangents."""
+        if 'lin' not in self._cache:
+            self._cache['lin'] = Linearisation(self)
+        return self._cache['lin']
+
+
+class Linearisation:
+    """Sparse LU of (I - gamma P_pi) at a solution (float64 NumPy/SciPy).
+
+    Gives the occupancy (one transposed solve), the value tangent dV = (I - gamma P_pi)^-1
+    (pi . dx) and the occupancy tangent drho for a change dx = dr - dc of the (S, A) map
+    (two solves): the forward-mode derivative of the MDP solve used by the HVPs.
+    """
+
+    def __init__(self, sol: SoftSolution, factor: '_Factor | None' = None):
+        task = sol.task
+        self.task = task
+        self.gamma = task.gamma
+        S, A = task.n_states, task.n_actions
+        pi = sol.log_pi.detach().exp().to(torch.float64).cpu().numpy()
+        pi[task.goal] = 0.0
+        self.pi = pi
+        self.nongoal = (~task.goal).astype(float)
+        M = _system(task, pi)
+        self.factor = _Factor(M, None if factor is None else factor.lu)
+        self.S, self.A = S, A
+
+    def solve(self, b, trans: str = 'N') -> np.ndarray:
+        """x with (I - gamma P_pi) x = b (trans='N') or its transpose (trans='T')."""
+        return self.factor.solve(np.ascontiguousarray(b, dtype=float), trans)
+
+    def _d(self, d0) -> np.ndarray:
+        d0 = _np(d0)
+        if d0.shape[0] != self.S:
+            raise ValueError(f'd0 must have {self.S} rows, got {d0.shape}')
+        return self.solve(d0, 'T')
+
+    def state_occupancy(self, d0) -> np.ndarray:
+        """d (S,) or (S, k): discounted state visits from d0 (goal states: only d0's share)."""
+        return self._d(d0)
+
+    def occupancy(self, d0) -> np.ndarray:
+        """rho (S, A) (or (k, S, A) for d0 (S, k)) = d(s) pi(a | s), zero on goal states."""
+        d = self._d(d0) * self.nongoal.reshape((-1,) + (1,) * (np.ndim(d0) - 1))
+        if d.ndim == 1:
+            return d[:, None] * self.pi
+        return np.einsum('sk,sa->ksa', d, self.pi)
+
+    def value_tangent(self, dx) -> np.ndarray:
+        """dV (S,) = (I - gamma P_pi)^-1 sum_a pi(a|s) dx(s, a), dV = 0 on goal states."""
+        u = (self.pi * _finite(dx)).sum(1)
+        return self.solve(u)
+
+    def tangent(self, d0, dx) -> np.ndarray:
+        """drho (S, A): derivative of occupancy(d0) along dx (S, A) = dr - dc.
+
+        dV = (I - gP)^-1 pi.dx;  dQ = dx + g P dV;  dpi = pi (dQ - dV);
+        dd = (I - gP^T)^-1 g P^T (d dpi);  drho = dd pi + d dpi.
+        """
+        dx = _finite(dx)
+        d = self._d(d0)
+        dV = self.value_tangent(dx)
+        dQ = dx + self.gamma * (self.task.P @ dV).reshape(self.S, self.A)
+        dpi = self.pi * (dQ - dV[:, None])
+        z = self.gamma * (self.task.P.T @ (d[:, None] * dpi).ravel())
+        dd = self.solve(z, 'T')
+        return (dd[:, None] * self.pi + d[:, None] * dpi) * self.nongoal[:, None]
+
+
+def _np(a) -> np.ndarray:
+    if isinstance(a, torch.Tensor):
+        return a.detach().to(torch.float64).cpu().numpy()
+    return np.asarray(a, dtype=float)
+
+
+def _finite(dx) -> np.ndarray:
+    out = _np(dx).copy()
+    out[~np.isfinite(out)] = 0.0
+    return out
+
+
+def _policy_matrix(task: Task, pi: np.ndarray) -> sp.csr_matrix:
+    """P_pi (S, S) = sum_a pi(a|s) P(.|s, a) for pi (S, A)."""
+    S, A = task.n_states, task.n_actions
+    P = task.P
+    rows = np.repeat(np.arange(S), np.diff(P.indptr).reshape(S, A).sum(1))
+    data = P.data * np.repeat(pi.ravel(), np.diff(P.indptr))
+    return sp.csr_matrix((data, (rows, P.indices)), shape=(S, S))
+
+
+def _system(task: Task, pi: np.ndarray) -> sp.csc_matrix:
+    """I - gamma P_pi (S, S), CSC."""
+    S = task.n_states
+    return (sp.identity(S, format='csc') - task.gamma * _policy_matrix(task, pi)).tocsc()
+
+
+class _StaleFactor(RuntimeError):
+    pass
+
+
+class _Factor:
+    """A sparse LU of some I - gamma P_pi', used for the system M of the current pi.
+
+    With lu=None the LU of M itself is computed (exact solves). With an older LU, solves
+    use iterative refinement x <- x + LU^-1 (b - M x) to rtol, and fall back to a fresh LU
+    when that does not converge (pi' too far from pi).
+    """
+
+    def __init__(self, M: sp.csc_matrix, lu=None):
+        self.M = M
+        self.fresh = lu is None
+        self.lu = _splu(M) if lu is None else lu
+
+    def solve(self, b: np.ndarray, trans: str = 'N', rtol: float = 1e-13,
+              max_iter: int = 25) -> np.ndarray:
+        x = self.lu.solve(b, trans=trans)
+        if self.fresh:
+            return x
+        Mop = self.M if trans == 'N' else self.M.T
+        nb = max(float(np.abs(b).max()), 1e-300)
+        prev = math.inf
+        for _ in range(max_iter):
+            r = b - Mop @ x
+            nr = float(np.abs(r).max())
+            if nr <= rtol * nb:
+                return x
+            if nr > 0.5 * prev:
+                break
+            prev = nr
+            x = x + self.lu.solve(r, trans=trans)
+        self.lu, self.fresh = _splu(self.M), True
+        return self.lu.solve(b, trans=trans)
+
+
+def _splu(M: sp.csc_matrix):
+    """SuperLU of a strictly diagonally dominant M: symmetric ordering, diagonal pivots."""
+    return spla.splu(M, permc_spec='MMD_AT_PLUS_A', diag_pivot_thresh=0.0,
+                     options=dict(SymmetricMode=True))
+
+
+# --------------------------------------------------------------------------------------------
+# Solvers
+# --------------------------------------------------------------------------------------------
+def _check_map(name: str, m, task: Task) -> torch.Tensor:
+    t = torch.as_tensor(m)
+    if t.shape != (task.n_states, task.n_actions):
+        raise ValueError(f'{name} must be (S, A) = ({task.n_states}, {task.n_actions}), '
+                         f'got {tuple(t.shape)}')
+    return t
+
+
+def _bellman(x: torch.Tensor, V: torch.Tensor, task: Task):
+    """One soft Bellman backup: (Q (S, A), T(V) (S,)) for x = r - c (S, A) and V (S,)."""
+    idx, w, blocked, goal = task.torch_tables(x.dtype, x.device)
+    EV = (w * V[idx]).sum(-1)
+    Q = (x + task.gamma * EV).masked_fill(blocked, -math.inf)
+    TV = torch.logsumexp(Q, dim=1).masked_fill(goal, 0.0)
+    return Q, TV
+
+
+def _finish(x: torch.Tensor, V: torch.Tensor, task: Task, sweeps: int, residual: float,
+            dense: bool = False) -> SoftSolution:
+    _, _, blocked, goal = task.torch_tables(x.dtype, x.device)
+    Q, TV = _bellman(x, V, task)
+    # goal states: absorbing, V = 0; log_pi uniform over their legal moves (never used)
+    n_free = (~blocked).sum(1, keepdim=True).to(x.dtype)
+    q_goal = (-n_free.log()).expand_as(Q).masked_fill(blocked, -math.inf)
+    Q = torch.where(goal[:, None], q_goal, Q)
+    log_pi = Q - TV[:, None]
+    log_pi = log_pi.masked_fill(blocked, -math.inf)
+    return SoftSolution(Q=Q, V=TV, log_pi=log_pi, sweeps=sweeps, task=task,
+                        residual=float(residual), dense=dense)
+
+
+def _rel(res: float, V) -> float:
+    return res / max(1.0, float(V.abs().max()))
+
+
+def soft_solve(r_sa, c_sa, task: Task, V0=None, tol: float = 1e-6, max_sweeps: int = 5000,
+               method: str = 'newton', dense: bool = False,
+               warmup_sweeps: int = 20, warm: SoftSolution | None = None) -> SoftSolution:
+    """Solve eq. (13) for reward r (S, A) and cost c (S, A); see the module docstring.
+
+    V0 (S,) warm-starts the iteration (e.g. the previous inner-loop solution's V).
+    warm: a previous solution of the same task: its V (unless V0 is given) and its LU
+    (Newton chord steps and the occupancy solves reuse it until it goes stale).
+    tol: relative residual max|T(V) - V| / max(1, max|V|). max_sweeps bounds VI sweeps (and
+    Newton steps). dense=True gives the exact differentiable path (small lattices).
+    Returns tensors of the dtype of r - c (float32 or float64).
+    """
+    r = _check_map('r_sa', r_sa, task)
+    c = _check_map('c_sa', c_sa, task)
+    x = r - c
+    if dense:
+        return _solve_dense(x, task, V0, tol, max_sweeps)
+    with torch.no_grad():
+        x = x.detach()
+        if V0 is None and warm is not None:
+            V0 = warm.V
+        V = (torch.zeros(task.n_states, dtype=x.dtype, device=x.device) if V0 is None
+             else torch.as_tensor(V0).detach().to(x.dtype).reshape(task.n_states).clone())
+        if method == 'vi':
+            return _solve_vi(x, V, task, tol, max_sweeps)
+        if method != 'newton':
+            raise ValueError(f"method must be 'newton' or 'vi', got {method!r}")
+        fac = None if warm is None else warm.linearisation().factor
+        return _solve_newton(x, V, task, tol, max_sweeps, warmup_sweeps, fac)
+
+
+def _solve_vi(x, V, task, tol, max_sweeps) -> SoftSolution:
+    res = math.inf
+    for k in range(1, max_sweeps + 1):
+        _, TV = _bellman(x, V, task)
+        res = float((TV - V).abs().max())
+        V = TV
+        if _rel(res, V) <= tol:
+            return _finish(x, V, task, k, res)
+    log.warning('soft value iteration stopped after %d sweeps, residual %.3g', max_sweeps, res)
+    return _finish(x, V, task, max_sweeps, res)
+
+
+def _solve_newton(x, V, task, tol, max_steps, warmup_sweeps, warm_factor) -> SoftSolution:
+    x64 = x.to(torch.float64)
+    V = V.to(torch.float64)
+    n = 0
+    # a few sweeps first: cheap, and they move a cold start into Newton's basin
+    res = math.inf
+    for _ in range(warmup_sweeps):
+        _, TV = _bellman(x64, V, task)
+        n += 1
+        res = float((TV - V).abs().max())
+        V = TV
+        if _rel(res, V) <= tol:
+            return _finish(x, V.to(x.dtype), task, n, res)
+    # Newton steps; once inside the quadratic basin (a fresh step cut the residual 10x),
+    # chord steps reuse the last LU; a chord step that does not halve the residual is undone
+    fac, prev, last, back = warm_factor, math.inf, 'chord', None
+    while n < max_steps:
+        Q, TV = _bellman(x64, V, task)
+        res = float((TV - V).abs().max())
+        if _rel(res, V) <= tol:
+            break
+        if last == 'chord' and back is not None and res > 0.5 * prev:
+            V, Q, TV, res = back
+            last = 'fresh-needed'
+        chord = fac is not None and (last == 'chord' or (last == 'fresh' and res <= 0.1 * prev))
+        if chord:
+            back, last = (V, Q, TV, res), 'chord'
+        else:
+            pi = (Q - TV[:, None]).exp().numpy()
+            pi[task.goal] = 0.0
+            fac, back, last = _Factor(_system(task, pi)), None, 'fresh'
+        V = V + torch.from_numpy(fac.lu.solve((TV - V).numpy()))
+        prev = res
+        n += 1
+    else:
+        log.warning('Newton soft solve stopped after %d steps, residual %.3g', max_steps, res)
+    sol = _finish(x, V.to(x.dtype), task, n, res)
+    if fac is not None:
+        sol._cache['lin'] = Linearisation(sol, fac)
+    return sol
+
+
+def _newton_dense(x, V, task, P):
+    """One dense Newton step V + (I - gamma P_pi)^-1 (T(V) - V) (differentiable)."""
+    Q, TV = _bellman(x, V, task)
+    _, _, blocked, goal = task.torch_tables(x.dtype, x.device)
+    pi = (Q - TV[:, None]).exp().masked_fill(goal[:, None], 0.0)
+    P_pi = torch.einsum('sa,sat->st', pi, P)
+    M = torch.eye(task.n_states, dtype=x.dtype, device=x.device) - task.gamma * P_pi
+    return V + torch.linalg.solve(M, TV - V), float((TV - V).detach().abs().max())
+
+
+def _solve_dense(x, task, V0, tol, max_steps) -> SoftSolution:
+    P = task.dense_P(x.dtype, x.device)
+    with torch.no_grad():
+        V = (torch.zeros(task.n_states, dtype=x.dtype, device=x.device) if V0 is None
+             else torch.as_tensor(V0).detach().to(x.dtype).reshape(task.n_states).clone())
+        xd = x.detach()
+        for _ in range(20):                   # warm-up sweeps into Newton's basin
+            V = _bellman(xd, V, task)[1]
+        n, res = 20, math.inf
+        while n < max_steps:
+            V, res = _newton_dense(xd, V, task, P)
+            n += 1
+            if _rel(res, V) <= tol:
+                break
+    V = V.detach()
+    for _ in range(2):                        # exact derivatives of the fixed point
+        V, res = _newton_dense(x, V, task, P)
+    return _finish(x, V, task, n + 2, res, dense=True)
+
+
+# --------------------------------------------------------------------------------------------
+# Occupancy
+# --------------------------------------------------------------------------------------------
+def occupancy(sol: SoftSolution, task: Task | None = None, d0=None) -> torch.Tensor:
+    """Discounted state-action occupancy rho (S, A) from d0 (S,) (sum d0 = 1 for a start
+    distribution). Fast path: one sparse LU solve of (I - gamma P_pi^T) d = d0; dense
+    solutions: a differentiable dense solve. Returned in the solution's dtype.
+    """
+    task = sol.task if task is None else task
+    if d0 is None:
+        raise ValueError('occupancy needs a start distribution d0 (S,)')
+    if sol.dense:
+        return _occupancy_dense(sol, task, d0)
+    rho = sol.linearisation().occupancy(d0)
+    return torch.from_numpy(rho).to(sol.V.dtype)
+
+
+def _occupancy_dense(sol: SoftSolution, task: Task, d0) -> torch.Tensor:
+    dtype, dev = sol.V.dtype, sol.V.device
+    P = task.dense_P(dtype, dev)
+    goal = task.torch_tables(dtype, dev)[3]
+    pi = sol.log_pi.exp().masked_fill(goal[:, None], 0.0)
+    P_pi = torch.einsum('sa,sat->st', pi, P)
+    M = torch.eye(task.n_states, dtype=dtype, device=dev) - task.gamma * P_pi
+    d = torch.linalg.solve(M.T, torch.as_tensor(d0, dtype=dtype, device=dev))
+    return d[:, None] * pi
+
+
+# --------------------------------------------------------------------------------------------
+# Features and continuous states
+# --------------------------------------------------------------------------------------------
+def _normalise(xy: np.ndarray, z: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """Inputs (x, y, z, dx, dy, dz) scaled to [-1, 1] by the arena size (B.1)."""
+    a = ARENA
+    pos = np.stack([2.0 * xy[..., 0] / a.x_max - 1.0, 2.0 * xy[..., 1] / a.y_max - 1.0,
+                    2.0 * z / a.wall_height - 1.0], axis=-1)
+    return np.concatenate([pos, heading], axis=-1)
+
+
+def state_features(states, heading, dtype=torch.float32) -> torch.Tensor:
+    """Network inputs for continuous states (N, 2|3) under every heading (A, 3): (N, A, 6).
+
+    z defaults to the flight altitude when states are (N, 2).
+    """
+    s = np.asarray(states, dtype=float)
+    z = s[:, 2] if s.shape[1] == 3 else np.full(s.shape[0], ARENA.altitude)
+    h = np.asarray(heading, dtype=float)
+    N, A = s.shape[0], h.shape[0]
+    xy = np.broadcast_to(s[:, None, :2], (N, A, 2))
+    zz = np.broadcast_to(z[:, None], (N, A))
+    hh = np.broadcast_to(h[None], (N, A, 3))
+    return torch.as_tensor(_normalise(xy, zz, hh), dtype=dtype)
+
+
+def features(lat: Lattice, dtype=torch.float32) -> torch.Tensor:
+    """Network inputs of every lattice state-action pair, (S, A, 6) (B.1 normalisation)."""
+    return state_features(lat.centres, lat.heading, dtype)
+
+
+def demo_features(states, actions_idx, n_headings: int, gamma: float,
+                  dtype=torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
+    """Inputs (T, 6) of the demonstrated (s_t, a_t) and their discounts gamma^t (T,)."""
+    from drone_sim.arena import headings  # noqa: PLC0415
+    s = np.asarray(states, dtype=float)
+    a = np.asarray(actions_idx, dtype=np.int64)
+    if s.ndim != 2 or a.shape != (s.shape[0],):
+        raise ValueError(f'demo states (T, 3) and actions (T,) expected, got {s.shape}, '
+                         f'{a.shape}')
+    h = headings(n_headings)
+    f = state_features(s, h, dtype)[np.arange(s.shape[0]), a]
+    return f, discounts(s.shape[0], gamma, dtype)
+
+
+def discounts(T: int, gamma: float, dtype=torch.float32) -> torch.Tensor:
+    """gamma^t for t = 0..T-1, shape (T,)."""
+    return torch.as_tensor(float(gamma) ** np.arange(T), dtype=dtype)
+
+
+def start_distribution(lat: Lattice, starts) -> np.ndarray:
+    """d0 (S,) spreading each start (N, 2|3) bilinearly over the lattice, averaged, sum 1."""
+    s = np.atleast_2d(np.asarray(starts, dtype=float))
+    idx, w = lat.interp(s[:, :2])
+    d0 = np.zeros(lat.n_states)
+    np.add.at(d0, idx.ravel(), w.ravel() / s.shape[0])
+    return d0
+
+
+def demo_occupancy(lat: Lattice, demo_states, demo_actions_idx, gamma: float,
+                   dtype=torch.float64) -> torch.Tensor:
+    """Empirical discounted (s, a) weights (S, A): gamma^t of each demonstrated (s_t, a_t),
+    spread over s_t's bilinear lattice neighbours. sum = sum_t gamma^t.
+    """
+    s = np.asarray(demo_states, dtype=float)
+    a = np.asarray(demo_actions_idx, dtype=np.int64)
+    if s.ndim != 2 or a.shape != (s.shape[0],):
+        raise ValueError(f'demo states (T, 3) and actions (T,) expected, got {s.shape}, '
+                         f'{a.shape}')
+    idx, w = lat.interp(s[:, :2])
+    g = float(gamma) ** np.arange(s.shape[0])
+    out = np.zeros((lat.n_states, lat.n_actions))
+    np.add.at(out, (idx.ravel(), np.repeat(a, 4)), (w * g[:, None]).ravel())
+    return torch.as_tensor(out, dtype=dtype)
+
+
+def log_policy_at(sol: SoftSolution, r_fn, c_fn, states) -> torch.Tensor:
+    """log pi(a | s) (N, A) at continuous states (N, 2|3) (eq. (13) with the networks
+    evaluated at the state itself and V interpolated at the exact next positions).
+
+    Differentiable w.r.t. the outputs of r_fn / c_fn (and sol.V for dense solutions).
+    Blocked moves get -inf; a state inside the goal box gets the solution's convention
+    (uniform over legal moves).
+    """
+    task = sol.task
+    lat = task.lattice
+    s = np.asarray(states, dtype=float)
+    if s.ndim != 2 or s.shape[1] not in (2, 3):
+        raise ValueError(f'states must be (N, 2) or (N, 3), got {s.shape}')
+    V = sol.V
+    dtype, dev = V.dtype, V.device
+    f = state_features(s, lat.heading, dtype).to(dev)
+    x = r_fn(f) - c_fn(f)
+    pos, blocked = lat.next_positions(s)
+    idx, w = lat.interp(pos.reshape(-1, 2))
+    N, A = blocked.shape
+    if task.goal_box is not None:
+        w = w * (~lat.in_box(task.goal_box, pos)).reshape(-1, 1)
+    Vn = (torch.as_tensor(w, dtype=dtype, device=dev) * V[torch.as_tensor(idx, device=dev)])
+    Q = x + task.gamma * Vn.sum(-1).reshape(N, A)
+    Q = Q.masked_fill(torch.as_tensor(blocked, device=dev), -math.inf)
+    lp = Q - torch.logsumexp(Q, dim=1, keepdim=True)
+    if task.goal_box is not None:
+        inside = lat.in_box(task.goal_box, s[:, :2])
+        if inside.any():
+            n_free = (~blocked).sum(1, keepdims=True)
+            uni = np.where(blocked, -np.inf, -np.log(n_free))
+            lp = torch.where(torch.as_tensor(inside, device=dev)[:, None],
+                             torch.as_tensor(uni, dtype=dtype, device=dev), lp)
+    return lp
+
+
+def policy_at(sol: SoftSolution, r_fn, c_fn, states) -> torch.Tensor:
+    """pi(a | s) (N, A) at continuous states; rows sum to 1. See ``log_policy_at``."""
+    return log_policy_at(sol, r_fn, c_fn, states).exp()
