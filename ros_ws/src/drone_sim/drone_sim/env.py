@@ -125,6 +125,8 @@ class DroneEnv:
         self._event = Event.NONE
         self._rng = np.random.default_rng(0)
         self.sim_time = 0.0
+        #: Dynamic mode: highest horizontal speed (m/s) under the controller in the last step.
+        self.peak_speed = 0.0
         self._build()
 
     # -- world -----------------------------------------------------------------------------
@@ -372,6 +374,7 @@ class DroneEnv:
         vel, _ = pb.getBaseVelocity(self.drone_id, physicsClientId=self._cid)
         vel = np.array(vel)
         ticks_cap = int(round(STEP_TIME_CAP * PHYSICS_HZ))
+        self.peak_speed = 0.0
         for _ in range(ticks_cap):
             e = (target - pos)[:2]
             dist = float(np.hypot(*e))
@@ -379,6 +382,7 @@ class DroneEnv:
                 break
             v_ref = e / dist * min(MAX_SPEED, POS_GAIN * dist)
             pos, vel, event = self._tick(m * VEL_GAIN * (v_ref - vel[:2]))
+            self.peak_speed = max(self.peak_speed, float(np.hypot(*vel[:2])))
             if event is not Event.NONE:
                 return pos, event
         if gust is not None:
