@@ -1,0 +1,77 @@
+"""`fly`: the expert flies one sampled layout headless and reports the outcome.
+
+    fly [--seed S] [--mode kinematic|dynamic] [--gusts P] [--headings 8|16]
+        [--start X Y] [--gui]
+
+Prints the layout, the number of steps, the terminal event and the path length. Exit
+status 0 when the flight reached the goal, 1 when it did not, 2 on bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from drone_sim.arena import SUPPORTED_N_HEADINGS, sample_layout
+from drone_sim.env import DroneEnv, SimConfig, fly
+from drone_sim.expert import ExpertPilot
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='fly', description='The expert pilot flies one sampled '
+                                'layout of the M-ICRL arena and prints the outcome.')
+    p.add_argument('--seed', type=int, default=0, help='layout and flight seed (default 0)')
+    p.add_argument('--mode', choices=('kinematic', 'dynamic'), default='kinematic')
+    p.add_argument('--gusts', type=float, default=0.0, metavar='P',
+                   help='chance per step of a lateral gust, in [0, 1] (default 0)')
+    p.add_argument('--headings', type=int, choices=SUPPORTED_N_HEADINGS, default=8)
+    p.add_argument('--start', type=float, nargs=2, metavar=('X', 'Y'),
+                   help='start position (default: the start distribution)')
+    p.add_argument('--gui', action='store_true', help='show the PyBullet GUI')
+    return p
+
+
+def main(argv=None) -> int:
+    try:
+        args = parser().parse_args(argv)
+    except SystemExit as e:  # argparse already printed the usage and the problem
+        return int(e.code or 0)
+    try:
+        cfg = SimConfig(mode=args.mode, n_headings=args.headings, gust_prob=args.gusts,
+                        gui=args.gui)
+    except ValueError as e:
+        print(f'fly: {e}', file=sys.stderr)
+        return 2
+    layout = sample_layout(np.random.default_rng(args.seed))
+    with DroneEnv(cfg) as env:
+        pilot = ExpertPilot(layout, cfg.n_headings)
+        if args.gui:
+            inner = pilot
+
+            def pilot(pose, rng):  # noqa: F811 - slow the flight down to watch it
+                time.sleep(0.02)
+                return inner(pose, rng)
+        try:
+            ep = fly(env, layout, pilot, seed=args.seed, start=args.start)
+        except ValueError as e:
+            print(f'fly: {e}', file=sys.stderr)
+            return 2
+    length = float(np.linalg.norm(np.diff(ep.path, axis=0), axis=1).sum())
+    gx, gy = layout.goal
+    ox, oy = layout.obstacle
+    print(f'layout: goal ({gx:.3f}, {gy:.3f}) obstacle corner ({ox:.3f}, {oy:.3f})')
+    print(f'mode: {args.mode}  gusts: {args.gusts:g}  headings: {args.headings}  '
+          f'seed: {args.seed}')
+    x, y, _ = ep.path[0]
+    print(f'start: ({x:.3f}, {y:.3f})')
+    print(f'steps: {len(ep.actions)}')
+    print(f'event: {ep.event.value}')
+    print(f'path length: {length:.2f} m')
+    return 0 if ep.success else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
