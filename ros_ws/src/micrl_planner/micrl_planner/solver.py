@@ -71,7 +71,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import torch
 
-from drone_sim.arena import ARENA
+from drone_sim.arena import ARENA, headings
 from micrl_planner.lattice import Lattice
 
 log = logging.getLogger(__name__)
@@ -537,7 +537,6 @@ def features(lat: Lattice, dtype=torch.float32) -> torch.Tensor:
 def demo_features(states, actions_idx, n_headings: int, gamma: float,
                   dtype=torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
     """Inputs (T, 6) of the demonstrated (s_t, a_t) and their discounts gamma^t (T,)."""
-    from drone_sim.arena import headings  # noqa: PLC0415
     s = np.asarray(states, dtype=float)
     a = np.asarray(actions_idx, dtype=np.int64)
     if s.ndim != 2 or a.shape != (s.shape[0],):
