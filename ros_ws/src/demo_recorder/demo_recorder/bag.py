@@ -194,17 +194,29 @@ class BagWriter:
         return False
 
 
+def canonical_cdr(msg, msgtype: str) -> bytes:
+    """CDR bytes of an rclpy message with zeroed padding (deterministic bytes).
+
+    rclpy's serializer leaves alignment padding uninitialised (e.g. inside MarkerArray), so
+    the same message can serialise to different bytes; re-encoding through rosbags' CDR
+    serializer zeroes it. Decoded content is unchanged.
+    """
+    from rclpy.serialization import serialize_message
+
+    ts = typestore()
+    return bytes(ts.serialize_cdr(ts.deserialize_cdr(serialize_message(msg), msgtype), msgtype))
+
+
 def write_episode_bag(path, episode, t0_ns: int = 0, period_ns: int = STEP_PERIOD_NS,
                       custom_data: dict[str, str] | None = None) -> pathlib.Path:
     """Write one Episode as a bag: the latched layout markers, then one pose per path point.
 
     episode.path (T + 1, 3) becomes T + 1 PoseStamped messages on /drone/pose stamped
     t0_ns + k · period_ns (sim time: one 0.1 m step per period, default 0.1 s), preceded by
-    the MarkerArray of episode.layout on /arena/markers at t0_ns. Same episode → same bytes.
+    the MarkerArray of episode.layout on /arena/markers at t0_ns. Same episode → same bytes
+    (see canonical_cdr).
     Returns the bag directory.
     """
-    from rclpy.serialization import serialize_message
-
     from drone_sim.ros_msgs import layout_markers, pose_msg
 
     extra = {'micrl_event': str(episode.event), 'micrl_step_m': repr(ARENA.step)}
@@ -212,10 +224,11 @@ def write_episode_bag(path, episode, t0_ns: int = 0, period_ns: int = STEP_PERIO
     with BagWriter(path, flush_period_s=None, custom_data=extra) as bag:
         markers = bag.add_topic(MARKERS_TOPIC, MARKERS_TYPE, [LATCHED_QOS])
         poses = bag.add_topic(POSE_TOPIC, POSE_TYPE, [POSE_QOS])
-        bag.write(markers, t0_ns, serialize_message(layout_markers(episode.layout, t0_ns)))
+        bag.write(markers, t0_ns,
+                  canonical_cdr(layout_markers(episode.layout, t0_ns), MARKERS_TYPE))
         for k, (x, y, z) in enumerate(episode.path):
             t = t0_ns + k * period_ns
-            bag.write(poses, t, serialize_message(pose_msg(x, y, z, t)))
+            bag.write(poses, t, canonical_cdr(pose_msg(x, y, z, t), POSE_TYPE))
     return bag.path
 
 
@@ -226,19 +239,17 @@ def write_pose_bag(path, t_ns: Iterable[int], xyz, layout=None,
     The pose stream of a real flight (e.g. Vicon at 100 Hz) has this shape; used by tests and
     benches to build such bags with the same writer as everything else.
     """
-    from rclpy.serialization import serialize_message
-
     from drone_sim.ros_msgs import layout_markers, pose_msg
 
     times = [int(t) for t in t_ns]
     with BagWriter(path, flush_period_s=None) as bag:
         if layout is not None:
             markers = bag.add_topic(MARKERS_TOPIC, MARKERS_TYPE, [LATCHED_QOS])
-            bag.write(markers, times[0] if times else 0,
-                      serialize_message(layout_markers(layout, times[0] if times else 0)))
+            t0 = times[0] if times else 0
+            bag.write(markers, t0, canonical_cdr(layout_markers(layout, t0), MARKERS_TYPE))
         poses = bag.add_topic(topic, POSE_TYPE, [POSE_QOS])
         for t, (x, y, z) in zip(times, xyz, strict=True):
-            bag.write(poses, t, serialize_message(pose_msg(x, y, z, t)))
+            bag.write(poses, t, canonical_cdr(pose_msg(x, y, z, t), POSE_TYPE))
     return bag.path
 
 

@@ -29,6 +29,8 @@ from drone_sim.episode import Demonstration
 log = logging.getLogger(__name__)
 
 _MCAP_MAGIC = b'\x89MCAP0\r\n'
+#: A sample this close (m) to a full step counts as one (float round-off of 0.1 m moves).
+_TOL = 1e-6
 
 
 class BagError(Exception):
@@ -130,15 +132,17 @@ def resample_path(xyz: np.ndarray, step: float = ARENA.step) -> np.ndarray:
     """States s_k at horizontal spacing exactly ``step`` along samples xyz (N, 3) → (K, 3).
 
     s_0 = xyz[0]; s_{k+1} is the first point of the polyline after s_k with
-    ‖(x, y) − (x_k, y_k)‖ = step (see module docstring). K ≥ 1.
+    ‖(x, y) − (x_k, y_k)‖ = step (see module docstring); a sample within 1 µm of a full step
+    counts as reaching it, so exact 0.1 m moves map onto their own samples. K ≥ 1.
     """
     xyz = np.asarray(xyz, dtype=float)
     states = [xyz[0].copy()]
     cur = xyz[0].copy()
     a = xyz[0].copy()
     s2 = step * step
+    reach2 = (step - _TOL) ** 2
     for b in xyz[1:]:
-        while (b[0] - cur[0]) ** 2 + (b[1] - cur[1]) ** 2 >= s2:
+        while (b[0] - cur[0]) ** 2 + (b[1] - cur[1]) ** 2 >= reach2:
             # |a + u (b - a) - cur|² = step² on the horizontal plane, root in [0, 1].
             d = b[:2] - a[:2]
             f = a[:2] - cur[:2]

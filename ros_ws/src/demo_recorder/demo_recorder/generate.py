@@ -1,0 +1,381 @@
+"""`generate`: the expert flies sampled layouts; one bag per demonstration, plus a manifest.
+
+    generate --out DIR [--train-tasks 50] [--eval-demos 50] [--test-tasks 10] [--seed 0]
+             [--mode kinematic|dynamic] [--n-headings 8] [--jobs 1]
+
+The paper's protocol (Appendix B.1): each training layout has one training demonstration
+(role ``tr``, D_tr) and ``--eval-demos`` evaluation demonstrations (role ``eval``,
+D_eval = D_h); each test layout has exactly one (role ``test``). Bags are written by
+``demo_recorder.bag.write_episode_bag``: the same rosbag2/MCAP format as ``record``, with
+sim-time stamps (pose k of a flight at k · 0.1 s, the latched markers at 0).
+
+Layouts: training layouts from ``sample_layouts``-style draws on the generator
+``default_rng([seed, 0])``, test layouts from ``default_rng([seed, 1])``; a test draw that
+comes within ``MIN_LAYOUT_SEPARATION`` (max-norm over goal and obstacle coordinates) of a
+training layout is redrawn, so test layouts never coincide with training ones. Flight seeds
+come from ``SeedSequence([seed, 2, layout_index, demo_index, attempt])``; a flight that does
+not reach the goal is retried with the next attempt (the manifest stores the seed used).
+Everything is a function of the seed: the same seed gives the same bag bytes.
+
+Resumable: each bag is written to ``<bag>.partial`` and renamed when complete; the manifest
+(rewritten every few seconds while running, with ``complete: false``) stores each bag's
+SHA-256. A rerun with the same arguments keeps every bag whose checksum matches the
+manifest and redoes the rest. A directory holding a dataset of other arguments is refused.
+
+Manifest ``DIR/manifest.json`` (format version 1)::
+
+    {
+      "format_version": 1,
+      "seed": 0, "mode": "kinematic", "n_headings": 8,
+      "train_tasks": 50, "eval_demos": 50, "test_tasks": 10,
+      "complete": true,
+      "layouts": [{"id": "train_000", "split": "train" | "test",
+                   "goal": [x, y], "obstacle": [x, y]}, ...],
+      "bags": [{"path": "train_000/train_000_tr",      # bag directory, relative to DIR
+                "layout": "train_000", "role": "tr" | "eval" | "test",
+                "seed": 123, "event": "goal", "steps": 97,
+                "sha256": "<hex of demo_recorder.bag.bag_sha256(bag)>"}, ...]
+    }
+
+``goal`` is the goal centre and ``obstacle`` the obstacle's lower-left corner (metres, map
+frame), as in ``drone_sim.arena.Layout``. ``read_manifest`` validates all of it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import os
+import pathlib
+import shutil
+import sys
+import time
+
+import numpy as np
+
+from demo_recorder.bag import bag_sha256, write_episode_bag
+from drone_sim.arena import ARENA, Layout, LayoutError, sample_layout
+
+log = logging.getLogger(__name__)
+
+FORMAT_VERSION = 1
+MANIFEST = 'manifest.json'
+ROLES = {'tr': 'train', 'eval': 'train', 'test': 'test'}
+#: A test layout must differ from every training layout by more than this (m, max-norm).
+MIN_LAYOUT_SEPARATION = 0.05
+#: Flights tried per demonstration before giving up.
+MAX_ATTEMPTS = 10
+_MANIFEST_PERIOD_S = 5.0
+
+
+class ManifestError(ValueError):
+    """A manifest that cannot be used; str() is one line naming the file and the problem."""
+
+    def __init__(self, path, problem: str):
+        self.path = str(path)
+        super().__init__(f'{self.path}: {" ".join(str(problem).split())}')
+
+
+@dataclasses.dataclass(frozen=True)
+class GenerateConfig:
+    """The dataset's arguments; everything in the dataset is a function of them."""
+
+    out: str
+    train_tasks: int = 50
+    eval_demos: int = 50
+    test_tasks: int = 10
+    seed: int = 0
+    mode: str = 'kinematic'
+    n_headings: int = 8
+    jobs: int = 1
+
+    def __post_init__(self):
+        for name in ('train_tasks', 'eval_demos', 'test_tasks'):
+            if getattr(self, name) < 0:
+                raise ValueError(f'--{name.replace("_", "-")} must be ≥ 0')
+        if self.train_tasks + self.test_tasks == 0:
+            raise ValueError('nothing to generate: --train-tasks and --test-tasks are both 0')
+        if self.jobs < 1:
+            raise ValueError('--jobs must be ≥ 1')
+
+    def identity(self) -> dict:
+        """The manifest fields that must match for a rerun to resume."""
+        return {'seed': self.seed, 'mode': self.mode, 'n_headings': self.n_headings,
+                'train_tasks': self.train_tasks, 'eval_demos': self.eval_demos,
+                'test_tasks': self.test_tasks}
+
+
+@dataclasses.dataclass(frozen=True)
+class BagJob:
+    """One demonstration to fly and write."""
+
+    path: str
+    layout_id: str
+    role: str
+    layout: Layout
+    seeds: tuple[int, ...]
+
+
+def _separated(a: Layout, b: Layout) -> bool:
+    d = np.abs(np.array(a.goal + a.obstacle) - np.array(b.goal + b.obstacle)).max()
+    return bool(d > MIN_LAYOUT_SEPARATION)
+
+
+def plan_layouts(cfg: GenerateConfig) -> list[tuple[str, str, Layout]]:
+    """[(id, split, Layout)]: training layouts, then test layouts distinct from them."""
+    rng = np.random.default_rng([cfg.seed, 0])
+    train = [sample_layout(rng) for _ in range(cfg.train_tasks)]
+    rng = np.random.default_rng([cfg.seed, 1])
+    test = []
+    while len(test) < cfg.test_tasks:
+        cand = sample_layout(rng)
+        if all(_separated(cand, t) for t in train):
+            test.append(cand)
+    return ([(f'train_{i:03d}', 'train', lay) for i, lay in enumerate(train)]
+            + [(f'test_{i:03d}', 'test', lay) for i, lay in enumerate(test)])
+
+
+def flight_seeds(seed: int, layout_index: int, demo_index: int) -> tuple[int, ...]:
+    """The MAX_ATTEMPTS flight seeds of one demonstration (deterministic, 31-bit)."""
+    return tuple(int(np.random.SeedSequence([seed, 2, layout_index, demo_index, a])
+                     .generate_state(1)[0] >> 1) for a in range(MAX_ATTEMPTS))
+
+
+def plan_bags(cfg: GenerateConfig, layouts) -> list[BagJob]:
+    """Every bag of the dataset, in manifest order."""
+    jobs = []
+    for li, (lid, split, layout) in enumerate(layouts):
+        if split == 'train':
+            demos = [('tr', f'{lid}_tr')] + [('eval', f'{lid}_eval_{k:03d}')
+                                              for k in range(cfg.eval_demos)]
+        else:
+            demos = [('test', f'{lid}_test')]
+        for di, (role, name) in enumerate(demos):
+            jobs.append(BagJob(path=f'{lid}/{name}', layout_id=lid, role=role, layout=layout,
+                               seeds=flight_seeds(cfg.seed, li, di)))
+    return jobs
+
+
+_ENV = None
+
+
+def _worker_init(mode: str, n_headings: int) -> None:
+    global _ENV
+    from drone_sim.env import DroneEnv, SimConfig
+    _ENV = DroneEnv(SimConfig(mode=mode, n_headings=n_headings))
+
+
+def _run_job(args) -> dict:
+    """Fly one demonstration (retrying failed flights) and write its bag atomically."""
+    from drone_sim.expert import ExpertFailure, demonstrate
+
+    root, job = args
+    ep = seed = None
+    for seed in job.seeds:
+        try:
+            ep = demonstrate(_ENV, job.layout, seed=seed)
+            break
+        except ExpertFailure as err:
+            log.warning('%s: %s; retrying', job.path, err)
+    if ep is None:
+        raise RuntimeError(f'{job.path}: the expert failed {MAX_ATTEMPTS} flights on '
+                           f'{job.layout}')
+    final = pathlib.Path(root) / job.path
+    partial = final.with_name(final.name + '.partial')
+    if partial.exists():
+        shutil.rmtree(partial)
+    partial.parent.mkdir(parents=True, exist_ok=True)
+    # The bag's name (and so its .mcap file name) is the final one: write under .partial/.
+    tmp_bag = partial / final.name
+    write_episode_bag(tmp_bag, ep, custom_data={'micrl_layout': job.layout_id,
+                                                'micrl_role': job.role})
+    os.replace(tmp_bag, final)
+    partial.rmdir()
+    return {'path': job.path, 'layout': job.layout_id, 'role': job.role, 'seed': int(seed),
+            'event': str(ep.event), 'steps': int(len(ep.actions)),
+            'sha256': bag_sha256(final)}
+
+
+def _write_json(path: pathlib.Path, data: dict) -> None:
+    tmp = path.with_name(path.name + '.tmp')
+    tmp.write_text(json.dumps(data, indent=1) + '\n')
+    os.replace(tmp, path)
+
+
+def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
+    """Build (or complete) the dataset in cfg.out; returns the manifest dict."""
+    from tqdm import tqdm
+
+    root = pathlib.Path(cfg.out)
+    if root.exists() and not root.is_dir():
+        raise ManifestError(root, 'exists and is not a directory')
+    root.mkdir(parents=True, exist_ok=True)
+    mpath = root / MANIFEST
+    known = {}
+    if mpath.exists():
+        old = read_manifest(mpath, allow_incomplete=True)
+        mismatch = {k: (old.get(k), v) for k, v in cfg.identity().items() if old.get(k) != v}
+        if mismatch:
+            k, (was, now) = next(iter(mismatch.items()))
+            raise ManifestError(mpath, f'holds a dataset with {k}={was}, not {now}; '
+                                       'choose another --out')
+        known = {b['path']: b for b in old['bags']}
+    layouts = plan_layouts(cfg)
+    jobs = plan_bags(cfg, layouts)
+    done, todo = {}, []
+    for job in jobs:
+        final = root / job.path
+        entry = known.get(job.path)
+        if final.is_dir() and entry is not None and bag_sha256(final) == entry['sha256']:
+            done[job.path] = entry
+            continue
+        if final.exists():
+            log.info('%s: incomplete or checksum mismatch; redoing', final)
+            shutil.rmtree(final)
+        todo.append(job)
+    log.info('%d bags kept, %d to write', len(done), len(todo))
+
+    def manifest(complete: bool) -> dict:
+        return {'format_version': FORMAT_VERSION, **cfg.identity(), 'complete': complete,
+                'layouts': [{'id': lid, 'split': split, **lay.to_dict()}
+                            for lid, split, lay in layouts],
+                'bags': [done[j.path] for j in jobs if j.path in done]}
+
+    _write_json(mpath, manifest(False))
+    last = time.monotonic()
+    bar = tqdm(total=len(jobs), initial=len(done), unit='bag', desc='generate',
+               disable=not progress)
+    args = [(str(root), job) for job in todo]
+    if cfg.jobs == 1 or len(todo) <= 1:
+        _worker_init(cfg.mode, cfg.n_headings)
+        results = map(_run_job, args)
+        pool = None
+    else:
+        import multiprocessing as mp
+        pool = mp.get_context('spawn').Pool(cfg.jobs, _worker_init, (cfg.mode, cfg.n_headings))
+        results = pool.imap_unordered(_run_job, args, chunksize=4)
+    try:
+        for entry in results:
+            done[entry['path']] = entry
+            bar.update(1)
+            if time.monotonic() - last > _MANIFEST_PERIOD_S:
+                _write_json(mpath, manifest(False))
+                last = time.monotonic()
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.terminate()
+        elif _ENV is not None:
+            _ENV.close()
+        final = manifest(len(done) == len(jobs))
+        _write_json(mpath, final)
+    return final
+
+
+def _fail(path, problem):
+    raise ManifestError(path, problem)
+
+
+def read_manifest(path, allow_incomplete: bool = False, verify: bool = False) -> dict:
+    """Load and validate a dataset manifest (the file, or the dataset directory).
+
+    Checks the format version, the fields and types of every layout and bag, that layout
+    ids are unique, that every bag names a known layout with a role matching its split, and
+    (unless allow_incomplete) that the dataset is complete. verify=True also checks that
+    every bag exists and matches its SHA-256 (reads every byte). Returns the manifest dict
+    plus 'root': the dataset directory (bag paths are relative to it). Raises ManifestError.
+    """
+    path = pathlib.Path(path)
+    if path.is_dir():
+        path = path / MANIFEST
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        _fail(path, 'no such file')
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        _fail(path, f'not a readable JSON manifest ({err})')
+    if not isinstance(data, dict):
+        _fail(path, 'manifest must be a JSON object')
+    if data.get('format_version') != FORMAT_VERSION:
+        _fail(path, f'format_version {data.get("format_version")!r}, this reader knows '
+                    f'{FORMAT_VERSION}')
+    for key, kind in (('seed', int), ('layouts', list), ('bags', list), ('complete', bool)):
+        if not isinstance(data.get(key), kind):
+            _fail(path, f'field {key!r} missing or not {kind.__name__}')
+    if not allow_incomplete and not data['complete']:
+        _fail(path, 'dataset is incomplete (generate was interrupted); rerun generate')
+    splits = {}
+    for i, lay in enumerate(data['layouts']):
+        if not isinstance(lay, dict) or not {'id', 'split', 'goal', 'obstacle'} <= lay.keys():
+            _fail(path, f'layout {i} lacks id/split/goal/obstacle')
+        if lay['split'] not in ('train', 'test'):
+            _fail(path, f'layout {lay["id"]!r} has split {lay["split"]!r}')
+        if lay['id'] in splits:
+            _fail(path, f'layout id {lay["id"]!r} appears twice')
+        try:
+            Layout.from_dict(lay)
+        except (LayoutError, TypeError, ValueError) as err:
+            _fail(path, f'layout {lay["id"]!r}: {err}')
+        splits[lay['id']] = lay['split']
+    root = path.parent
+    for i, bag in enumerate(data['bags']):
+        if not isinstance(bag, dict) or not {'path', 'layout', 'role', 'sha256'} <= bag.keys():
+            _fail(path, f'bag {i} lacks path/layout/role/sha256')
+        if bag['layout'] not in splits:
+            _fail(path, f'bag {bag["path"]!r} names unknown layout {bag["layout"]!r}')
+        if ROLES.get(bag['role']) != splits[bag['layout']]:
+            _fail(path, f'bag {bag["path"]!r} has role {bag["role"]!r} on a '
+                        f'{splits[bag["layout"]]} layout')
+        p = pathlib.PurePosixPath(bag['path'])
+        if p.is_absolute() or '..' in p.parts:
+            _fail(path, f'bag path {bag["path"]!r} must be relative and inside the dataset')
+        sha = bag['sha256']
+        if not (isinstance(sha, str) and len(sha) == 64
+                and all(c in '0123456789abcdef' for c in sha)):
+            _fail(path, f'bag {bag["path"]!r} has no valid sha256')
+        if verify:
+            where = root / p
+            if not where.is_dir():
+                _fail(path, f'bag {bag["path"]!r} is missing')
+            if bag_sha256(where) != sha:
+                _fail(path, f'bag {bag["path"]!r} does not match its sha256')
+    data['root'] = str(root)
+    return data
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog='generate', description=__doc__.split('\n')[0])
+    p.add_argument('--out', required=True, help='dataset directory (created or resumed)')
+    p.add_argument('--train-tasks', type=int, default=50)
+    p.add_argument('--eval-demos', type=int, default=50)
+    p.add_argument('--test-tasks', type=int, default=10)
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--mode', choices=('kinematic', 'dynamic'), default='kinematic')
+    p.add_argument('--n-headings', type=int, choices=(8, 16), default=8)
+    p.add_argument('--jobs', type=int, default=1, help='worker processes')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    ns = parse_args(sys.argv[1:] if argv is None else argv)
+    logging.basicConfig(level=logging.WARNING, format='%(levelname)s %(name)s: %(message)s')
+    try:
+        cfg = GenerateConfig(out=ns.out, train_tasks=ns.train_tasks, eval_demos=ns.eval_demos,
+                             test_tasks=ns.test_tasks, seed=ns.seed, mode=ns.mode,
+                             n_headings=ns.n_headings, jobs=ns.jobs)
+        t0 = time.monotonic()
+        m = generate(cfg, progress=not ns.quiet)
+    except (ValueError, RuntimeError, OSError) as err:
+        print(f'generate: {err}', file=sys.stderr)
+        return 2
+    size = sum(f.stat().st_size for f in pathlib.Path(cfg.out).rglob('*') if f.is_file())
+    print(f'generate: {len(m["bags"])} bags, {len(m["layouts"])} layouts in {cfg.out} '
+          f'({size / 1e6:.1f} MB, {time.monotonic() - t0:.1f} s, step {ARENA.step} m)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

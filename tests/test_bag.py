@@ -1,0 +1,146 @@
+"""demo_recorder.bag: the bags we write, read back by rosbags and by mcap independently."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rclpy.serialization import serialize_message
+from rosbags.interfaces import QosDurability
+from rosbags.rosbag2 import Reader
+from ruamel.yaml import YAML
+
+from demo_recorder.bag import (
+    LATCHED_QOS,
+    MARKERS_TOPIC,
+    MARKERS_TYPE,
+    POSE_QOS,
+    POSE_TOPIC,
+    POSE_TYPE,
+    STEP_PERIOD_NS,
+    BagWriter,
+    bag_sha256,
+    write_episode_bag,
+)
+from drone_sim.arena import ARENA, Event, Layout, headings
+from drone_sim.episode import Episode
+from drone_sim.ros_msgs import markers_layout, pose_msg
+
+LAYOUT = Layout(goal=(3.5, 10.5), obstacle=(0.6, 4.4))
+
+
+def synthetic_episode(actions=(2,) * 20 + (1,) * 5 + (2,) * 10) -> Episode:
+    """A flight of exact 0.1 m steps along the given heading indices (8 headings)."""
+    h = headings(8)
+    path = np.cumsum(np.vstack([[3.5, 1.0, 1.0], ARENA.step * h[list(actions)]]), axis=0)
+    return Episode(layout=LAYOUT, path=path, actions=np.array(actions), event=Event.GOAL)
+
+
+def mcap_messages(path):
+    with open(path, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        return [(s, c, m, d) for s, c, m, d in reader.iter_decoded_messages()]
+
+
+def test_episode_bag_read_back_by_rosbags_and_mcap(tmp_path):
+    ep = synthetic_episode()
+    bag = write_episode_bag(tmp_path / 'demo', ep)
+    meta = YAML(typ='safe').load((bag / 'metadata.yaml').read_text())
+    meta = meta['rosbag2_bagfile_information']
+    assert meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
+    assert meta['relative_file_paths'] == ['demo.mcap']
+    assert meta['message_count'] == len(ep.path) + 1
+
+    from demo_recorder.bag import typestore
+    ts = typestore()
+    with Reader(bag) as r:
+        conns = {c.topic: c for c in r.connections}
+        assert conns[POSE_TOPIC].msgtype == POSE_TYPE
+        assert conns[MARKERS_TOPIC].msgtype == MARKERS_TYPE
+        assert conns[MARKERS_TOPIC].ext.serialization_format == 'cdr'
+        latched = conns[MARKERS_TOPIC].ext.offered_qos_profiles
+        assert latched[0].durability == QosDurability.TRANSIENT_LOCAL and latched[0].depth == 1
+        assert conns[POSE_TOPIC].ext.offered_qos_profiles[0].durability == QosDurability.VOLATILE
+        poses, stamps = [], []
+        for c, t, data in r.messages(connections=[conns[POSE_TOPIC]]):
+            msg = ts.deserialize_cdr(data, c.msgtype)
+            p = msg.pose.position
+            poses.append((p.x, p.y, p.z))
+            stamps.append((t, msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec))
+    np.testing.assert_allclose(poses, ep.path, atol=1e-12)
+    assert [t for t, _ in stamps] == [k * STEP_PERIOD_NS for k in range(len(ep.path))]
+    assert all(t == s for t, s in stamps)
+
+    msgs = mcap_messages(bag / 'demo.mcap')
+    by_topic = {}
+    for schema, channel, _, decoded in msgs:
+        assert schema.encoding == 'ros2msg' and channel.message_encoding == 'cdr'
+        by_topic.setdefault(channel.topic, []).append((schema, channel, decoded))
+    assert by_topic[POSE_TOPIC][0][0].name == POSE_TYPE
+    assert b'transient_local' in by_topic[MARKERS_TOPIC][0][1].metadata[
+        'offered_qos_profiles'].encode()
+    xyz = [(d.pose.position.x, d.pose.position.y, d.pose.position.z)
+           for _, _, d in by_topic[POSE_TOPIC]]
+    np.testing.assert_allclose(xyz, ep.path, atol=1e-12)
+    assert by_topic[POSE_TOPIC][0][2].header.frame_id == 'map'
+    layout = markers_layout(by_topic[MARKERS_TOPIC][0][2])
+    np.testing.assert_allclose(layout.goal + layout.obstacle, LAYOUT.goal + LAYOUT.obstacle,
+                               atol=1e-12)
+
+
+def test_same_episode_same_bytes(tmp_path):
+    ep = synthetic_episode()
+    a = write_episode_bag(tmp_path / 'a' / 'demo', ep)
+    b = write_episode_bag(tmp_path / 'b' / 'demo', ep)
+    assert bag_sha256(a) == bag_sha256(b)
+    other = write_episode_bag(tmp_path / 'c' / 'demo', synthetic_episode((2,) * 21))
+    assert bag_sha256(other) != bag_sha256(a)
+
+
+def test_checksum_sees_one_flipped_byte(tmp_path):
+    bag = write_episode_bag(tmp_path / 'demo', synthetic_episode())
+    before = bag_sha256(bag)
+    raw = bytearray((bag / 'demo.mcap').read_bytes())
+    raw[len(raw) // 2] ^= 0x01
+    (bag / 'demo.mcap').write_bytes(bytes(raw))
+    assert bag_sha256(bag) != before
+
+
+def test_never_overwrites(tmp_path):
+    bag = write_episode_bag(tmp_path / 'demo', synthetic_episode())
+    before = bag_sha256(bag)
+    with pytest.raises(FileExistsError, match='exists already'):
+        write_episode_bag(bag, synthetic_episode((2,) * 3))
+    with pytest.raises(FileExistsError):
+        BagWriter(tmp_path / 'demo')
+    assert bag_sha256(bag) == before
+
+
+def test_streaming_writer_readable_up_to_last_flush(tmp_path):
+    """A copy of the directory taken between flushes is what a SIGKILL would leave."""
+    bag = BagWriter(tmp_path / 'live', flush_period_s=None).open()
+    marks = bag.add_topic(MARKERS_TOPIC, MARKERS_TYPE, [LATCHED_QOS])
+    poses = bag.add_topic(POSE_TOPIC, POSE_TYPE, [POSE_QOS])
+    from drone_sim.ros_msgs import layout_markers
+    bag.write(marks, 0, serialize_message(layout_markers(LAYOUT)))
+    snapshots = []
+    for k in range(300):
+        bag.write(poses, k, serialize_message(pose_msg(1.0, 1.0 + k * 1e-3, 1.0, k)))
+        if k in (99, 199):
+            bag.flush()
+        if k in (150, 250):  # mid-way between flushes: the unflushed poses are lost
+            shutil.copytree(bag.path, tmp_path / f'crash_{k}')
+            snapshots.append((tmp_path / f'crash_{k}', k - 50))
+    bag.close()
+    snapshots.append((bag.path, 300))
+    for where, expected in snapshots:
+        with Reader(where) as r:
+            stamps = [t for c, t, _ in r.messages() if c.topic == POSE_TOPIC]
+            assert {c.topic for c in r.connections} == {POSE_TOPIC, MARKERS_TOPIC}
+        assert stamps == list(range(expected)), where
+        msgs = mcap_messages(where / 'live.mcap')
+        assert [m.log_time for _, c, m, _ in msgs if c.topic == POSE_TOPIC] == stamps
+        assert sum(c.topic == MARKERS_TOPIC for _, c, _, _ in msgs) == 1
