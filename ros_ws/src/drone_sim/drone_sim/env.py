@@ -258,14 +258,15 @@ class DroneEnv:
             p = np.array([p[0], p[1], ARENA.altitude])
         if p.shape != (3,) or not np.isfinite(p).all():
             raise ValueError(f'start must be finite (x, y) or (x, y, z), got {start!r}')
+        where = f'({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f})' if p.shape == (3,) else ''
         half_z = ARENA.drone_size[2] / 2
         if not (ARENA.inside(p[0], p[1]) and half_z < p[2] < ARENA.wall_height - half_z):
-            raise ValueError(f'start {tuple(p)} lies outside the arena')
+            raise ValueError(f'start {where} lies outside the arena')
         self._place_drone(p)
         pb.resetBaseVelocity(self.drone_id, [0, 0, 0], [0, 0, 0], physicsClientId=self._cid)
         d, what = self.clearance(CONTACT_TOL)
         if d <= CONTACT_TOL:
-            raise ValueError(f'start {tuple(p)} puts the hull in contact with the {what.value} '
+            raise ValueError(f'start {where} puts the hull in contact with the {what.value} '
                              f'(clearance {d:.4f} m)')
         self._pose = p
         self._ref = p.copy()
@@ -304,7 +305,7 @@ class DroneEnv:
                              f'got {action!r}')
         n = math.hypot(v[0], v[1])
         if n < 1e-9:
-            raise ValueError(f'action {tuple(v)} has no horizontal direction')
+            raise ValueError(f'action {v.tolist()} has no horizontal direction')
         return np.array([v[0] / n, v[1] / n, 0.0])
 
     def step(self, action) -> tuple[np.ndarray, Event]:

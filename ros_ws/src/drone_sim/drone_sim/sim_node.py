@@ -1,0 +1,254 @@
+"""`sim`: the arena and the drone as a ROS 2 node (a thin shell around drone_sim.env).
+
+Topics (design.md, 'ROS interfaces'):
+
+- publishes ``/drone/pose`` (geometry_msgs/PoseStamped, frame ``map``) after every step and
+  on a timer at ``rate`` Hz; ``/arena/markers`` (visualization_msgs/MarkerArray, latched:
+  TRANSIENT_LOCAL, depth 1); ``/drone/event`` (std_msgs/String, an ``Event`` value, latched:
+  'none' after a start or reset, then the terminal event when the flight ends);
+- subscribes ``/drone/heading`` (geometry_msgs/Vector3: one ``ARENA.step`` move along its
+  horizontal direction per message) and ``/planner/path`` (nav_msgs/Path: its waypoints are
+  followed with the shared heading set, one step per timer tick; a new path replaces the old).
+- service ``~/reset`` (std_srvs/Empty): back to the start, event 'none'.
+
+After a terminal event the drone does not move (headings and paths are ignored, with a
+warning) until ``~/reset``.
+
+Parameters: goal_x, goal_y, obstacle_x, obstacle_y (the layout; when the goal is not given,
+the layout is sampled from layout_seed), start_x, start_y (default: drawn from the start
+distribution), mode (kinematic|dynamic), rate (Hz), gust_prob, seed, n_headings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped, Vector3
+from nav_msgs.msg import Path
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from std_srvs.srv import Empty
+from visualization_msgs.msg import MarkerArray
+
+from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, Event, Layout, LayoutError, sample_layout
+from drone_sim.env import DroneEnv, SimConfig
+from drone_sim.ros_msgs import layout_markers, pose_msg
+
+POSE_TOPIC = '/drone/pose'
+MARKERS_TOPIC = '/arena/markers'
+EVENT_TOPIC = '/drone/event'
+HEADING_TOPIC = '/drone/heading'
+PATH_TOPIC = '/planner/path'
+
+LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+
+
+@dataclasses.dataclass(frozen=True)
+class SimNodeConfig:
+    """The node's parameters as plain data: layout, start (x, y) or None, env settings."""
+
+    layout: Layout
+    start: tuple[float, float] | None = None
+    mode: str = 'kinematic'
+    rate: float = 20.0
+    gust_prob: float = 0.0
+    seed: int = 0
+    n_headings: int = DEFAULT_N_HEADINGS
+
+    def __post_init__(self):
+        if not (math.isfinite(self.rate) and self.rate >= 20.0):
+            raise ValueError(f'rate must be >= 20 Hz, got {self.rate}')
+        self.sim_config()  # validates mode, gust_prob, n_headings
+
+    def sim_config(self) -> SimConfig:
+        return SimConfig(mode=self.mode, n_headings=self.n_headings, gust_prob=self.gust_prob)
+
+
+def config_from_params(params: dict) -> SimNodeConfig:
+    """SimNodeConfig from a parameter dict (NaN = not given); ValueError on bad values."""
+    p = {}
+    kinds = {'mode': str, 'seed': int, 'layout_seed': int, 'n_headings': int}
+    for name, v in params.items():
+        kind = kinds.get(name, float)
+        try:
+            if kind is int and (isinstance(v, bool) or float(v) != int(float(v))):
+                raise ValueError
+            p[name] = kind(int(float(v)) if kind is int else v)
+        except (TypeError, ValueError):
+            raise ValueError(f'parameter {name} must be {kind.__name__}, got {v!r}') from None
+
+    def given(name):
+        v = p.get(name)
+        return v is not None and not (isinstance(v, float) and math.isnan(v))
+
+    goal = [given('goal_x'), given('goal_y')]
+    obstacle = [given('obstacle_x'), given('obstacle_y')]
+    if any(goal) and not all(goal):
+        raise ValueError('give both goal_x and goal_y (or neither, to sample the layout)')
+    if any(obstacle) and not all(obstacle):
+        raise ValueError('give both obstacle_x and obstacle_y')
+    if all(goal) != all(obstacle):
+        raise ValueError('give the goal and the obstacle corner together (or neither)')
+    try:
+        if all(goal):
+            layout = Layout(goal=(float(p['goal_x']), float(p['goal_y'])),
+                            obstacle=(float(p['obstacle_x']), float(p['obstacle_y'])))
+            layout.check_passable()
+        else:
+            layout = sample_layout(np.random.default_rng(int(p.get('layout_seed', 0))))
+    except (LayoutError, TypeError) as e:
+        raise ValueError(f'bad layout: {e}') from None
+    start = None
+    if given('start_x') or given('start_y'):
+        if not (given('start_x') and given('start_y')):
+            raise ValueError('give both start_x and start_y')
+        start = (float(p['start_x']), float(p['start_y']))
+    return SimNodeConfig(layout=layout, start=start, mode=str(p.get('mode', 'kinematic')),
+                         rate=float(p.get('rate', 20.0)),
+                         gust_prob=float(p.get('gust_prob', 0.0)), seed=int(p.get('seed', 0)),
+                         n_headings=int(p.get('n_headings', DEFAULT_N_HEADINGS)))
+
+
+def follow_step(pose, waypoints: np.ndarray, k: int, heading_set: np.ndarray):
+    """Next heading toward waypoint k of a path; returns (k', heading index or None).
+
+    waypoints (N, 2); heading_set (n, 3). Waypoint k is passed when the centre is within half
+    a step of it or no heading brings it closer; None once the last one is passed.
+    """
+    p = np.asarray(pose, dtype=float)[:2]
+    while k < len(waypoints):
+        target = waypoints[k]
+        here = float(np.linalg.norm(target - p))
+        nxt = np.linalg.norm(target - (p + ARENA.step * heading_set[:, :2]), axis=1)
+        a = int(np.argmin(nxt))
+        if here > ARENA.step / 2 and nxt[a] < here:
+            return k, a
+        k += 1
+    return k, None
+
+
+class SimNode(Node):
+    """Node 'sim': see the module docstring."""
+
+    def __init__(self):
+        super().__init__('sim')
+        nan = float('nan')
+        dyn = ParameterDescriptor(dynamic_typing=True)
+        names = {'goal_x': nan, 'goal_y': nan, 'obstacle_x': nan, 'obstacle_y': nan,
+                 'layout_seed': 0, 'start_x': nan, 'start_y': nan, 'mode': 'kinematic',
+                 'rate': 20.0, 'gust_prob': 0.0, 'seed': 0, 'n_headings': DEFAULT_N_HEADINGS}
+        params = {n: self.declare_parameter(n, d, dyn).value for n, d in names.items()}
+        self.config = config_from_params(params)
+        self.env = DroneEnv(self.config.sim_config())
+        self.pose_pub = self.create_publisher(PoseStamped, POSE_TOPIC, 10)
+        self.markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, LATCHED)
+        self.event_pub = self.create_publisher(String, EVENT_TOPIC, LATCHED)
+        self.create_subscription(Vector3, HEADING_TOPIC, self.on_heading, 10)
+        self.create_subscription(Path, PATH_TOPIC, self.on_path, 10)
+        self.create_service(Empty, '~/reset', self.on_reset)
+        self._path = np.zeros((0, 2))
+        self._k = 0
+        self._episode = 0
+        self.restart()
+        self.markers_pub.publish(layout_markers(self.config.layout, self._now()))
+        self.create_timer(1.0 / self.config.rate, self.on_timer)
+        (gx, gy), (ox, oy) = self.config.layout.goal, self.config.layout.obstacle
+        x, y, _ = self.env.pose
+        self.get_logger().info(f'arena ready: goal ({gx:.3f}, {gy:.3f}) obstacle corner '
+                               f'({ox:.3f}, {oy:.3f}) start ({x:.3f}, {y:.3f}) '
+                               f'mode {self.config.mode}')
+
+    def _now(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def restart(self) -> None:
+        seed = self.config.seed + self._episode
+        self._episode += 1
+        self.env.reset(self.config.layout, seed=seed, start=self.config.start)
+        self._path = np.zeros((0, 2))
+        self._k = 0
+        self.event_pub.publish(String(data=Event.NONE.value))
+        self.publish_pose()
+
+    def publish_pose(self) -> None:
+        x, y, z = self.env.pose
+        self.pose_pub.publish(pose_msg(x, y, z, self._now()))
+
+    def fly(self, action) -> None:
+        """One step; publishes the pose and, when the flight ends, the event."""
+        _, event = self.env.step(action)
+        self.publish_pose()
+        if event.terminal:
+            self._path = np.zeros((0, 2))
+            self.event_pub.publish(String(data=event.value))
+            self.get_logger().info(f'flight ended: {event.value} after {self.env.steps} steps')
+
+    def on_heading(self, msg: Vector3) -> None:
+        if self.env.event.terminal:
+            self.get_logger().warning(f'ignoring heading: flight ended ({self.env.event.value});'
+                                      ' call ~/reset', throttle_duration_sec=1.0)
+            return
+        try:
+            self.fly(np.array([msg.x, msg.y, msg.z]))
+        except ValueError as e:
+            self.get_logger().warning(f'ignoring heading: {e}')
+
+    def on_path(self, msg: Path) -> None:
+        pts = np.array([[ps.pose.position.x, ps.pose.position.y] for ps in msg.poses],
+                       dtype=float).reshape(-1, 2)
+        if not np.isfinite(pts).all():
+            self.get_logger().warning('ignoring path with NaN or infinite waypoints')
+            return
+        self._path, self._k = pts, 0
+        self.get_logger().info(f'following a path of {len(pts)} waypoints')
+
+    def on_timer(self) -> None:
+        if len(self._path) and not self.env.event.terminal:
+            self._k, a = follow_step(self.env.pose, self._path, self._k, self.env.headings)
+            if a is None:
+                self._path = np.zeros((0, 2))
+            else:
+                self.fly(a)
+                return
+        self.publish_pose()
+
+    def on_reset(self, request, response):
+        self.restart()
+        self.get_logger().info('reset to the start')
+        return response
+
+    def destroy_node(self):
+        self.env.close()
+        return super().destroy_node()
+
+
+def main(args=None) -> int:
+    """Console script; ``args`` (from ``micrl sim``) are the arguments after the command."""
+    rclpy.init(args=None if args is None else ['sim', *args])
+    try:
+        node = SimNode()
+    except ValueError as e:
+        print(f'sim: {e}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,226 @@
+"""The installed `sim` executable driven over real DDS by a test node (waits have deadlines)."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from conftest import executable, ros_env
+from geometry_msgs.msg import PoseStamped, Vector3
+from nav_msgs.msg import Path
+from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import String
+from std_srvs.srv import Empty
+from visualization_msgs.msg import MarkerArray
+
+from drone_sim.arena import ARENA, Layout
+from drone_sim.ros_msgs import markers_layout
+from drone_sim.sim_node import LATCHED, config_from_params, follow_step
+
+pytestmark = pytest.mark.ros
+
+LAYOUT = Layout(goal=(5.5, 10.5), obstacle=(2.0, 4.0))
+START = (3.5, 2.0)
+DEADLINE = 20.0
+
+
+@pytest.fixture(scope='module')
+def sim():
+    args = [str(executable('drone_sim', 'sim')), '--ros-args',
+            '-p', f'goal_x:={LAYOUT.goal[0]}', '-p', f'goal_y:={LAYOUT.goal[1]}',
+            '-p', f'obstacle_x:={LAYOUT.obstacle[0]}', '-p', f'obstacle_y:={LAYOUT.obstacle[1]}',
+            '-p', f'start_x:={START[0]}', '-p', f'start_y:={START[1]}', '-p', 'rate:=20.0']
+    proc = subprocess.Popen(args, env=ros_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        yield proc
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+
+
+class Driver:
+    """A test node in its own rclpy context: records poses/events, sends headings."""
+
+    def __init__(self, proc):
+        self.proc = proc
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node('sim_test_driver', context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.poses: list[tuple[float, np.ndarray]] = []
+        self.events: list[str] = []
+        self.markers: list[MarkerArray] = []
+        n = self.node
+        n.create_subscription(PoseStamped, '/drone/pose', self._pose, 50)
+        n.create_subscription(String, '/drone/event', lambda m: self.events.append(m.data),
+                              LATCHED)
+        n.create_subscription(MarkerArray, '/arena/markers', self.markers.append, LATCHED)
+        self.heading = n.create_publisher(Vector3, '/drone/heading', 10)
+        self.path = n.create_publisher(Path, '/planner/path', 10)
+        self.reset_client = n.create_client(Empty, '/sim/reset')
+
+    def _pose(self, msg):
+        p = msg.pose.position
+        assert msg.header.frame_id == 'map'
+        self.poses.append((time.monotonic(), np.array([p.x, p.y, p.z])))
+
+    def spin_until(self, pred, timeout=DEADLINE, what='condition'):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if pred():
+                return
+            if self.proc.poll() is not None:
+                pytest.fail(f'sim exited ({self.proc.returncode}): {self.proc.stdout.read()}')
+            self.ex.spin_once(timeout_sec=0.05)
+        pytest.fail(f'timed out after {timeout} s waiting for {what}')
+
+    @property
+    def pose(self) -> np.ndarray:
+        return self.poses[-1][1]
+
+    def reset(self):
+        self.spin_until(self.reset_client.service_is_ready, what='the ~/reset service')
+        fut = self.reset_client.call_async(Empty.Request())
+        self.spin_until(fut.done, what='the reset response')
+        self.spin_until(lambda: self.events and self.events[-1] == 'none', what="event 'none'")
+        self.spin_until(lambda: self.poses and np.allclose(self.pose[:2], START),
+                        what='the start pose')
+
+    def step(self, direction) -> np.ndarray:
+        """Send one heading; return the new pose (the first pose that differs)."""
+        self.spin_until(lambda: self.heading.get_subscription_count() > 0,
+                        what='the heading subscription')
+        before = self.pose.copy()
+        n = len(self.poses)
+        self.heading.publish(Vector3(x=float(direction[0]), y=float(direction[1]), z=0.0))
+        self.spin_until(lambda: any(np.linalg.norm(p - before) > 1e-9
+                                    for _, p in self.poses[n:])
+                        or (self.events and self.events[-1] != 'none'),
+                        what='the pose after a heading')
+        time_ok = time.monotonic() + 0.15 # let the reply settle (pose, then maybe event)
+        self.spin_until(lambda: time.monotonic() > time_ok, what='settling')
+        return self.pose.copy()
+
+    def close(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+@pytest.fixture
+def drv(sim):
+    d = Driver(sim)
+    try:
+        d.spin_until(lambda: d.poses, what='a first pose')
+        d.reset()
+        yield d
+    finally:
+        d.close()
+
+
+def test_latched_markers_and_pose_rate(drv):
+    drv.spin_until(lambda: drv.markers, what='the latched /arena/markers')
+    assert markers_layout(drv.markers[-1]) == LAYOUT
+    t0 = time.monotonic()
+    n0 = len(drv.poses)
+    drv.spin_until(lambda: time.monotonic() - t0 > 2.0, what='two seconds of poses')
+    stamps = np.array([t for t, _ in drv.poses[n0:]])
+    assert len(stamps) >= 20, f'{len(stamps)} poses in 2 s'
+    assert np.median(np.diff(stamps)) < 1.0 / 15  # the 20 Hz timer, with scheduling slack
+
+
+def test_each_heading_moves_the_drone_one_step(drv):
+    for d in [(1, 0), (0, 1), (-1, -1), (0, -3), (math.cos(1.0), math.sin(1.0))]:
+        before = drv.pose.copy()
+        after = drv.step(d)
+        u = np.array(d, dtype=float) / np.hypot(*d)
+        np.testing.assert_allclose(after[:2] - before[:2], ARENA.step * u, atol=1e-9)
+        assert after[2] == pytest.approx(ARENA.altitude)
+    assert drv.events[-1] == 'none'
+
+
+def test_flying_into_the_obstacle_reports_a_contact_and_stops(drv):
+    y_touch = LAYOUT.obstacle_box()[2] - ARENA.half_hull
+    for _ in range(40):
+        drv.step((0, 1))
+        if drv.events[-1] != 'none':
+            break
+    assert drv.events[-1] == 'obstacle'
+    assert drv.pose[1] == pytest.approx(y_touch, abs=0.005)
+    stuck = drv.pose.copy()
+    drv.heading.publish(Vector3(x=0.0, y=-1.0, z=0.0))  # ignored after the crash
+    t0 = time.monotonic()
+    drv.spin_until(lambda: time.monotonic() - t0 > 0.5, what='a pause')
+    np.testing.assert_array_equal(drv.pose, stuck)
+    drv.reset()
+    np.testing.assert_allclose(drv.pose[:2], START)
+
+
+def test_a_planner_path_is_flown_in_heading_steps(drv):
+    drv.spin_until(lambda: drv.path.get_subscription_count() > 0, what='the path subscription')
+    msg = Path()
+    msg.header.frame_id = 'map'
+    for x, y in [(3.5, 2.0), (2.0, 2.0), (1.2, 2.8), (1.2, 3.3)]:
+        ps = PoseStamped()
+        ps.header.frame_id = 'map'
+        ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = x, y, ARENA.altitude
+        msg.poses.append(ps)
+    n = len(drv.poses)
+    drv.path.publish(msg)
+    drv.spin_until(lambda: np.linalg.norm(drv.pose[:2] - (1.2, 3.3)) <= ARENA.step / 2 + 1e-9,
+                   what='the end of the path')
+    pts = np.array([p for _, p in drv.poses[n - 1:]])
+    moves = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    moves = moves[moves > 1e-9]
+    np.testing.assert_allclose(moves, ARENA.step, atol=1e-9)
+    assert len(moves) >= 25 and drv.events[-1] == 'none'
+
+
+def test_bad_parameters_exit_with_one_line():
+    proc = subprocess.run([str(executable('drone_sim', 'sim')), '--ros-args', '-p',
+                           'goal_x:=3.5'], env=ros_env(), capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert 'goal_y' in proc.stderr and 'Traceback' not in proc.stderr
+    proc = subprocess.run([str(executable('drone_sim', 'sim')), '--ros-args', '-p',
+                           'start_x:=3.5', '-p', 'start_y:=5.0', '-p', 'obstacle_x:=2.0',
+                           '-p', 'obstacle_y:=4.0', '-p', 'goal_x:=3.5', '-p', 'goal_y:=10.5'],
+                          env=ros_env(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert 'contact with the obstacle' in proc.stderr and 'Traceback' not in proc.stderr
+
+
+def test_config_from_params_and_path_follower():
+    cfg = config_from_params({'goal_x': 3, 'goal_y': 10.5, 'obstacle_x': 2.0,
+                              'obstacle_y': 4.0, 'mode': 'dynamic', 'rate': 25})
+    assert cfg.layout == Layout(goal=(3.0, 10.5), obstacle=(2.0, 4.0))
+    assert cfg.mode == 'dynamic' and cfg.rate == 25.0 and cfg.start is None
+    sampled = config_from_params({'layout_seed': 4})
+    assert sampled.layout == config_from_params({'layout_seed': 4}).layout
+    assert sampled.layout != config_from_params({'layout_seed': 5}).layout
+    for bad, match in [({'rate': 5.0}, 'rate'), ({'mode': 'warp'}, 'mode'),
+                       ({'seed': 1.5}, 'seed'), ({'start_x': 1.0}, 'start_y'),
+                       ({'goal_x': 9.0, 'goal_y': 10.0, 'obstacle_x': 1.0,
+                         'obstacle_y': 4.0}, 'layout')]:
+        with pytest.raises(ValueError, match=match):
+            config_from_params(bad)
+    h = np.array([[1.0, 0, 0], [0, 1.0, 0], [-1.0, 0, 0], [0, -1.0, 0]])
+    wps = np.array([[0.3, 0.0], [0.3, 0.2]])
+    p, k, acts = np.zeros(2), 0, []
+    for _ in range(10):
+        k, a = follow_step(p, wps, k, h)
+        if a is None:
+            break
+        acts.append(a)
+        p = p + ARENA.step * h[a, :2]
+    assert acts == [0, 0, 0, 1, 1] and np.allclose(p, (0.3, 0.2))
