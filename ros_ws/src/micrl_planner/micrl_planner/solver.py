@@ -388,7 +388,8 @@ def soft_solve(r_sa, c_sa, task: Task, V0=None, tol: float = 1e-6, max_sweeps: i
         if method != 'newton':
             raise ValueError(f"method must be 'newton' or 'vi', got {method!r}")
         fac = None if warm is None else warm.linearisation().factor
-        return _solve_newton(x, V, task, tol, max_sweeps, warmup_sweeps, fac)
+        warmup = warmup_sweeps if V0 is None else 0     # sweeps only help a cold start
+        return _solve_newton(x, V, task, tol, max_sweeps, warmup, fac)
 
 
 def _solve_vi(x, V, task, tol, max_sweeps) -> SoftSolution:
@@ -415,7 +416,7 @@ def _solve_newton(x, V, task, tol, max_steps, warmup_sweeps, warm_factor) -> Sof
         res = float((TV - V).abs().max())
         V = TV
         if _rel(res, V) <= tol:
-            return _finish(x, V.to(x.dtype), task, n, res)
+            break
     # Newton steps; once inside the quadratic basin (a fresh step cut the residual 10x),
     # chord steps reuse the last LU; a chord step that does not halve the residual is undone
     fac, prev, last, back = warm_factor, math.inf, 'chord', None
@@ -439,7 +440,10 @@ def _solve_newton(x, V, task, tol, max_steps, warmup_sweeps, warm_factor) -> Sof
         n += 1
     else:
         log.warning('Newton soft solve stopped after %d steps, residual %.3g', max_steps, res)
-    sol = _finish(x, V.to(x.dtype), task, n, res)
+    sol = _finish(x64, V, task, n, res)
+    if x.dtype != torch.float64:          # log pi = Q - V cancels: finish in float64
+        sol = dataclasses.replace(sol, Q=sol.Q.to(x.dtype), V=sol.V.to(x.dtype),
+                                  log_pi=sol.log_pi.to(x.dtype), _cache={})
     if fac is not None:
         sol._cache['lin'] = Linearisation(sol, fac)
     return sol
