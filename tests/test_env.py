@@ -315,10 +315,14 @@ def test_dynamic_gusts_push_the_drone_off_its_plan():
 
 
 def test_dynamic_runs_are_deterministic():
+    """Same seed, same flight: in a fresh env and in one that just crashed."""
     cfg = SimConfig(mode='dynamic', gust_prob=0.5)
     paths = []
-    for _ in range(2):
+    for crash_first in (False, True):
         with DroneEnv(cfg) as env:
+            if crash_first:
+                ep = fly(env, LAYOUT, lambda pose, rng: 2, seed=1, start=(3.5, 3.0))
+                assert ep.event is Event.OBSTACLE
             ep = fly(env, LAYOUT, lambda pose, rng: int(rng.choice([1, 2, 3])), seed=9,
                      start=(3.5, 1.0))
             paths.append(ep.path)
