@@ -344,11 +344,11 @@ def setpoint_times(n: int, rate_hz: float) -> np.ndarray:
     return np.round(np.arange(n) * 1000.0 / rate_hz).astype(np.int64)
 
 
-def stream_setpoints(config: MavlinkConfig, points, sleep=time.sleep) -> int:
+def stream_setpoints(config: MavlinkConfig, points, stop=None) -> int:
     """Stream points (N, 3) in map as SET_POSITION_TARGET_LOCAL_NED (eq. M1) at the rate.
 
-    Position only (POSITION_ONLY_MASK). Waits for the autopilot's HEARTBEAT first; returns
-    the number of setpoints sent.
+    Position only (POSITION_ONLY_MASK). Waits for the autopilot's HEARTBEAT first; ``stop``
+    (a threading.Event, optional) ends the stream early. Returns the number of setpoints sent.
     """
     p = np.asarray(points, dtype=float).reshape(-1, 3)
     if len(p) == 0 or not np.isfinite(p).all():
@@ -358,13 +358,20 @@ def stream_setpoints(config: MavlinkConfig, points, sleep=time.sleep) -> int:
     with Link(config) as link:
         link.wait_heartbeat()
         t0 = time.monotonic()
+        sent = 0
         for k, ms in enumerate(setpoint_times(len(ned), config.setpoint_rate_hz)):
+            if stop is not None and stop.is_set():
+                break
             link.heartbeat()
             x, y, z = (float(v) for v in ned[k])
             link.conn.mav.set_position_target_local_ned_send(
                 int(ms), link.target_system, link.target_component, MAV_FRAME_LOCAL_NED,
                 POSITION_ONLY_MASK, x, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            sent += 1
             wait = t0 + (k + 1) * period - time.monotonic()
             if wait > 0 and k + 1 < len(ned):
-                sleep(wait)
-    return len(ned)
+                if stop is not None:
+                    stop.wait(wait)
+                else:
+                    time.sleep(wait)
+    return sent

@@ -1,0 +1,491 @@
+"""`adapt`: one demonstration bag + a prior → adapted reward/cost → waypoints to sim or MAVLink.
+
+    adapt BAG [--prior PATH] [--method micrl|icrl|icrl-pre|meta-irl] [--start X,Y]
+              [--mavlink URL] [--mavlink-mode mission|setpoints] [--once] [--ros-args ...]
+
+The node 'adapt' loads the bag (demo_recorder.loader), adapts the method's prior (the
+shipped one unless ``--prior``) to that one demonstration (micrl_planner.methods.adapt),
+follows the adapted policy's argmax from a start (micrl_planner.path.greedy_path) and
+publishes the thinned waypoints as nav_msgs/Path on /planner/path (frame ``map``,
+TRANSIENT_LOCAL depth 1, so a late subscriber such as the sim still gets it), logs them and,
+with ``--mavlink``, sends them to an autopilot (micrl_planner.mavlink, loopback UDP only).
+
+Start of the plan, first that applies: ``--start X,Y``; the latest /drone/pose if one
+arrives within ``pose_timeout_s`` (default 2 s); the demonstration's first state.
+
+Goal region that stops the greedy path (the rule of micrl_planner.data.goal_box_of): the
+layout's goal square when the bag has /arena/markers; for a bag of poses only (a real
+flight) the goal-sized square centred one step past the demonstration's last state.
+
+Without ``--once`` the node keeps spinning and re-plans from the drone's pose when a
+/drone/pose arrives more than ``replan_distance`` (default 0.5 m) from the planned path,
+at most once per ``replan_period_s`` (default 1 s), unless the drone is in the goal.
+With ``--once`` it publishes one plan, waits up to ``linger_s`` for a subscriber to take
+it, and exits.
+
+Every CLI option is also a ROS parameter of the same name (dashes → underscores; ``start``
+is the string 'X,Y'); ``--ros-args -p name:=value`` overrides the option.
+
+Exit status: 0 a plan reaching the goal region was published (and sent over MAVLink when
+asked); 1 the plan does not reach the goal region, or the MAVLink exchange failed; 2 bad
+input (missing, corrupt or pose-less bag, NaN poses, a foreign or pickled checkpoint, bad
+options), always as one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import threading
+import time
+
+import numpy as np
+
+from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS
+
+METHODS = ('micrl', 'icrl', 'icrl-pre', 'meta-irl')
+MAVLINK_MODES = ('mission', 'setpoints')
+PATH_TOPIC = '/planner/path'
+POSE_TOPIC = '/drone/pose'
+FRAME = 'map'
+
+
+class AdaptError(Exception):
+    """Bad input to `adapt`; str() is one line naming the file or option and the problem."""
+
+
+# ----------------------------------------------------------------------------- pure core
+@dataclasses.dataclass(frozen=True)
+class AdaptConfig:
+    """The node's parameters as plain data (see the module docstring).
+
+    start: (x, y) or None; prior: '' for the method's shipped prior; mavlink: '' for none;
+    budget: solver calls allowed for adaptation, 0 for the method's default.
+    """
+
+    bag: str
+    prior: str = ''
+    method: str = 'micrl'
+    start: tuple[float, float] | None = None
+    mavlink: str = ''
+    mavlink_mode: str = 'mission'
+    mavlink_frame: str = 'ned'
+    once: bool = False
+    pose_timeout_s: float = 2.0
+    replan_distance: float = 0.5
+    replan_period_s: float = 1.0
+    linger_s: float = 2.0
+    tolerance: float = 0.05
+    seed: int = 0
+    budget: int = 0
+    n_headings: int = DEFAULT_N_HEADINGS
+
+    def __post_init__(self):
+        if not self.bag:
+            raise AdaptError('adapt: no bag given (usage: adapt BAG [options])')
+        if self.method not in METHODS:
+            raise AdaptError(f'adapt: unknown method {self.method!r}; choose one of '
+                             f'{", ".join(METHODS)}')
+        if self.mavlink_mode not in MAVLINK_MODES:
+            raise AdaptError(f'adapt: mavlink_mode must be one of {MAVLINK_MODES}')
+        if self.n_headings not in SUPPORTED_N_HEADINGS:
+            raise AdaptError(f'adapt: n_headings must be one of {SUPPORTED_N_HEADINGS}')
+        for name in ('pose_timeout_s', 'replan_distance', 'replan_period_s', 'linger_s',
+                     'tolerance'):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise AdaptError(f'adapt: {name} must be a finite number ≥ 0, got {v!r}')
+        if self.budget < 0:
+            raise AdaptError(f'adapt: budget must be ≥ 0, got {self.budget}')
+        if self.start is not None:
+            check_start(self.start, '--start')
+        if self.mavlink:
+            from micrl_planner.mavlink import MavlinkConfig, MavlinkError
+
+            try:
+                MavlinkConfig(url=self.mavlink, frame=self.mavlink_frame)
+            except MavlinkError as err:
+                raise AdaptError(f'adapt: --mavlink {err}') from None
+
+
+def parse_start(text: str) -> tuple[float, float] | None:
+    """'X,Y' → (x, y); '' → None; AdaptError otherwise."""
+    if text is None or str(text).strip() == '':
+        return None
+    parts = str(text).split(',')
+    try:
+        x, y = (float(v) for v in parts)
+    except ValueError:
+        raise AdaptError(f'adapt: --start must be X,Y in metres, got {text!r}') from None
+    return check_start((x, y), '--start')
+
+
+def check_start(xy, what: str) -> tuple[float, float]:
+    """(x, y) if the hull fits there without touching a wall, else AdaptError."""
+    x, y = (float(v) for v in xy)
+    x0, x1, y0, y1 = ARENA.free_bounds()
+    if not (math.isfinite(x) and math.isfinite(y) and x0 <= x <= x1 and y0 <= y <= y1):
+        raise AdaptError(f'adapt: {what} ({x:g}, {y:g}) is outside the free arena '
+                         f'x ∈ [{x0:g}, {x1:g}], y ∈ [{y0:g}, {y1:g}]')
+    return (x, y)
+
+
+@dataclasses.dataclass(frozen=True)
+class GoalRegion:
+    """An axis-aligned goal square (x0, x1, y0, y1); has the ``in_goal`` greedy_path uses."""
+
+    box: tuple[float, float, float, float]
+
+    def in_goal(self, x: float, y: float) -> bool:
+        x0, x1, y0, y1 = self.box
+        return x0 <= x <= x1 and y0 <= y <= y1
+
+
+def goal_region(demo) -> GoalRegion | object:
+    """The layout when the demo has one, else the markerless goal rule of data.goal_box_of."""
+    if demo.layout is not None:
+        return demo.layout
+    from micrl_planner.data import goal_box_of
+
+    return GoalRegion(tuple(float(v) for v in goal_box_of(demo)))
+
+
+def load_demo(cfg: AdaptConfig):
+    """The bag's Demonstration; AdaptError (one line) for every problem with the bag."""
+    from demo_recorder.loader import BagError, load_demonstration
+
+    try:
+        return load_demonstration(cfg.bag, n_headings=cfg.n_headings)
+    except BagError as err:
+        raise AdaptError(f'adapt: {err}') from None
+    except ValueError as err:  # Demonstration's own NaN / shape checks
+        raise AdaptError(f'adapt: {cfg.bag}: {" ".join(str(err).split())}') from None
+
+
+def load_prior(cfg: AdaptConfig):
+    """The prior to adapt: ``cfg.prior`` if given, else the method's shipped one (or None).
+
+    AdaptError (one line) for a missing, foreign, pickled or mismatched checkpoint.
+    """
+    from micrl_planner import methods
+    from micrl_planner.checkpoint import CheckpointError
+
+    try:
+        if cfg.prior:
+            return methods.load_prior(cfg.prior, cfg.method, n_headings=cfg.n_headings)
+        if cfg.method == 'icrl':
+            return None
+        return methods.load_default_prior(cfg.method)
+    except CheckpointError as err:
+        raise AdaptError(f'adapt: {" ".join(str(err).split())}') from None
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """One greedy plan: path (T + 1, 3) of 0.1 m steps, waypoints (K, 3), reached: goal entered."""
+
+    path: np.ndarray
+    waypoints: np.ndarray
+    reached: bool
+
+
+def make_plan(policy, start_xyz, goal, n_headings: int, tolerance: float) -> Plan:
+    """The greedy path of ``policy`` from start_xyz (3,) to the goal region, thinned."""
+    from micrl_planner.path import greedy_path
+
+    g = greedy_path(policy, np.asarray(start_xyz, dtype=float), goal, n_headings)
+    return Plan(path=g.path, waypoints=g.waypoints(tolerance), reached=bool(g.reached))
+
+
+def distance_to_path(xy, path: np.ndarray) -> float:
+    """Horizontal distance (m) from point xy (2,) to the polyline path (T, ≥2)."""
+    p = np.asarray(xy, dtype=float)[:2]
+    pts = np.asarray(path, dtype=float)[:, :2]
+    if len(pts) == 1:
+        return float(np.linalg.norm(p - pts[0]))
+    a, b = pts[:-1], pts[1:]
+    ab = b - a
+    denom = np.maximum((ab * ab).sum(axis=1), 1e-18)
+    u = np.clip(((p - a) * ab).sum(axis=1) / denom, 0.0, 1.0)
+    return float(np.min(np.linalg.norm(a + u[:, None] * ab - p, axis=1)))
+
+
+def format_waypoints(wps: np.ndarray) -> str:
+    return ' '.join(f'({w[0]:.2f}, {w[1]:.2f}, {w[2]:.2f})' for w in wps)
+
+
+def coerce(name: str, value, default):
+    """A ROS parameter's value in the type of its default (bool, int, float, str)."""
+    kind = type(default)
+    try:
+        if kind is bool:
+            if isinstance(value, str) and value.lower() in ('true', 'false'):
+                return value.lower() == 'true'
+            if not isinstance(value, bool):
+                raise ValueError
+            return value
+        if kind is int:
+            if isinstance(value, bool) or float(value) != int(float(value)):
+                raise ValueError
+            return int(float(value))
+        if kind is float:
+            if isinstance(value, bool):
+                raise ValueError
+            return float(value)
+        return str(value)
+    except (TypeError, ValueError):
+        raise AdaptError(f'adapt: parameter {name} must be {kind.__name__}, '
+                         f'got {value!r}') from None
+
+
+# ----------------------------------------------------------------------------- CLI
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line on stderr, exit 2 (argparse prints usage too)
+        raise AdaptError(f'adapt: {message}')
+
+
+def parser() -> argparse.ArgumentParser:
+    p = _Parser(prog='adapt', description='Adapt a prior to one demonstration bag and publish '
+                'the greedy plan on /planner/path (or send it over MAVLink).')
+    p.add_argument('bag', help='rosbag2 directory or .mcap file of one demonstration')
+    p.add_argument('--prior', default='', help='prior checkpoint (default: the shipped one)')
+    p.add_argument('--method', default='micrl', choices=METHODS)
+    p.add_argument('--start', default='', metavar='X,Y',
+                   help='plan from here (default: latest /drone/pose, else the demo start)')
+    p.add_argument('--mavlink', default='', metavar='URL',
+                   help='udpin:127.0.0.1:PORT or udpout:127.0.0.1:PORT')
+    p.add_argument('--mavlink-mode', default='mission', choices=MAVLINK_MODES)
+    p.add_argument('--mavlink-frame', default='ned', choices=('ned', 'enu'))
+    p.add_argument('--once', action='store_true', help='publish one plan and exit')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--budget', type=int, default=0,
+                   help='adaptation solver calls (default: the method default)')
+    return p
+
+
+# ----------------------------------------------------------------------------- node
+def _node_class():
+    """AdaptNode, defined on first use so the pure core imports without rclpy."""
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+    from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from drone_sim.ros_msgs import pose_msg
+
+    latched = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                         reliability=ReliabilityPolicy.RELIABLE)
+
+    class AdaptNode(Node):
+        """Node 'adapt': see the module docstring. ``defaults``: the CLI's values."""
+
+        def __init__(self, defaults: dict):
+            super().__init__('adapt')
+            dyn = ParameterDescriptor(dynamic_typing=True)
+            vals = {name: coerce(name, self.declare_parameter(name, value, dyn).value, value)
+                    for name, value in defaults.items()}
+            vals['start'] = parse_start(vals['start'])
+            self.config = AdaptConfig(**vals)
+            self.path_pub = self.create_publisher(Path, PATH_TOPIC, latched)
+            self.create_subscription(PoseStamped, POSE_TOPIC, self.on_pose, 10)
+            self.pose: np.ndarray | None = None
+            self.plan: Plan | None = None
+            self.model = None
+            self.goal = None
+            self.mavlink_failed = False
+            self._last_plan_t = -math.inf
+            self._stream_stop: threading.Event | None = None
+            self._stream: threading.Thread | None = None
+
+        # -- setup
+        def prepare(self) -> None:
+            """Load the bag and the prior and adapt; AdaptError on bad input."""
+            cfg = self.config
+            demo = load_demo(cfg)
+            prior = load_prior(cfg)
+            from micrl_planner.methods import adapt
+
+            self.demo, self.goal = demo, goal_region(demo)
+            t0 = time.perf_counter()
+            try:
+                self.model = adapt(cfg.method, demo, prior, budget=cfg.budget or None,
+                                   seed=cfg.seed)
+            except ValueError as err:  # a prior that does not fit this method or demo
+                raise AdaptError(f'adapt: {cfg.prior or cfg.method}: '
+                                 f'{" ".join(str(err).split())}') from None
+            where = ('the layout from /arena/markers' if demo.layout is not None
+                     else 'poses only (goal: square around the last pose)')
+            self.get_logger().info(
+                f'{cfg.method} adapted to {cfg.bag} ({len(demo)} steps, {where}) in '
+                f'{time.perf_counter() - t0:.2f} s, {self.model.solver_calls} solver calls')
+
+        def first_start(self) -> tuple[np.ndarray, str]:
+            """(start xyz, what it is): --start, a fresh /drone/pose, or the demo start."""
+            import rclpy
+
+            cfg = self.config
+            if cfg.start is not None:
+                return np.array([*cfg.start, ARENA.altitude]), '--start'
+            deadline = time.monotonic() + cfg.pose_timeout_s
+            while self.pose is None and time.monotonic() < deadline:
+                rclpy.spin_once(self, timeout_sec=min(0.1, max(deadline - time.monotonic(),
+                                                               0.0)))
+            if self.pose is not None:
+                return self.pose.copy(), POSE_TOPIC
+            return self.demo.states[0].copy(), 'the demonstration start'
+
+        # -- planning
+        def replan(self, start: np.ndarray, why: str) -> Plan:
+            cfg = self.config
+            plan = make_plan(self.model.policy, start, self.goal, cfg.n_headings,
+                             cfg.tolerance)
+            self.plan, self._last_plan_t = plan, time.monotonic()
+            now = self.get_clock().now().nanoseconds
+            msg = Path()
+            msg.header.frame_id = FRAME
+            msg.header.stamp = pose_msg(0, 0, 0, now).header.stamp
+            msg.poses = [pose_msg(x, y, z, now) for x, y, z in plan.waypoints]
+            self.path_pub.publish(msg)
+            log = self.get_logger()
+            say = log.info if plan.reached else log.warning
+            say(f'plan from {why} ({start[0]:.2f}, {start[1]:.2f}): {len(plan.path) - 1} steps,'
+                f' {len(plan.waypoints)} waypoints, '
+                f'{"reaches" if plan.reached else "does NOT reach"} the goal: '
+                f'{format_waypoints(plan.waypoints)}')
+            if cfg.mavlink:
+                self.send_mavlink(plan)
+            return plan
+
+        def send_mavlink(self, plan: Plan) -> None:
+            from micrl_planner import mavlink as mv
+
+            cfg = self.config
+            mcfg = mv.MavlinkConfig(url=cfg.mavlink, frame=cfg.mavlink_frame)
+            if cfg.mavlink_mode == 'mission':
+                try:
+                    res = mv.upload_mission(mcfg, plan.waypoints)
+                except mv.MavlinkError as err:
+                    self.mavlink_failed = True
+                    self.get_logger().error(str(err))
+                    return
+                self.get_logger().info(f'{cfg.mavlink}: mission of {len(res.items)} waypoints '
+                                       f'accepted by system {res.target_system}')
+                return
+            self.stop_stream()
+            stop = threading.Event()
+
+            def stream():
+                try:
+                    n = mv.stream_setpoints(mcfg, plan.path, stop=stop)
+                    self.get_logger().info(f'{cfg.mavlink}: streamed {n} setpoints')
+                except mv.MavlinkError as err:
+                    self.mavlink_failed = True
+                    self.get_logger().error(str(err))
+
+            self._stream_stop = stop
+            self._stream = threading.Thread(target=stream, daemon=True)
+            self._stream.start()
+            if cfg.once:
+                self._stream.join()
+
+        def stop_stream(self) -> None:
+            if self._stream is not None:
+                self._stream_stop.set()
+                self._stream.join(timeout=5.0)
+                self._stream = None
+
+        def on_pose(self, msg) -> None:
+            p = msg.pose.position
+            pose = np.array([p.x, p.y, p.z], dtype=float)
+            if not np.isfinite(pose).all():
+                self.get_logger().warning('ignoring a NaN /drone/pose',
+                                          throttle_duration_sec=1.0)
+                return
+            self.pose = pose
+            cfg = self.config
+            if cfg.once or self.plan is None or self.goal is None:
+                return
+            if self.goal.in_goal(pose[0], pose[1]):
+                return
+            if time.monotonic() - self._last_plan_t < cfg.replan_period_s:
+                return
+            off = distance_to_path(pose, self.plan.path)
+            if off > cfg.replan_distance:
+                try:
+                    start = np.array([*check_start(pose[:2], POSE_TOPIC), pose[2]])
+                except AdaptError as err:
+                    self.get_logger().warning(f'not re-planning: {err}',
+                                              throttle_duration_sec=1.0)
+                    return
+                self.replan(start, f'{POSE_TOPIC}, {off:.2f} m off the plan,')
+
+        def linger(self) -> None:
+            """Spin until a subscriber has taken the latched plan or ``linger_s`` passes."""
+            import rclpy
+
+            deadline = time.monotonic() + self.config.linger_s
+            while self.path_pub.get_subscription_count() == 0 \
+                    and time.monotonic() < deadline:
+                rclpy.spin_once(self, timeout_sec=0.05)
+            end = min(deadline, time.monotonic() + 0.5)  # let reliable delivery finish
+            while time.monotonic() < end:
+                rclpy.spin_once(self, timeout_sec=0.05)
+
+        def destroy_node(self):
+            self.stop_stream()
+            return super().destroy_node()
+
+    return AdaptNode
+
+
+def main(argv=None) -> int:
+    """Console script; ``argv``: the arguments after the command (``micrl adapt`` passes them)."""
+    import logging
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.utilities import remove_ros_args
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    logging.basicConfig(level=logging.WARNING)
+    try:
+        args = parser().parse_args(remove_ros_args(['adapt', *argv])[1:])
+        parse_start(args.start)
+    except AdaptError as err:
+        print(err, file=sys.stderr)
+        return 2
+    defaults = {'bag': args.bag, 'prior': args.prior, 'method': args.method,
+                'start': args.start, 'mavlink': args.mavlink,
+                'mavlink_mode': args.mavlink_mode, 'mavlink_frame': args.mavlink_frame,
+                'once': bool(args.once), 'seed': int(args.seed), 'budget': int(args.budget),
+                'pose_timeout_s': 2.0, 'replan_distance': 0.5, 'replan_period_s': 1.0,
+                'linger_s': 2.0, 'tolerance': 0.05, 'n_headings': DEFAULT_N_HEADINGS}
+    rclpy.init(args=['adapt', *argv])
+    node = None
+    try:
+        node = _node_class()(defaults)
+        node.prepare()
+        start, why = node.first_start()
+        plan = node.replan(start, why)
+        if node.config.once:
+            node.linger()
+            return 0 if plan.reached and not node.mavlink_failed else 1
+        rclpy.spin(node)
+    except AdaptError as err:
+        print(err, file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 1 if node is not None and node.mavlink_failed else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,163 @@
+"""`adapt`: its pure helpers, and bad input → exit 2 with one line on stderr, no traceback.
+
+The bad-input cases run the INSTALLED executable (what `ros2 run micrl_planner adapt` starts).
+"""
+
+from __future__ import annotations
+
+import pathlib
+import pickle
+import subprocess
+
+import numpy as np
+import pytest
+import torch
+from conftest import executable, ros_env
+
+from demo_recorder.bag import write_episode_bag, write_pose_bag
+from drone_sim.arena import ARENA, Layout
+from drone_sim.env import DroneEnv, SimConfig
+from drone_sim.expert import demonstrate
+from micrl_planner import adapt as ad
+
+LAYOUT = Layout(goal=(5.0, 10.5), obstacle=(1.0, 4.5))
+
+
+@pytest.fixture(scope='module')
+def bags(tmp_path_factory) -> dict[str, pathlib.Path]:
+    """A good expert bag and one bag for each kind of bad input."""
+    root = tmp_path_factory.mktemp('adapt-bags')
+    with DroneEnv(SimConfig()) as env:
+        ep = demonstrate(env, LAYOUT, seed=3)
+    good = write_episode_bag(root / 'good', ep)
+    out = {'good': good, 'missing': root / 'nope'}
+    (root / 'empty_dir').mkdir()
+    out['not_a_bag'] = root / 'empty_dir'
+    trunc = write_episode_bag(root / 'truncated', ep)
+    mcap = next(trunc.glob('*.mcap'))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[:len(data) // 2] + b'\x00garbage')
+    out['truncated'] = trunc
+    t = [k * 10_000_000 for k in range(20)]
+    xyz = np.column_stack([np.full(20, 3.5), np.linspace(1.0, 3.0, 20), np.ones(20)])
+    out['no_poses'] = write_pose_bag(root / 'no_poses', t, xyz, topic='/other/pose')
+    bad = xyz.copy()
+    bad[5, 0] = np.nan
+    out['nan'] = write_pose_bag(root / 'nan', t, bad)
+    out['one_pose'] = write_pose_bag(root / 'one_pose', t[:1], xyz[:1])
+    return out
+
+
+def run_adapt(*args, timeout=60) -> subprocess.CompletedProcess:
+    return subprocess.run([str(executable('micrl_planner', 'adapt')), *map(str, args)],
+                          env=ros_env(), capture_output=True, text=True, timeout=timeout)
+
+
+def assert_one_line_exit_2(res: subprocess.CompletedProcess, *words: str) -> str:
+    err = res.stderr.strip()
+    assert res.returncode == 2, (res.returncode, res.stderr)
+    assert 'Traceback' not in res.stderr and len(err.splitlines()) == 1, res.stderr
+    assert err.startswith('adapt: ')
+    for w in words:
+        assert w in err, err
+    return err
+
+
+# ----------------------------------------------------------------------------- pure helpers
+def test_parse_start_and_its_errors():
+    assert ad.parse_start('3.5,1.25') == (3.5, 1.25)
+    assert ad.parse_start('') is None
+    for bad in ('3.5', 'a,b', '1,2,3', '9,1', '3.5,nan', '0.1,5'):
+        with pytest.raises(ad.AdaptError) as err:
+            ad.parse_start(bad)
+        assert '\n' not in str(err.value)
+
+
+def test_distance_to_path_is_point_to_polyline():
+    path = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 2.0, 1.0]])
+    assert ad.distance_to_path([0.5, 0.3], path) == pytest.approx(0.3)
+    assert ad.distance_to_path([1.4, 1.0], path) == pytest.approx(0.4)
+    assert ad.distance_to_path([-3.0, -4.0], path) == pytest.approx(5.0)
+    assert ad.distance_to_path([2.0, 2.0], path[:1]) == pytest.approx(np.hypot(2, 2))
+
+
+def test_goal_region_of_a_markerless_demo_is_the_square_past_the_last_pose(bags):
+    from demo_recorder.loader import demonstration_from_poses, load_demonstration
+
+    demo = load_demonstration(bags['good'])
+    assert ad.goal_region(demo) is demo.layout
+    bare = demonstration_from_poses(np.vstack([demo.states, demo.states[-1]
+                                               + ARENA.step * demo.actions[-1]]))
+    assert bare.layout is None
+    region = ad.goal_region(bare)
+    x0, x1, y0, y1 = region.box
+    assert x1 - x0 == pytest.approx(ARENA.goal_size) and y1 - y0 == pytest.approx(ARENA.goal_size)
+    end = bare.states[-1, :2] + ARENA.step * bare.actions[-1, :2]
+    assert region.in_goal(*end) and not region.in_goal(*bare.states[0, :2])
+
+
+def test_config_checks_its_fields():
+    with pytest.raises(ad.AdaptError, match='unknown method'):
+        ad.AdaptConfig(bag='b', method='bc')
+    with pytest.raises(ad.AdaptError, match='127.0.0.1'):
+        ad.AdaptConfig(bag='b', mavlink='udpout:192.168.1.2:14550')
+    with pytest.raises(ad.AdaptError, match='pose_timeout_s'):
+        ad.AdaptConfig(bag='b', pose_timeout_s=float('nan'))
+    assert ad.coerce('once', 'true', False) is True
+    assert ad.coerce('budget', 3.0, 0) == 3
+    with pytest.raises(ad.AdaptError, match='budget must be int'):
+        ad.coerce('budget', 2.5, 0)
+
+
+# ----------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize('case, words', [
+    ('missing', ['no such file']),
+    ('not_a_bag', ['not a bag']),
+    ('truncated', ['truncated or corrupt']),
+    ('no_poses', ['no pose topic']),
+    ('nan', ['NaN']),
+    ('one_pose', ['fewer than two poses']),
+])
+def test_bad_bag_exits_2_with_one_line(bags, case, words):
+    res = run_adapt(bags[case], '--once')
+    assert_one_line_exit_2(res, str(bags[case]), *words)
+
+
+@pytest.mark.parametrize('args, words', [
+    (['--start', '99,1'], ['--start', 'outside the free arena']),
+    (['--method', 'bc'], ['invalid choice']),
+    (['--mavlink', 'udpout:10.1.1.1:14550'], ['only 127.0.0.1']),
+    (['--ros-args', '-p', 'replan_distance:=abc'], ['replan_distance must be float']),
+])
+def test_bad_options_exit_2_with_one_line(bags, args, words):
+    assert_one_line_exit_2(run_adapt(bags['good'], '--once', *args), *words)
+
+
+def test_no_bag_argument_exits_2():
+    assert_one_line_exit_2(run_adapt(), 'bag')
+
+
+class Evil:
+    def __reduce__(self):
+        return (print, ('pwned',))
+
+
+def test_pickled_and_foreign_checkpoints_exit_2(bags, tmp_path):
+    from micrl_planner.checkpoint import save_checkpoint
+
+    pickled = tmp_path / 'pickled.pt'
+    torch.save({'format': 'micrl-prior', 'format_version': 1, 'metadata': '{}',
+                'tensors': {'theta': torch.zeros(3)}, 'x': Evil()}, pickled)
+    raw = tmp_path / 'raw.pkl'
+    raw.write_bytes(pickle.dumps({'a': 1}))
+    foreign = tmp_path / 'foreign.pt'
+    save_checkpoint(foreign, {'theta': torch.zeros(3)}, {'method': 'micrl'}, n_headings=8)
+    payload = torch.load(foreign, weights_only=True)
+    payload['metadata'] = payload['metadata'].replace('"x_max": 7.0', '"x_max": 9.0')
+    torch.save(payload, foreign)
+    for path, words in ((pickled, ['refused']), (raw, ['refused']),
+                        (foreign, ['another arena', 'x_max']),
+                        (tmp_path / 'absent.pt', ['no such checkpoint'])):
+        res = run_adapt(bags['good'], '--once', '--prior', path)
+        err = assert_one_line_exit_2(res, str(path), *words)
+        assert 'pwned' not in res.stdout + err
