@@ -1,0 +1,268 @@
+"""M-ICRL: Algorithm 1 (meta-training) with Algorithms 2 and 3 (hyper-gradients).
+
+Notation (paper, section 3): θ reward meta-prior (P_r,), ω cost meta-prior (P_c,), η a
+task's cost parameters (P_c,), φ = θ − α ∂L/∂θ the task-specific reward adaptation.
+Everything here works on flat parameter vectors and on a ``Problem`` (see ``icrl.py``):
+one task with one data set, exposing the gradients of Appendix A.3 and the two Hessian–vector
+products. No ROS, no arena: the lattice, solver and networks live behind ``Problem``.
+
+- ``lower_level``: (K−1)-step gradient descent on G(η; θ, D) + λ/2‖η − ω‖², eq. (3),
+  η(k+1) = η(k) − τ[∇_η G(η(k); θ, D) + λ(η(k) − ω)], started at η(0) = ω.
+- ``partial_gradient``: Algorithm 3 — (K−1) steps of gradient descent on problem (10),
+  x(k+1) = x(k) − β([λI + ∇²_ηη G] x(k) − ∇_η L), then
+  Δ_θ = ∇_θ L − ∇²_θη G x(K) and Δ_ω = λ x(K) (eqs. 8–9).
+- ``hyper_gradient``: Algorithm 2 — first-order approximation (eqs. 6–7) of the
+  hyper-gradients (4)–(5) with perturbation δ.
+- ``MetaTrainer``: Algorithm 1, task batches of size B, step sizes exposed in ``MetaConfig``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import torch
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class MetaConfig:
+    """Every constant of Algorithms 1–3.
+
+    alpha: reward adaptation step α (φ = θ − α ∂L/∂θ, eq. 2).
+    lam: proximal weight λ of the lower level (3).
+    K: iterations; the lower level and Algorithm 3 each run K − 1 gradient steps.
+    tau: lower-level step size τ.  beta: Algorithm 3 step size β.
+    delta: perturbation δ of Algorithm 2 (eqs. 6–7).
+    batch: tasks per meta-iteration B.  lr_theta, lr_omega: meta step sizes (line 8).
+    optimizer: 'sgd' (line 8 exactly) or 'adam' (same direction, adaptive scale).
+    clip: largest norm of a task's hyper-gradient (0 = no clipping).
+    """
+
+    alpha: float = 0.5
+    lam: float = 1.0
+    K: int = 3
+    tau: float = 0.05
+    beta: float = 0.2
+    delta: float = 1e-3
+    batch: int = 5
+    lr_theta: float = 1e-3
+    lr_omega: float = 1e-3
+    optimizer: str = 'adam'
+    clip: float = 0.0
+    first_order_only: bool = False
+
+    def __post_init__(self):
+        if self.K < 1:
+            raise ValueError(f'K must be ≥ 1, got {self.K}')
+        if self.batch < 1:
+            raise ValueError(f'batch must be ≥ 1, got {self.batch}')
+        if self.optimizer not in ('sgd', 'adam'):
+            raise ValueError(f'optimizer must be sgd or adam, got {self.optimizer!r}')
+        for name in ('alpha', 'lam', 'tau', 'beta', 'lr_theta', 'lr_omega'):
+            if getattr(self, name) < 0:
+                raise ValueError(f'{name} must be ≥ 0')
+        if self.delta <= 0:
+            raise ValueError('delta must be > 0')
+
+
+def lower_level(problem, theta: torch.Tensor, omega: torch.Tensor, K: int, tau: float,
+                lam: float) -> torch.Tensor:
+    """η̂(θ, ω, D, K): K − 1 gradient steps on G(η; θ, D) + λ/2‖η − ω‖², from η(0) = ω.
+
+    Returns η (P_c,). Each step costs one solver call (counted by ``problem``).
+    """
+    eta = omega.clone()
+    for _ in range(K - 1):
+        g = problem.grad_eta(theta, eta)
+        eta = eta - tau * (g + lam * (eta - omega))
+    return eta
+
+
+@dataclasses.dataclass(frozen=True)
+class Partial:
+    """Output of Algorithm 3: Δ_θ (P_r,), Δ_ω (P_c,), and the η̂ it was computed at."""
+
+    d_theta: torch.Tensor
+    d_omega: torch.Tensor
+    eta: torch.Tensor
+    nll: float
+
+
+def partial_gradient(problem_1, problem_2, theta: torch.Tensor, omega: torch.Tensor,
+                     cfg: MetaConfig) -> Partial:
+    """Algorithm 3, Partial-gradient(θ, ω, D1, D2).
+
+    η̂ = η̂(θ, ω, D1, K) (lower level on D1); z solves (10) approximately by K − 1 steps
+    x(k+1) = x(k) − β([λI + ∇²_ηη G(η̂; θ, D1)] x(k) − ∇_η L(θ, η̂, D2)), x(0) = 0;
+    Δ_θ = ∇_θ L(θ, η̂, D2) − ∇²_θη G(η̂; θ, D1) x(K)  (line 5, eq. 8),
+    Δ_ω = λ x(K)                                      (line 6, eq. 9).
+    """
+    eta = lower_level(problem_1, theta, omega, cfg.K, cfg.tau, cfg.lam)
+    nll, g_theta, g_eta = problem_2.grads(theta, eta)
+    x = torch.zeros_like(eta)
+    for _ in range(cfg.K - 1):
+        hx = problem_1.hvp_eta_eta(theta, eta, x) if x.abs().max() > 0 else torch.zeros_like(x)
+        x = x - cfg.beta * (cfg.lam * x + hx - g_eta)
+    if cfg.K > 1 and x.abs().max() > 0:
+        d_theta = g_theta - problem_1.hvp_theta_eta(theta, eta, x)
+    else:
+        d_theta = g_theta
+    return Partial(d_theta=d_theta, d_omega=cfg.lam * x, eta=eta, nll=nll)
+
+
+def adapt_reward(problem_tr, theta: torch.Tensor, omega: torch.Tensor,
+                 cfg: MetaConfig) -> tuple[torch.Tensor, torch.Tensor, Partial]:
+    """Algorithm 1 line 4: η̂ = η̂(θ, ω, D_tr, K) and φ = θ − α ∂L(θ, η̂, D_tr)/∂θ.
+
+    ∂/∂θ is the total derivative through η̂(θ) (Algorithm 3 with D1 = D2 = D_tr).
+    Returns (φ (P_r,), η̂ (P_c,), the Partial).
+    """
+    part = partial_gradient(problem_tr, problem_tr, theta, omega, cfg)
+    return theta - cfg.alpha * part.d_theta, part.eta, part
+
+
+@dataclasses.dataclass(frozen=True)
+class HyperGradient:
+    """Approximate hyper-gradients (4)–(5) of one task: ∇_θ (P_r,), ∇_ω (P_c,)."""
+
+    g_theta: torch.Tensor
+    g_omega: torch.Tensor
+    nll_eval: float
+
+
+def hyper_gradient(problem_tr, problem_eval, problem_h, theta: torch.Tensor,
+                   omega: torch.Tensor, phi: torch.Tensor, cfg: MetaConfig) -> HyperGradient:
+    """Algorithm 2, Hyper-gradient(θ, ω, φ, D_tr, D_eval, D_h).
+
+    Δ_φ, Δ_ω = Partial-gradient(φ, ω, D_eval, D_eval)          (line 1, eqs. 8–9)
+    Δ_θ±, Δ_ω± = Partial-gradient(θ ± δΔ_φ, ω, D_tr, D_h)
+    ∇_θ = Δ_φ − α(Δ_θ+ − Δ_θ−)/(2δ),  ∇_ω = Δ_ω − α(Δ_ω+ − Δ_ω−)/(2δ)   (eqs. 4–7).
+
+    δ multiplies the unit direction Δ_φ/‖Δ_φ‖ here, with the difference rescaled by ‖Δ_φ‖:
+    the same approximation, but δ keeps one meaning whatever the gradient's scale.
+    """
+    part = partial_gradient(problem_eval, problem_eval, phi, omega, cfg)
+    d_phi, d_omega = part.d_theta, part.d_omega
+    if cfg.first_order_only or cfg.alpha == 0:
+        return HyperGradient(d_phi, d_omega, part.nll)
+    scale = float(d_phi.norm())
+    if scale == 0.0:
+        return HyperGradient(d_phi, d_omega, part.nll)
+    u = d_phi / scale
+    plus = partial_gradient(problem_tr, problem_h, theta + cfg.delta * u, omega, cfg)
+    minus = partial_gradient(problem_tr, problem_h, theta - cfg.delta * u, omega, cfg)
+    k = cfg.alpha * scale / (2.0 * cfg.delta)
+    g_theta = d_phi - k * (plus.d_theta - minus.d_theta)
+    g_omega = d_omega - k * (plus.d_omega - minus.d_omega)
+    return HyperGradient(g_theta, g_omega, part.nll)
+
+
+class _Adam:
+    """Adam on a flat vector (deterministic, no torch.optim state to pickle)."""
+
+    def __init__(self, n: int, lr: float, dtype, b1=0.9, b2=0.999, eps=1e-8):
+        self.m = torch.zeros(n, dtype=dtype)
+        self.v = torch.zeros(n, dtype=dtype)
+        self.t = 0
+        self.lr, self.b1, self.b2, self.eps = lr, b1, b2, eps
+
+    def step(self, x: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        self.t += 1
+        self.m = self.b1 * self.m + (1 - self.b1) * g
+        self.v = self.b2 * self.v + (1 - self.b2) * g * g
+        mh = self.m / (1 - self.b1 ** self.t)
+        vh = self.v / (1 - self.b2 ** self.t)
+        return x - self.lr * mh / (vh.sqrt() + self.eps)
+
+    def state(self, prefix: str) -> dict:
+        return {f'{prefix}.m': self.m.clone(), f'{prefix}.v': self.v.clone(),
+                f'{prefix}.t': torch.tensor(self.t)}
+
+    def load(self, prefix: str, tensors: dict) -> None:
+        self.m = tensors[f'{prefix}.m'].clone()
+        self.v = tensors[f'{prefix}.v'].clone()
+        self.t = int(tensors[f'{prefix}.t'])
+
+
+@dataclasses.dataclass(frozen=True)
+class MetaTask:
+    """The three problems of one training task: D_tr, D_eval and D_h (here D_h = D_eval)."""
+
+    tr: object
+    eval: object
+    h: object
+
+
+class MetaTrainer:
+    """Algorithm 1: θ(n+1) = θ(n) − (β_θ/B)Σ∇_θ, ω(n+1) = ω(n) − (β_ω/B)Σ∇_ω (line 8).
+
+    ``tasks`` is a sequence of MetaTask; the batch of iteration n is drawn without
+    replacement by a NumPy generator seeded with (seed, n): same seed, same batches, and a
+    resumed run draws what the uninterrupted one would have drawn.
+    """
+
+    def __init__(self, tasks: Sequence[MetaTask], theta: torch.Tensor, omega: torch.Tensor,
+                 cfg: MetaConfig, seed: int = 0):
+        self.tasks = list(tasks)
+        self.cfg = cfg
+        self.theta = theta.detach().clone()
+        self.omega = omega.detach().clone()
+        self.seed = int(seed)
+        self.iteration = 0
+        self.opt_t = _Adam(theta.numel(), cfg.lr_theta, theta.dtype)
+        self.opt_w = _Adam(omega.numel(), cfg.lr_omega, omega.dtype)
+
+    def batch(self) -> list[int]:
+        b = min(self.cfg.batch, len(self.tasks))
+        rng = np.random.default_rng([self.seed, self.iteration])
+        return sorted(int(i) for i in rng.choice(len(self.tasks), size=b, replace=False))
+
+    def step(self, hyper: Callable | None = None) -> dict:
+        """One iteration n of Algorithm 1; returns {'nll_eval': mean over the batch, ...}."""
+        cfg = self.cfg
+        g_t = torch.zeros_like(self.theta)
+        g_w = torch.zeros_like(self.omega)
+        nlls = []
+        for i in self.batch():
+            task = self.tasks[i]
+            phi, _, _ = adapt_reward(task.tr, self.theta, self.omega, cfg)
+            hg = (hyper or hyper_gradient)(task.tr, task.eval, task.h, self.theta, self.omega,
+                                           phi, cfg)
+            gt, gw = hg.g_theta, hg.g_omega
+            if cfg.clip > 0:
+                n = float(torch.sqrt(gt.pow(2).sum() + gw.pow(2).sum()))
+                if n > cfg.clip:
+                    gt, gw = gt * (cfg.clip / n), gw * (cfg.clip / n)
+            g_t += gt
+            g_w += gw
+            nlls.append(hg.nll_eval)
+        b = len(nlls)
+        g_t, g_w = g_t / b, g_w / b
+        if cfg.optimizer == 'adam':
+            self.theta = self.opt_t.step(self.theta, g_t)
+            self.omega = self.opt_w.step(self.omega, g_w)
+        else:
+            self.theta = self.theta - cfg.lr_theta * g_t
+            self.omega = self.omega - cfg.lr_omega * g_w
+        self.iteration += 1
+        return {'nll_eval': float(np.mean(nlls)), 'grad_theta': float(g_t.norm()),
+                'grad_omega': float(g_w.norm())}
+
+    def state(self) -> dict:
+        """Tensors that resume this run exactly (parameters, optimiser moments, iteration)."""
+        out = {'theta': self.theta.clone(), 'omega': self.omega.clone(),
+               'iteration': torch.tensor(self.iteration)}
+        out.update(self.opt_t.state('adam_theta'))
+        out.update(self.opt_w.state('adam_omega'))
+        return out
+
+    def load_state(self, tensors: dict) -> None:
+        self.theta = tensors['theta'].clone()
+        self.omega = tensors['omega'].clone()
+        self.iteration = int(tensors['iteration'])
+        self.opt_t.load('adam_theta', tensors)
+        self.opt_w.load('adam_omega', tensors)

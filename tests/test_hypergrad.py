@@ -1,0 +1,135 @@
+"""Algorithms 2–3's hyper-gradient against the exact one (Lemmas 1–2), dense float64 path.
+
+Exact: autograd through the whole of problem (2)–(3) on the 0.5 m lattice, with the lower
+level (3) unrolled from ω for N gradient steps until it has converged (step < 1e-10), the
+reward adaptation φ = θ − α dL(θ, η*(θ, ω; D_tr); D_tr)/dθ differentiated through it, and
+the soft values from the solver's exact differentiable path (``dense=True``). D_h = D_tr
+here, so that (4)–(5) are exactly the gradient of F(θ, ω) = L(φ, η*(φ, ω; D_eval); D_eval).
+
+The networks are B.1's with tanh in place of ReLU: Lemmas 1–2 assume a smooth G (with ReLU's
+kinks gradient descent on the lower level ends in a 2-cycle and no exact optimum exists).
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from drone_sim.arena import sample_layouts
+from drone_sim.env import DroneEnv, SimConfig
+from drone_sim.expert import demonstrate
+from micrl_planner import meta
+from micrl_planner import solver as sv
+from micrl_planner.icrl import Model, Problem
+from micrl_planner.lattice import Lattice
+from micrl_planner.networks import CostNet, RewardNet, cost_config, reward_config
+
+LAM, TAU, ALPHA, GAMMA = 100.0, 0.007, 0.05, 0.95
+N_EXACT = 36
+
+
+def _smooth(net):
+    for i, layer in enumerate(net.body):
+        if isinstance(layer, torch.nn.ReLU):
+            net.body[i] = torch.nn.Tanh()
+    return net
+
+
+@pytest.fixture(scope='module')
+def setup():
+    torch.set_num_threads(1)
+    layout = sample_layouts(1, 0)[0]
+    with DroneEnv(SimConfig()) as env:
+        demos = [demonstrate(env, layout, seed=s).demonstration() for s in range(3)]
+    dt = torch.float64
+    model = Model(Lattice.build(0.5),
+                  _smooth(RewardNet(reward_config(hidden=(16, 16)), dtype=dt)),
+                  _smooth(CostNet(cost_config(hidden=(16, 16)), dtype=dt)), dtype=dt)
+    p_tr = Problem(model, layout.goal_box(), demos[:1], gamma=GAMMA, tol=1e-12)
+    p_ev = Problem(model, layout.goal_box(), demos[1:], gamma=GAMMA, task=p_tr.task, tol=1e-12)
+    theta, omega = model.initial()
+    return model, p_tr, p_ev, theta, omega
+
+
+def _phi(model, p, theta, eta):
+    """Φ(θ, η; D) = d0·V − Σ (γ^t/D) x(s_t, a_t), exact differentiable solve."""
+    r, c = p.maps(theta, eta)
+    sol = sv.soft_solve(r, c, p.task, dense=True, tol=1e-12)
+    d = p.data
+    return (torch.as_tensor(d.d0) @ sol.V
+            - (d.g * (model.r(theta, d.f) - model.c(eta, d.f))).sum())
+
+
+def _lower(model, p, theta, omega, n):
+    eta, step = omega, None
+    for _ in range(n):
+        (g,) = torch.autograd.grad(_phi(model, p, theta, eta), eta, create_graph=True)
+        new = eta - TAU * (g + LAM * (eta - omega))
+        step = float((new - eta).detach().norm())
+        eta = new
+    return eta, step
+
+
+@pytest.fixture(scope='module')
+def exact(setup):
+    model, p_tr, p_ev, theta, omega = setup
+    th = theta.clone().requires_grad_(True)
+    om = omega.clone().requires_grad_(True)
+    eta_tr, step_tr = _lower(model, p_tr, th, om, N_EXACT)
+    (g,) = torch.autograd.grad(_phi(model, p_tr, th, eta_tr), th, create_graph=True)
+    phi = th - ALPHA * g
+    eta_ev, step_ev = _lower(model, p_ev, phi, om, N_EXACT)
+    assert step_tr < 1e-9 and step_ev < 1e-9, 'exact lower level did not converge'
+    g_th, g_om = torch.autograd.grad(_phi(model, p_ev, phi, eta_ev), (th, om))
+    return torch.cat([g_th, g_om])
+
+
+def _approx(setup, K, delta):
+    _, p_tr, p_ev, theta, omega = setup
+    cfg = meta.MetaConfig(alpha=ALPHA, lam=LAM, K=K, tau=TAU, beta=TAU, delta=delta)
+    phi, _, _ = meta.adapt_reward(p_tr, theta, omega, cfg)
+    hg = meta.hyper_gradient(p_tr, p_ev, p_tr, theta, omega, phi, cfg)
+    return torch.cat([hg.g_theta, hg.g_omega])
+
+
+def _cos(a, b):
+    return float(a @ b / (a.norm() * b.norm()))
+
+
+def _err(a, b):
+    return float((a - b).norm() / b.norm())
+
+
+@pytest.fixture(scope='module')
+def best(setup):
+    return _approx(setup, K=N_EXACT + 1, delta=1e-4)
+
+
+def test_hypergradient_matches_exact(setup, exact, best):
+    approx = best
+    n_theta = setup[0].n_theta
+    assert _cos(approx, exact) >= 0.99
+    assert _cos(approx[:n_theta], exact[:n_theta]) >= 0.99
+    assert _cos(approx[n_theta:], exact[n_theta:]) >= 0.99
+    assert _err(approx, exact) < 1e-4
+
+
+def test_error_shrinks_with_K(setup, exact):
+    errs = [_err(_approx(setup, K=k, delta=1e-4), exact) for k in (2, 5, 12)]
+    assert errs[0] > errs[1] > errs[2], errs
+
+
+def test_error_shrinks_with_delta(setup, exact, best):
+    errs = [_err(_approx(setup, K=N_EXACT + 1, delta=d), exact) for d in (0.3, 0.03)]
+    errs.append(_err(best, exact))
+    assert errs[0] > errs[1] > errs[2], errs
+
+
+def test_first_order_only_is_worse(setup, exact, best):
+    _, p_tr, p_ev, theta, omega = setup
+    cfg = meta.MetaConfig(alpha=ALPHA, lam=LAM, K=N_EXACT + 1, tau=TAU, beta=TAU,
+                          first_order_only=True)
+    phi, _, _ = meta.adapt_reward(p_tr, theta, omega, cfg)
+    hg = meta.hyper_gradient(p_tr, p_ev, p_tr, theta, omega, phi, cfg)
+    fo = torch.cat([hg.g_theta, hg.g_omega])
+    assert _err(fo, exact) > 10 * _err(best, exact)
