@@ -1,0 +1,166 @@
+"""`record` as a real node over DDS: clean stop, SIGKILL mid-recording, no overwrite."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from conftest import executable, ros_env
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.interfaces import QosDurability
+from rosbags.rosbag2 import Reader
+
+from demo_recorder.bag import MARKERS_TOPIC, POSE_TOPIC, typestore
+from drone_sim.arena import Layout
+
+pytestmark = pytest.mark.ros
+
+LAYOUT = Layout(goal=(2.5, 10.2), obstacle=(3.0, 4.6))
+RATE = 200.0
+
+
+@pytest.fixture
+def publisher():
+    """An rclpy node in this process with a latched /arena/markers and a reliable /drone/pose."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from visualization_msgs.msg import MarkerArray
+
+    from drone_sim.ros_msgs import layout_markers
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('test_record_publisher', context=ctx)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    markers = node.create_publisher(MarkerArray, MARKERS_TOPIC, latched)
+    poses = node.create_publisher(PoseStamped, POSE_TOPIC,
+                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    markers.publish(layout_markers(LAYOUT))   # before the recorder exists: must still arrive
+    yield node, poses
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def start_recorder(out, *extra):
+    return subprocess.Popen([sys.executable, str(executable('demo_recorder', 'record')),
+                             '--out', str(out), *extra], env=ros_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def wait_subscribed(pub, proc, deadline_s=20.0):
+    deadline = time.monotonic() + deadline_s
+    while pub.get_subscription_count() < 1:
+        if proc.poll() is not None:
+            pytest.fail(f'recorder exited early: {proc.stdout.read()}')
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f'recorder did not subscribe within {deadline_s} s')
+        time.sleep(0.05)
+    time.sleep(0.3)   # let the reliable match settle on both sides
+
+
+def publish_for(pub, seconds, start=0):
+    """Publish pose i (stamp = i ns) at RATE Hz; returns the next index."""
+    from drone_sim.ros_msgs import pose_msg
+
+    n = int(seconds * RATE)
+    t0 = time.monotonic()
+    for i in range(start, start + n):
+        while time.monotonic() < t0 + (i - start) / RATE:
+            time.sleep(0.0005)
+        pub.publish(pose_msg(3.5, 1.0 + 0.001 * (i % 1000), 1.0, i))
+    return start + n
+
+
+def read_rosbags(bag):
+    ts = typestore()
+    with Reader(bag) as r:
+        conns = {c.topic: c for c in r.connections}
+        stamps = [ts.deserialize_cdr(d, c.msgtype).header.stamp.nanosec
+                  for c, _, d in r.messages(connections=[conns[POSE_TOPIC]])]
+        markers = [ts.deserialize_cdr(d, c.msgtype)
+                   for c, _, d in r.messages(connections=[conns[MARKERS_TOPIC]])]
+    return conns, stamps, markers
+
+
+def read_mcap(bag):
+    with open(next(bag.glob('*.mcap')), 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        out = {}
+        for _, channel, _, msg in reader.iter_decoded_messages():
+            out.setdefault(channel.topic, []).append(msg)
+    return out
+
+
+def test_record_clean_stop_keeps_everything(tmp_path, publisher):
+    node, pub = publisher
+    out = tmp_path / 'clean'
+    proc = start_recorder(out)
+    try:
+        wait_subscribed(pub, proc)
+        n = publish_for(pub, 1.5)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        log, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, log
+    conns, stamps, markers = read_rosbags(out)
+    assert stamps == list(range(n))
+    assert len(markers) == 1
+    from drone_sim.ros_msgs import markers_layout
+    got = markers_layout(markers[0])
+    np.testing.assert_allclose(got.goal + got.obstacle, LAYOUT.goal + LAYOUT.obstacle,
+                               atol=1e-9)
+    offered = conns[MARKERS_TOPIC].ext.offered_qos_profiles
+    assert offered and offered[0].durability == QosDurability.TRANSIENT_LOCAL
+    assert conns[POSE_TOPIC].ext.offered_qos_profiles[0].durability == QosDurability.VOLATILE
+    by_topic = read_mcap(out)
+    assert [m.header.stamp.nanosec for m in by_topic[POSE_TOPIC]] == stamps
+    assert len(by_topic[MARKERS_TOPIC]) == 1
+
+
+def test_record_sigkill_loses_at_most_one_second(tmp_path, publisher):
+    node, pub = publisher
+    out = tmp_path / 'killed'
+    proc = start_recorder(out)
+    try:
+        wait_subscribed(pub, proc)
+        n = publish_for(pub, 2.7)
+        os.kill(proc.pid, signal.SIGKILL)       # mid-stream, no chance to close the bag
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL
+    assert (out / 'metadata.yaml').is_file()
+    conns, stamps, markers = read_rosbags(out)
+    assert len(markers) == 1
+    # A gap-free prefix of what was published, missing at most one second at the end.
+    assert stamps == list(range(len(stamps)))
+    assert len(stamps) >= n - RATE, (len(stamps), n)
+    by_topic = read_mcap(out)
+    assert [m.header.stamp.nanosec for m in by_topic[POSE_TOPIC]] == stamps
+    assert len(by_topic[MARKERS_TOPIC]) == 1
+
+
+def test_record_never_overwrites(tmp_path):
+    out = tmp_path / 'exists'
+    out.mkdir()
+    (out / 'keep.txt').write_text('mine')
+    proc = start_recorder(out)
+    log, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 2
+    lines = [ln for ln in log.strip().splitlines() if ln]
+    assert any(str(out) in ln and 'exists already' in ln for ln in lines), log
+    assert 'Traceback' not in log
+    assert sorted(p.name for p in out.iterdir()) == ['keep.txt']
