@@ -151,13 +151,14 @@ def flatten(p: dict[str, torch.Tensor]) -> torch.Tensor:
 def unflatten(template, vec: torch.Tensor) -> dict[str, torch.Tensor]:
     """Split a flat vector into a dict shaped like ``template`` (a module or a dict)."""
     tpl = template if isinstance(template, dict) else dict(template.named_parameters())
+    total = sum(v.numel() for v in tpl.values())
+    if vec.numel() != total:
+        raise ValueError(f'flat vector has {vec.numel()} entries, the network {total}')
     out, i = {}, 0
     for k, v in tpl.items():
         n = v.numel()
         out[k] = vec[i:i + n].reshape(v.shape)
         i += n
-    if i != vec.numel():
-        raise ValueError(f'flat vector has {vec.numel()} entries, the network {i}')
     return out
 
 

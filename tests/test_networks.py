@@ -1,0 +1,84 @@
+"""Bounded reward / cost networks (B.1, Assumption 1) and their functional forms."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from drone_sim.arena import Layout
+from micrl_planner.lattice import Lattice
+from micrl_planner.networks import (
+    CostNet,
+    NetConfig,
+    RewardNet,
+    flatten,
+    functional,
+    n_params,
+    params,
+    unflatten,
+)
+from micrl_planner.solver import Task, features, soft_solve
+
+torch.set_num_threads(1)
+
+
+def test_architecture_is_b1():
+    net = RewardNet()
+    lin = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    assert [(m.in_features, m.out_features) for m in lin] == [(6, 64), (64, 64), (64, 1)]
+    assert sum(isinstance(m, torch.nn.ReLU) for m in net.modules()) == 2
+    assert n_params(net) == 6 * 64 + 64 + 64 * 64 + 64 + 64 + 1
+
+
+def test_outputs_bounded_for_any_parameters():
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(500, 6, generator=g) * 10.0
+    r, c = RewardNet(C_r=10.0, r_floor=3.0), CostNet(C_c=50.0)
+    for net in (r, c):
+        with torch.no_grad():
+            for p in net.parameters():
+                p.mul_(50.0)                    # extreme weights saturate, never escape
+    with torch.no_grad():
+        rv, cv = r(x), c(x)
+    assert float(rv.max()) <= -3.0 and float(rv.min()) >= -10.0
+    assert float(cv.min()) >= 0.0 and float(cv.max()) <= 50.0
+    with pytest.raises(ValueError, match='bound'):
+        NetConfig(bound=1.0, floor=2.0)
+
+
+def test_initial_networks_are_in_the_goal_reaching_regime():
+    """r - c < -log|A| everywhere at initialisation, so the soft policy reaches the goal and
+    the solver converges in a few Newton steps (not ~1,000 value-iteration sweeps)."""
+    lat = Lattice.build(0.5)
+    f = features(lat)
+    with torch.no_grad():
+        r, c = RewardNet()(f), CostNet()(f)
+    assert float((r - c).max()) < -math.log(16)
+    assert float(c.max()) < 2.0                       # no constraint known yet
+    task = Task.build(lat, Layout(goal=(3.5, 10.5), obstacle=(1.0, 4.5)).goal_box())
+    sol = soft_solve(r, c, task, method='vi', tol=1e-6)
+    assert sol.sweeps < 600
+
+
+def test_seeded_and_functional():
+    a, b, c = RewardNet(seed=5), RewardNet(seed=5), RewardNet(seed=6)
+    pa, pb = flatten(params(a)), flatten(params(b))
+    assert torch.equal(pa, pb) and not torch.equal(pa, flatten(params(c)))
+    x = torch.rand(7, 8, 6)
+    f = functional(a)
+    with torch.no_grad():
+        want = a(x)
+    assert want.shape == (7, 8)
+    torch.testing.assert_close(f(params(a), x), want)
+    torch.testing.assert_close(f(pa, x), want)                  # flat vector form
+    rt = unflatten(a, pa)
+    assert all(torch.equal(rt[k], v) for k, v in params(a).items())
+    with pytest.raises(ValueError, match='flat vector'):
+        unflatten(a, pa[:-1])
+    # differentiable in the flat vector
+    g = torch.func.grad(lambda v: f(v, x).sum())(pa)
+    assert g.shape == pa.shape and torch.isfinite(g).all()
+    cfg = CostNet().cfg
+    assert NetConfig.from_dict(cfg.to_dict()) == cfg
