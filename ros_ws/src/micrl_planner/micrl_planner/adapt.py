@@ -352,8 +352,8 @@ def _node_class():
             self.path_pub.publish(msg)
             log = self.get_logger()
             say = log.info if plan.reached else log.warning
-            say(f'plan from {why} ({start[0]:.2f}, {start[1]:.2f}): {len(plan.path) - 1} steps,'
-                f' {len(plan.waypoints)} waypoints, '
+            say(f'plan from {why} at ({start[0]:.2f}, {start[1]:.2f}): {len(plan.path) - 1} '
+                f'steps, {len(plan.waypoints)} waypoints, '
                 f'{"reaches" if plan.reached else "does NOT reach"} the goal: '
                 f'{format_waypoints(plan.waypoints)}')
             if cfg.mavlink:
@@ -421,7 +421,7 @@ def _node_class():
                     self.get_logger().warning(f'not re-planning: {err}',
                                               throttle_duration_sec=1.0)
                     return
-                self.replan(start, f'{POSE_TOPIC}, {off:.2f} m off the plan,')
+                self.replan(start, f'{POSE_TOPIC} ({off:.2f} m off the plan)')
 
         def linger(self) -> None:
             """Spin until a subscriber has taken the latched plan or ``linger_s`` passes."""
