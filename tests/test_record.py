@@ -164,3 +164,35 @@ def test_record_never_overwrites(tmp_path):
     assert any(str(out) in ln and 'exists already' in ln for ln in lines), log
     assert 'Traceback' not in log
     assert sorted(p.name for p in out.iterdir()) == ['keep.txt']
+
+
+def test_record_params_file_and_duration(tmp_path, publisher):
+    """The shipped config/record.yaml loads; -p overrides it; duration stops the node itself."""
+    from conftest import INSTALL
+
+    node, pub = publisher
+    params = INSTALL / 'demo_recorder' / 'share' / 'demo_recorder' / 'config' / 'record.yaml'
+    assert params.is_file()
+    out = tmp_path / 'timed'
+    proc = start_recorder(out, '--ros-args', '--params-file', str(params),
+                          '-p', 'duration:=2.0', '-p', "topics:=['/drone/pose']")
+    try:
+        wait_subscribed(pub, proc)
+        n = publish_for(pub, 0.5)
+        log, _ = proc.communicate(timeout=20)        # ends on its own 2 s after subscribing
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, log
+    conns, stamps, _ = read_rosbags_topics(out)
+    assert set(conns) == {POSE_TOPIC}                # markers not asked for: not recorded
+    assert stamps == list(range(n))
+
+
+def read_rosbags_topics(bag):
+    ts = typestore()
+    with Reader(bag) as r:
+        conns = {c.topic: c for c in r.connections}
+        stamps = [ts.deserialize_cdr(d, c.msgtype).header.stamp.nanosec
+                  for c, _, d in r.messages() if c.topic == POSE_TOPIC]
+    return conns, stamps, None

@@ -17,6 +17,8 @@
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-rerun-sdk</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -11,7 +11,7 @@ a recorder killed with SIGKILL loses at most that much. An existing output path 
 overwritten: one line on stderr and exit code 2.
 
 Parameters (override with --ros-args -p name:=value): output, topics, flush_period,
-qos_depth, duration (0 = until interrupted).
+qos_depth, duration (s from the first subscription; 0 = until interrupted).
 """
 
 from __future__ import annotations
@@ -111,7 +111,7 @@ class Recorder(Node):
         self.connections = {}
         self.counts = {t: 0 for t in self.config.topics}
         self._skipped = set()
-        self._start = self.get_clock().now()
+        self._start = None          # set at the first subscription; duration counts from it
         self.create_timer(0.1, self._discover)
         self.create_timer(self.config.flush_period, self.bag.flush)
         self._discover()
@@ -119,7 +119,7 @@ class Recorder(Node):
                                f'{self.config.output}')
 
     def _discover(self) -> None:
-        if self.config.duration > 0.0:
+        if self.config.duration > 0.0 and self._start is not None:
             elapsed = (self.get_clock().now() - self._start).nanoseconds * 1e-9
             if elapsed >= self.config.duration:
                 self.get_logger().info(f'duration {self.config.duration} s reached')
@@ -143,6 +143,8 @@ class Recorder(Node):
             qos = subscription_qos(offered, self.config.qos_depth)
             conn = self.bag.add_topic(topic, msgtype, [to_bag_qos(p) for p in offered])
             self.connections[topic] = conn
+            if self._start is None:
+                self._start = self.get_clock().now()
             self.subscriptions_by_topic[topic] = self.create_subscription(
                 message_class(msgtype), topic, self._callback(topic, conn), qos, raw=True)
             self.get_logger().info(f'subscribed {topic} [{msgtype}] '
@@ -167,7 +169,8 @@ def parse_args(argv):
     p = argparse.ArgumentParser(prog='record', description=__doc__.split('\n')[0])
     p.add_argument('--out', '-o', required=True, help='bag directory to create (must not exist)')
     p.add_argument('--topics', nargs='+', default=list(RecordConfig.topics))
-    p.add_argument('--duration', type=float, default=0.0, help='seconds; 0 = until Ctrl-C')
+    p.add_argument('--duration', type=float, default=0.0,
+                   help='seconds from the first subscription; 0 = until Ctrl-C')
     p.add_argument('--flush-period', type=float, default=RecordConfig.flush_period)
     p.add_argument('--qos-depth', type=int, default=RecordConfig.qos_depth)
     return p.parse_args(argv)
