@@ -83,15 +83,16 @@ def main(argv=None) -> int:
     pub = subprocess.Popen([sys.executable, __file__, '--publish', '--rate', str(ns.rate),
                             '--seconds', str(ns.seconds)], env=env,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    t_start = time.monotonic()
     try:
         pub_out, _ = pub.communicate(timeout=ns.seconds + 60)
     finally:
         rec.send_signal(signal.SIGINT)
-        try:
-            rec_out, _ = rec.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            rec.kill()
-            rec_out, _ = rec.communicate()
+        rec_out = rec.stdout.read()             # until the recorder closes its output
+        _, status, usage = os.wait4(rec.pid, 0)
+        rec.returncode = os.waitstatus_to_exitcode(status)
+    rec_wall = time.monotonic() - t_start
+    rec_cpu = usage.ru_utime + usage.ru_stime
     if pub.returncode != 0:
         print(pub_out + rec_out, file=sys.stderr)
         return 1
@@ -113,6 +114,8 @@ def main(argv=None) -> int:
     print(f'  recorded  {recorded} poses, drops {published - recorded}, '
           f'unique {len(set(stamps))}, in order {in_order}')
     print(f'  bag {size} bytes = {size / max(recorded, 1):.1f} bytes/pose (metadata included)')
+    print(f'  recorder CPU {rec_cpu:.2f} s over {rec_wall:.1f} s of its life '
+          f'(start-up and discovery included), exit {rec.returncode}')
     return 0 if recorded == published else 1
 
 
