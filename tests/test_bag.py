@@ -144,3 +144,52 @@ def test_streaming_writer_readable_up_to_last_flush(tmp_path):
         msgs = mcap_messages(where / 'live.mcap')
         assert [m.log_time for _, c, m, _ in msgs if c.topic == POSE_TOPIC] == stamps
         assert sum(c.topic == MARKERS_TOPIC for _, c, _, _ in msgs) == 1
+
+
+def test_recover_a_recording_torn_mid_chunk(tmp_path):
+    """A kill during a flush's own write leaves a torn chunk; recover_bag keeps whole ones."""
+    from demo_recorder.bag import recover_bag
+
+    bag = BagWriter(tmp_path / 'live', flush_period_s=None).open()
+    marks = bag.add_topic(MARKERS_TOPIC, MARKERS_TYPE, [LATCHED_QOS])
+    poses = bag.add_topic(POSE_TOPIC, POSE_TYPE, [POSE_QOS])
+    from drone_sim.ros_msgs import layout_markers
+    bag.write(marks, 0, serialize_message(layout_markers(LAYOUT)))
+    for k in range(300):
+        bag.write(poses, k + 1, serialize_message(pose_msg(1.0, 1.0 + k * 1e-3, 1.0, k)))
+        if k == 199:
+            bag.flush()
+            torn_at = bag._writer.storage.bio.tell() + 500   # inside the next chunk
+    bag.flush()
+    shutil.copytree(bag.path, tmp_path / 'torn')
+    bag.close()
+    mcap = tmp_path / 'torn' / 'live.mcap'
+    mcap.write_bytes(mcap.read_bytes()[:torn_at])
+    with pytest.raises(Exception, match='magic'):
+        with Reader(tmp_path / 'torn') as r:
+            list(r.messages())
+    assert recover_bag(tmp_path / 'torn', tmp_path / 'saved') == 201
+    with Reader(tmp_path / 'saved') as r:
+        got = [(c.topic, t) for c, t, _ in r.messages()]
+        qos = {c.topic: c.ext.offered_qos_profiles for c in r.connections}
+    assert got == [(MARKERS_TOPIC, 0)] + [(POSE_TOPIC, k + 1) for k in range(200)]
+    assert qos[MARKERS_TOPIC] == [LATCHED_QOS] and qos[POSE_TOPIC] == [POSE_QOS]
+    with pytest.raises(FileExistsError):
+        recover_bag(tmp_path / 'torn', tmp_path / 'saved')
+
+
+def test_record_recover_command(tmp_path):
+    import subprocess
+    import sys
+
+    bag = write_episode_bag(tmp_path / 'demo', synthetic_episode())
+    mcap = bag / 'demo.mcap'
+    mcap.write_bytes(mcap.read_bytes()[:-200])          # summary and footer gone
+    cmd = [sys.executable, '-m', 'demo_recorder.record_node', '--recover', str(bag),
+           '--out', str(tmp_path / 'saved')]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert f'recovered {len(synthetic_episode().path) + 1} messages' in r.stdout
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert again.returncode == 2 and 'exists already' in again.stderr
+    assert 'Traceback' not in again.stderr

@@ -269,3 +269,42 @@ def bag_sha256(path) -> str:
         h.update(f.read_bytes())
         h.update(b'\0')
     return h.hexdigest()
+
+
+def recover_bag(src, dst) -> int:
+    """Salvage a damaged recording: copy every message in a complete MCAP chunk into bag dst.
+
+    For a .mcap torn mid-write (a kill during a flush, a full disk): mcap's stream reader
+    walks the records until the damage; schemas, channels (with their offered QoS) and the
+    messages of every whole chunk are rewritten by BagWriter into the new bag dst (which
+    must not exist). src is the bag directory or its .mcap. Returns the messages copied.
+    """
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+    from rosbags.rosbag2.metadata import parse_qos
+
+    src = pathlib.Path(src)
+    mcaps = sorted(src.glob('*.mcap')) if src.is_dir() else [src]
+    if len(mcaps) != 1 or not mcaps[0].is_file():
+        raise FileNotFoundError(f'{src}: no single .mcap file to recover')
+    schemas, channels, conns = {}, {}, {}
+    copied = 0
+    with mcaps[0].open('rb') as f, BagWriter(dst, flush_period_s=None) as out:
+        try:
+            for rec in StreamReader(f).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    if rec.channel_id not in conns:
+                        ch = channels[rec.channel_id]
+                        qos = parse_qos(ch.metadata.get('offered_qos_profiles', '') or [])
+                        conns[rec.channel_id] = out.add_topic(
+                            ch.topic, schemas[ch.schema_id].name, qos)
+                    out.write(conns[rec.channel_id], rec.log_time, rec.data)
+                    copied += 1
+        except Exception as err:  # noqa: BLE001 - the damage itself ends the walk
+            log.warning('%s: stopped at damage after %d messages (%s: %s)', mcaps[0], copied,
+                        type(err).__name__, err)
+    return copied

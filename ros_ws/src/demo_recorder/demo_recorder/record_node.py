@@ -1,6 +1,7 @@
 """`record`: subscribe to topics and write them to a rosbag2/MCAP bag (see demo_recorder.bag).
 
     record --out BAG [--topics /drone/pose /arena/markers] [--duration S] [--ros-args ...]
+    record --recover DAMAGED_BAG --out BAG      (salvage a torn recording, no ROS)
 
 Topics are subscribed as soon as a publisher appears (polled every 0.1 s), with the
 publishers' QoS mirrored the way rosbag2 does it (transient-local when every publisher is,
@@ -22,6 +23,7 @@ import importlib
 import sys
 
 import rclpy
+import rclpy.logging
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -34,7 +36,7 @@ from rosbags.interfaces import (
     QosTime,
 )
 
-from demo_recorder.bag import MARKERS_TOPIC, POSE_TOPIC, BagWriter, typestore
+from demo_recorder.bag import MARKERS_TOPIC, POSE_TOPIC, BagWriter, recover_bag, typestore
 
 
 @dataclasses.dataclass(frozen=True)
@@ -161,7 +163,8 @@ class Recorder(Node):
     def destroy_node(self) -> None:
         self.bag.close()
         counts = ', '.join(f'{t} {n}' for t, n in self.counts.items())
-        self.get_logger().info(f'closed {self.config.output}: {counts}')
+        # After a signal the context is gone: log without the node's /rosout publisher.
+        rclpy.logging.get_logger('recorder.close').info(f'closed {self.config.output}: {counts}')
         super().destroy_node()
 
 
@@ -173,6 +176,8 @@ def parse_args(argv):
                    help='seconds from the first subscription; 0 = until Ctrl-C')
     p.add_argument('--flush-period', type=float, default=RecordConfig.flush_period)
     p.add_argument('--qos-depth', type=int, default=RecordConfig.qos_depth)
+    p.add_argument('--recover', metavar='DAMAGED_BAG',
+                   help='no recording: copy the whole chunks of a torn bag into --out')
     return p.parse_args(argv)
 
 
@@ -183,6 +188,14 @@ def main(args=None) -> int:
         i = argv.index('--ros-args')
         argv, ros_args = argv[:i], argv[i:]
     ns = parse_args(argv)
+    if ns.recover:
+        try:
+            n = recover_bag(ns.recover, ns.out)
+        except (FileExistsError, FileNotFoundError) as err:
+            print(f'record: {err}', file=sys.stderr)
+            return 2
+        print(f'record: recovered {n} messages from {ns.recover} into {ns.out}')
+        return 0
     try:
         defaults = RecordConfig(output=ns.out, topics=tuple(ns.topics), duration=ns.duration,
                                 flush_period=ns.flush_period, qos_depth=ns.qos_depth)
