@@ -161,3 +161,15 @@ def test_pickled_and_foreign_checkpoints_exit_2(bags, tmp_path):
         res = run_adapt(bags['good'], '--once', '--prior', path)
         err = assert_one_line_exit_2(res, str(path), *words)
         assert 'pwned' not in res.stdout + err
+
+
+def test_prior_of_another_method_or_for_icrl_exits_2(bags, tmp_path):
+    from micrl_planner.methods import Prior, build_model, default_config
+
+    cfg = default_config()
+    theta, omega = build_model(cfg).initial()
+    path = Prior('icrl-pre', theta, omega, cfg).save(tmp_path / 'pre.pt')
+    assert_one_line_exit_2(run_adapt(bags['good'], '--once', '--prior', path),
+                           'prior trained for icrl-pre, not micrl', '--method icrl-pre')
+    assert_one_line_exit_2(run_adapt(bags['good'], '--once', '--method', 'icrl', '--prior',
+                                     path), 'icrl learns from no prior')

@@ -40,6 +40,7 @@ import math
 import sys
 import threading
 import time
+import warnings
 
 import numpy as np
 
@@ -167,19 +168,27 @@ def load_demo(cfg: AdaptConfig):
 def load_prior(cfg: AdaptConfig):
     """The prior to adapt: ``cfg.prior`` if given, else the method's shipped one (or None).
 
-    AdaptError (one line) for a missing, foreign, pickled or mismatched checkpoint.
+    AdaptError (one line) for a missing, foreign, pickled or mismatched checkpoint, a prior
+    trained by another method, or a prior given to 'icrl' (which adapts from no prior).
     """
     from micrl_planner import methods
     from micrl_planner.checkpoint import CheckpointError
 
     try:
-        if cfg.prior:
-            return methods.load_prior(cfg.prior, cfg.method, n_headings=cfg.n_headings)
+        if not cfg.prior:
+            return None if cfg.method == 'icrl' else methods.load_default_prior(cfg.method)
         if cfg.method == 'icrl':
-            return None
-        return methods.load_default_prior(cfg.method)
+            raise AdaptError(f'adapt: {cfg.prior}: method icrl learns from no prior '
+                             f'(use --method icrl-pre for a pre-trained one)')
+        with warnings.catch_warnings():  # torch warns on foreign pickles before refusing
+            warnings.simplefilter('ignore')
+            prior = methods.Prior.load(cfg.prior, n_headings=cfg.n_headings)
     except CheckpointError as err:
         raise AdaptError(f'adapt: {" ".join(str(err).split())}') from None
+    if prior.method != cfg.method:
+        raise AdaptError(f'adapt: {cfg.prior}: prior trained for {prior.method}, not {cfg.method} '
+                         f'(use --method {prior.method})')
+    return prior
 
 
 @dataclasses.dataclass(frozen=True)
