@@ -206,7 +206,10 @@ class Linearisation:
         self.pi = pi
         self.nongoal = (~task.goal).astype(float)
         M = _system(task, pi)
-        self.factor = _Factor(M, None if factor is None else factor.lu)
+        # an LU made at (nearly) this policy serves with iterative refinement; else a new one
+        near = factor is not None and factor.pi is not None and float(
+            np.abs(factor.pi - pi).max()) <= _REUSE_PI_TOL
+        self.factor = _Factor(M, factor.lu if near else None, pi)
         self.S, self.A = S, A
 
     def solve(self, b, trans: str = 'N') -> np.ndarray:
@@ -278,8 +281,8 @@ def _system(task: Task, pi: np.ndarray) -> sp.csc_matrix:
     return (sp.identity(S, format='csc') - task.gamma * _policy_matrix(task, pi)).tocsc()
 
 
-class _StaleFactor(RuntimeError):
-    pass
+#: max |pi' - pi| at which an LU made at pi' still serves pi (by iterative refinement)
+_REUSE_PI_TOL = 1e-4
 
 
 class _Factor:
@@ -290,8 +293,9 @@ class _Factor:
     when that does not converge (pi' too far from pi).
     """
 
-    def __init__(self, M: sp.csc_matrix, lu=None):
+    def __init__(self, M: sp.csc_matrix, lu=None, pi: np.ndarray | None = None):
         self.M = M
+        self.pi = pi
         self.fresh = lu is None
         self.lu = _splu(M) if lu is None else lu
 
@@ -362,12 +366,17 @@ def _rel(res: float, V) -> float:
 
 def soft_solve(r_sa, c_sa, task: Task, V0=None, tol: float = 1e-6, max_sweeps: int = 5000,
                method: str = 'newton', dense: bool = False,
-               warmup_sweeps: int = 20, warm: SoftSolution | None = None) -> SoftSolution:
+               warmup_sweeps: int = 0, warm: SoftSolution | None = None,
+               coarse: bool = True) -> SoftSolution:
     """Solve eq. (13) for reward r (S, A) and cost c (S, A); see the module docstring.
 
     V0 (S,) warm-starts the iteration (e.g. the previous inner-loop solution's V).
     warm: a previous solution of the same task: its V (unless V0 is given) and its LU
     (Newton chord steps and the occupancy solves reuse it until it goes stale).
+    coarse: a cold Newton solve on a big lattice (>= 3,000 states) starts from the solution
+    on the lattice of twice the cell size (x and V moved across by bilinear interpolation):
+    it saves about half the LU factorisations. warmup_sweeps: value-iteration sweeps before
+    a cold Newton solve (0: measured not to help).
     tol: relative residual max|T(V) - V| / max(1, max|V|). max_sweeps bounds VI sweeps (and
     Newton steps). dense=True gives the exact differentiable path (small lattices).
     Returns tensors of the dtype of r - c (float32 or float64).
@@ -389,7 +398,31 @@ def soft_solve(r_sa, c_sa, task: Task, V0=None, tol: float = 1e-6, max_sweeps: i
             raise ValueError(f"method must be 'newton' or 'vi', got {method!r}")
         fac = None if warm is None else warm.linearisation().factor
         warmup = warmup_sweeps if V0 is None else 0     # sweeps only help a cold start
+        if V0 is None and coarse and task.n_states >= _COARSE_MIN_STATES:
+            V = _coarse_guess(x, task).to(x.dtype)
+            warmup = 0
         return _solve_newton(x, V, task, tol, max_sweeps, warmup, fac)
+
+
+#: lattices at least this big start a cold Newton solve from the coarser lattice's solution
+_COARSE_MIN_STATES = 3000
+
+
+def _coarse_guess(x: torch.Tensor, task: Task) -> torch.Tensor:
+    """V (S,) float64: soft values on the 2h lattice, interpolated to this lattice."""
+    if 'coarse' not in task._cache:
+        lat = task.lattice
+        latc = Lattice.build(2.0 * lat.resolution, lat.n_headings)
+        taskc = Task.build(latc, task.goal_box, task.gamma)
+        fc = lat.interp(latc.centres)                     # fine -> coarse
+        cf = latc.interp(lat.centres)                     # coarse -> fine
+        task._cache['coarse'] = (taskc, tuple(torch.from_numpy(a) for a in fc + cf))
+    taskc, (i_fc, w_fc, i_cf, w_cf) = task._cache['coarse']
+    x64 = x.to(torch.float64)
+    xc = (w_fc[:, :, None] * x64[i_fc]).sum(1)          # (Sc, A)
+    solc = _solve_newton(xc, torch.zeros(taskc.n_states, dtype=torch.float64), taskc,
+                         1e-4, 100, 0, None)
+    return (w_cf * solc.V[i_cf]).sum(1)
 
 
 def _solve_vi(x, V, task, tol, max_sweeps) -> SoftSolution:
