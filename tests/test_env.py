@@ -207,8 +207,11 @@ def test_goal_and_timeout(kin):
     ((3.5,), 'start must be'),
 ])
 def test_bad_starts_are_refused(kin, start, msg):
+    kin.reset(LAYOUT, seed=0, start=(3.5, 2.0))
     with pytest.raises(ValueError, match=msg):
         kin.reset(LAYOUT, seed=0, start=start)
+    with pytest.raises(RuntimeError, match='reset'):  # no half-reset episode to step in
+        kin.step(0)
 
 
 def test_any_free_start_is_accepted(kin):

@@ -118,6 +118,7 @@ class DroneEnv:
         if self._cid < 0:
             raise RuntimeError('could not connect to PyBullet')
         self._layout: Layout | None = None
+        self._ready = False
         self._pose = np.zeros(3)
         self._ref = np.zeros(3)
         self._z_ref = ARENA.altitude
@@ -249,6 +250,7 @@ class DroneEnv:
         """
         if not isinstance(layout, Layout):
             raise TypeError(f'reset needs a Layout, got {type(layout).__name__}')
+        self._ready = False  # a failed reset leaves no episode to step in
         self._rng = np.random.default_rng(seed)
         self._place_layout(layout)
         if start is None:
@@ -258,7 +260,7 @@ class DroneEnv:
             p = np.array([p[0], p[1], ARENA.altitude])
         if p.shape != (3,) or not np.isfinite(p).all():
             raise ValueError(f'start must be finite (x, y) or (x, y, z), got {start!r}')
-        where = f'({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f})' if p.shape == (3,) else ''
+        where = f'({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f})'
         half_z = ARENA.drone_size[2] / 2
         if not (ARENA.inside(p[0], p[1]) and half_z < p[2] < ARENA.wall_height - half_z):
             raise ValueError(f'start {where} lies outside the arena')
@@ -274,6 +276,7 @@ class DroneEnv:
         self._steps = 0
         self._event = Event.NONE
         self.sim_time = 0.0
+        self._ready = True
         return p.copy()
 
     @property
@@ -310,7 +313,7 @@ class DroneEnv:
 
     def step(self, action) -> tuple[np.ndarray, Event]:
         """Fly one ``ARENA.step`` along the action's heading; returns (pose (3,), event)."""
-        if self._layout is None:
+        if not self._ready:
             raise RuntimeError('call reset(layout) before step')
         if self._event.terminal:
             raise RuntimeError(f'episode ended ({self._event.value}); call reset')
