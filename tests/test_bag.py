@@ -6,12 +6,12 @@ import shutil
 
 import numpy as np
 import pytest
+import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
 from rosbags.interfaces import QosDurability
 from rosbags.rosbag2 import Reader
-from ruamel.yaml import YAML
 
 from demo_recorder.bag import (
     LATCHED_QOS,
@@ -48,7 +48,7 @@ def mcap_messages(path):
 def test_episode_bag_read_back_by_rosbags_and_mcap(tmp_path):
     ep = synthetic_episode()
     bag = write_episode_bag(tmp_path / 'demo', ep)
-    meta = YAML(typ='safe').load((bag / 'metadata.yaml').read_text())
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())
     meta = meta['rosbag2_bagfile_information']
     assert meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
     assert meta['relative_file_paths'] == ['demo.mcap']

@@ -25,8 +25,8 @@ import os
 import pathlib
 import time
 from collections.abc import Iterable, Sequence
-from io import StringIO
 
+import yaml
 from rosbags.interfaces import (
     Connection,
     Qos,
@@ -39,7 +39,6 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.typesys import Stores, get_typestore
-from ruamel.yaml import YAML
 
 from drone_sim.arena import ARENA
 
@@ -170,12 +169,9 @@ class BagWriter:
                        'duration': {'nanoseconds': duration}, 'message_count': count}],
             'custom_data': w.custom_data or None, 'ros_distro': 'rosbags',
         }
-        yaml = YAML(typ='safe')
-        yaml.default_flow_style = False
-        text = StringIO()
-        yaml.dump({'rosbag2_bagfile_information': info}, text)
+        text = yaml.safe_dump({'rosbag2_bagfile_information': info}, default_flow_style=False)
         tmp = self.path / 'metadata.yaml.tmp'
-        tmp.write_text(text.getvalue(), 'utf8')
+        tmp.write_text(text, 'utf8')
         os.replace(tmp, self.path / 'metadata.yaml')
 
     def close(self) -> None:
