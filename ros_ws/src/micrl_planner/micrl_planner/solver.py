@@ -206,10 +206,12 @@ class Linearisation:
         self.pi = pi
         self.nongoal = (~task.goal).astype(float)
         M = _system(task, pi)
-        # an LU made at (nearly) this policy serves with iterative refinement; else a new one
+        # an LU made at a nearby policy preconditions the first solves; else a new one
         near = factor is not None and factor.pi is not None and float(
             np.abs(factor.pi - pi).max()) <= _REUSE_PI_TOL
         self.factor = _Factor(M, factor.lu if near else None, pi)
+        if near and float(np.abs(factor.pi - pi).max()) <= 1e-12:
+            self.factor.fresh = True                     # the very same policy
         self.S, self.A = S, A
 
     def solve(self, b, trans: str = 'N') -> np.ndarray:
@@ -281,16 +283,17 @@ def _system(task: Task, pi: np.ndarray) -> sp.csc_matrix:
     return (sp.identity(S, format='csc') - task.gamma * _policy_matrix(task, pi)).tocsc()
 
 
-#: max |pi' - pi| at which an LU made at pi' still serves pi (by iterative refinement)
-_REUSE_PI_TOL = 1e-4
+#: max |pi' - pi| at which an LU made at pi' still preconditions solves for pi
+_REUSE_PI_TOL = 0.05
 
 
 class _Factor:
     """A sparse LU of some I - gamma P_pi', used for the system M of the current pi.
 
-    With lu=None the LU of M itself is computed (exact solves). With an older LU, solves
-    use iterative refinement x <- x + LU^-1 (b - M x) to rtol, and fall back to a fresh LU
-    when that does not converge (pi' too far from pi).
+    With lu=None the LU of M itself is computed (exact solves). With an older LU (a nearby
+    policy: warm starts, chord steps), solves run GMRES on M preconditioned by that LU
+    (a few iterations, each one LU solve); after ``_STALE_SOLVES`` such solves, or when GMRES
+    does not converge, M gets its own LU (repeated solves, e.g. HVPs, then cost one each).
     """
 
     def __init__(self, M: sp.csc_matrix, lu=None, pi: np.ndarray | None = None):
@@ -298,26 +301,33 @@ class _Factor:
         self.pi = pi
         self.fresh = lu is None
         self.lu = _splu(M) if lu is None else lu
+        self.stale_solves = 0
 
-    def solve(self, b: np.ndarray, trans: str = 'N', rtol: float = 1e-13,
-              max_iter: int = 25) -> np.ndarray:
-        x = self.lu.solve(b, trans=trans)
-        if self.fresh:
-            return x
-        Mop = self.M if trans == 'N' else self.M.T
-        nb = max(float(np.abs(b).max()), 1e-300)
-        prev = math.inf
-        for _ in range(max_iter):
-            r = b - Mop @ x
-            nr = float(np.abs(r).max())
-            if nr <= rtol * nb:
-                return x
-            if nr > 0.5 * prev:
-                break
-            prev = nr
-            x = x + self.lu.solve(r, trans=trans)
+    def refactor(self) -> None:
         self.lu, self.fresh = _splu(self.M), True
-        return self.lu.solve(b, trans=trans)
+
+    def solve(self, b: np.ndarray, trans: str = 'N', rtol: float = 1e-12) -> np.ndarray:
+        if not self.fresh and self.stale_solves >= _STALE_SOLVES:
+            self.refactor()
+        if self.fresh:
+            return self.lu.solve(b, trans=trans)
+        self.stale_solves += 1
+        A = self.M if trans == 'N' else self.M.T.tocsr()
+        lu = self.lu
+        prec = spla.LinearOperator(A.shape, dtype=float,
+                                   matvec=lambda v: lu.solve(np.ascontiguousarray(v),
+                                                             trans=trans))
+        x0 = lu.solve(b, trans=trans)
+        x, info = spla.gmres(A, b, x0=x0, M=prec, rtol=rtol, atol=0.0, restart=20,
+                             maxiter=1)
+        if info != 0:
+            self.refactor()
+            return self.lu.solve(b, trans=trans)
+        return x
+
+
+#: solves a stale LU serves (by preconditioned GMRES) before the system gets its own LU
+_STALE_SOLVES = 2
 
 
 def _splu(M: sp.csc_matrix):
@@ -375,8 +385,9 @@ def soft_solve(r_sa, c_sa, task: Task, V0=None, tol: float = 1e-6, max_sweeps: i
     (Newton chord steps and the occupancy solves reuse it until it goes stale).
     coarse: a cold Newton solve on a big lattice (>= 3,000 states) starts from the solution
     on the lattice of twice the cell size (x and V moved across by bilinear interpolation):
-    it saves about half the LU factorisations. warmup_sweeps: value-iteration sweeps before
-    a cold Newton solve (0: measured not to help).
+    with 5 sweeps after it, 2 LU factorisations on the fine lattice instead of 5-7.
+    warmup_sweeps: value-iteration sweeps before a cold Newton solve from V = 0 (0: more
+    were measured not to help).
     tol: relative residual max|T(V) - V| / max(1, max|V|). max_sweeps bounds VI sweeps (and
     Newton steps). dense=True gives the exact differentiable path (small lattices).
     Returns tensors of the dtype of r - c (float32 or float64).
@@ -400,7 +411,7 @@ def soft_solve(r_sa, c_sa, task: Task, V0=None, tol: float = 1e-6, max_sweeps: i
         warmup = warmup_sweeps if V0 is None else 0     # sweeps only help a cold start
         if V0 is None and coarse and task.n_states >= _COARSE_MIN_STATES:
             V = _coarse_guess(x, task).to(x.dtype)
-            warmup = 0
+            warmup = 5          # smooths the coarse error at the goal edge: one LU fewer
         return _solve_newton(x, V, task, tol, max_sweeps, warmup, fac)
 
 
@@ -420,8 +431,11 @@ def _coarse_guess(x: torch.Tensor, task: Task) -> torch.Tensor:
     taskc, (i_fc, w_fc, i_cf, w_cf) = task._cache['coarse']
     x64 = x.to(torch.float64)
     xc = (w_fc[:, :, None] * x64[i_fc]).sum(1)          # (Sc, A)
-    solc = _solve_newton(xc, torch.zeros(taskc.n_states, dtype=torch.float64), taskc,
-                         1e-4, 100, 0, None)
+    if taskc.n_states >= _COARSE_MIN_STATES:             # recursively (0.05 -> 0.1 -> 0.2 m)
+        V0c, sweeps = _coarse_guess(xc, taskc), 5
+    else:
+        V0c, sweeps = torch.zeros(taskc.n_states, dtype=torch.float64), 0
+    solc = _solve_newton(xc, V0c, taskc, 1e-4, 100, sweeps, None)
     return (w_cf * solc.V[i_cf]).sum(1)
 
 
@@ -441,7 +455,7 @@ def _solve_newton(x, V, task, tol, max_steps, warmup_sweeps, warm_factor) -> Sof
     x64 = x.to(torch.float64)
     V = V.to(torch.float64)
     n = 0
-    # a few sweeps first: cheap, and they move a cold start into Newton's basin
+    # optional sweeps first (cheap)
     res = math.inf
     for _ in range(warmup_sweeps):
         _, TV = _bellman(x64, V, task)
