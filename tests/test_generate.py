@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import pathlib
 import shutil
 import subprocess
 import sys
@@ -177,6 +178,18 @@ def test_generate_console_script(tmp_path):
                         '--out', str(out), '--train-tasks', '1', '--eval-demos', '1',
                         '--test-tasks', '1', '--seed', '2', '--jobs', '2'],
                        env=ros_env(), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    # The same through the venv's `micrl` launcher, with worker processes.
+    micrl = pathlib.Path(sys.executable).with_name('micrl')
+    if not micrl.exists():
+        pytest.fail(f'{micrl} missing: run `make build` first')
+    via = subprocess.run([str(micrl), 'generate', '--out', str(tmp_path / 'via_micrl'),
+                          '--train-tasks', '1', '--eval-demos', '1', '--test-tasks', '1',
+                          '--seed', '2', '--jobs', '2', '--quiet'],
+                         capture_output=True, text=True, timeout=120)
+    assert via.returncode == 0, via.stderr[-2000:]
+    assert [b['sha256'] for b in read_manifest(tmp_path / 'via_micrl')['bags']] == \
+        [b['sha256'] for b in read_manifest(out)['bags']]
     assert r.returncode == 0, r.stderr
     assert 'generate: 3 bags, 2 layouts' in r.stdout
     assert len(read_manifest(out, verify=True)['bags']) == 3

@@ -254,7 +254,9 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
         pool = None
     else:
         import multiprocessing as mp
-        pool = mp.get_context('spawn').Pool(cfg.jobs, _worker_init, (cfg.mode, cfg.n_headings))
+        # fork, not spawn: spawned children re-run the parent's __main__, and a launcher
+        # script without a __main__ guard (e.g. the venv's `micrl`) would run again in each.
+        pool = mp.get_context('fork').Pool(cfg.jobs, _worker_init, (cfg.mode, cfg.n_headings))
         results = pool.imap_unordered(_run_job, args, chunksize=4)
     try:
         for entry in results:
