@@ -53,12 +53,15 @@ def _setup(res: float):
 
 
 def _ms(fn, repeats: int):
-    ts, out = [], None
+    """(result, median wall ms, median CPU ms of this process). On a shared machine the CPU
+    time is what the call would take uncontended (one thread)."""
+    ts, cs, out = [], [], None
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         out = fn()
         ts.append(1e3 * (time.perf_counter() - t))
-    return out, statistics.median(ts), min(ts)
+        cs.append(1e3 * (time.process_time() - c))
+    return out, statistics.median(ts), statistics.median(cs)
 
 
 def bench_ours(res: float, repeats: int) -> dict:
@@ -74,7 +77,7 @@ def bench_ours(res: float, repeats: int) -> dict:
         return sol, occupancy(sol, t, d0)
 
     cold()                                       # caches of the task (coarse lattice, tables)
-    (sol, rho), cold_med, cold_min = _ms(cold, repeats)
+    (sol, rho), cold_med, cold_cpu = _ms(cold, repeats)
     _, fresh_med, _ = _ms(cold_fresh_task, max(1, repeats // 2))
     r2 = r * 1.02
 
@@ -82,7 +85,7 @@ def bench_ours(res: float, repeats: int) -> dict:
         s2 = soft_solve(r2, c, task, warm=sol)
         return s2, occupancy(s2, task, d0)
 
-    (sol2, _), warm_med, warm_min = _ms(warm, repeats)
+    (sol2, _), warm_med, warm_cpu = _ms(warm, repeats)
 
     def vi():
         s = soft_solve(r, c, task, method='vi')
@@ -90,8 +93,8 @@ def bench_ours(res: float, repeats: int) -> dict:
 
     (sol_vi, _), vi_med, _ = _ms(vi, max(1, repeats // 2))
     return {'res': res, 'S': lat.n_states, 'A': lat.n_actions,
-            'cold_ms': cold_med, 'cold_min_ms': cold_min, 'cold_new_task_ms': fresh_med,
-            'cold_steps': sol.sweeps, 'warm_ms': warm_med, 'warm_min_ms': warm_min,
+            'cold_ms': cold_med, 'cold_cpu_ms': cold_cpu, 'cold_new_task_ms': fresh_med,
+            'cold_steps': sol.sweeps, 'warm_ms': warm_med, 'warm_cpu_ms': warm_cpu,
             'warm_steps': sol2.sweeps, 'vi_ms': vi_med, 'vi_sweeps': sol_vi.sweeps,
             'sum_rho': float(rho.sum())}
 
@@ -123,14 +126,15 @@ def bench_imitation(res: float) -> dict:
         initial_state_dist = d0
 
     env = Env()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     _, _, pi = mce_irl.mce_partition_fh(env, reward=reward, discount=GAMMA)
     t1 = time.perf_counter()
     _, dcum = mce_irl.mce_occupancy_measures(env, reward=reward, pi=pi, discount=GAMMA)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     import imitation
     return {'res': res, 'S': S, 'partition_ms': 1e3 * (t1 - t0),
             'occupancy_ms': 1e3 * (t2 - t1), 'total_ms': 1e3 * (t2 - t0),
+            'total_cpu_ms': 1e3 * (c2 - c0),
             'sum_D': float(dcum.sum()), 'version': imitation.__version__,
             'horizon': ARENA.max_steps}
 
@@ -199,15 +203,16 @@ def main(argv=None) -> int:
         print(json.dumps(bench_imitation(args.imitation_only)))
         return 0
     print(f'solver bench: torch {torch.__version__}, {args.threads} thread(s), '
-          f'{os.cpu_count()} cores, median of {args.repeats}')
+          f'{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}, '
+          f'median of {args.repeats} (wall, and CPU time of this process)')
     rows = [bench_ours(res, args.repeats) for res in (0.1, 0.2)]
     print('| lattice | S x A | cold solve+occupancy | steps | warm (2 % change) | steps '
           '| plain soft VI + occupancy (sweeps) |')
     print('| --- | --- | --- | --- | --- | --- | --- |')
     for o in rows:
         print(f"| {o['res']} m | {o['S']} x {o['A']} | {o['cold_ms']:.0f} ms "
-              f"(min {o['cold_min_ms']:.0f}) | {o['cold_steps']} | {o['warm_ms']:.0f} ms "
-              f"(min {o['warm_min_ms']:.0f}) | {o['warm_steps']} | {o['vi_ms']:.0f} ms "
+              f"(CPU {o['cold_cpu_ms']:.0f}) | {o['cold_steps']} | {o['warm_ms']:.0f} ms "
+              f"(CPU {o['warm_cpu_ms']:.0f}) | {o['warm_steps']} | {o['vi_ms']:.0f} ms "
               f"({o['vi_sweeps']}) |")
     print(f"(cold with a freshly built Task, 0.1 m: {rows[0]['cold_new_task_ms']:.0f} ms)")
     if not args.no_imitation:
@@ -217,9 +222,11 @@ def main(argv=None) -> int:
             print(f"imitation {imi['version']} MCE-IRL, 0.2 m, horizon {imi['horizon']}, "
                   f"dense T: mce_partition_fh {imi['partition_ms']:.0f} ms + "
                   f"mce_occupancy_measures {imi['occupancy_ms']:.0f} ms = "
-                  f"{imi['total_ms']:.0f} ms")
-            print(f"speed-up at 0.2 m: cold {imi['total_ms'] / ours['cold_ms']:.0f}x, "
-                  f"warm {imi['total_ms'] / ours['warm_ms']:.0f}x")
+                  f"{imi['total_ms']:.0f} ms (CPU {imi['total_cpu_ms']:.0f} ms)")
+            print(f"speed-up at 0.2 m (wall): cold {imi['total_ms'] / ours['cold_ms']:.0f}x, "
+                  f"warm {imi['total_ms'] / ours['warm_ms']:.0f}x; (CPU): cold "
+                  f"{imi['total_cpu_ms'] / ours['cold_cpu_ms']:.0f}x, warm "
+                  f"{imi['total_cpu_ms'] / ours['warm_cpu_ms']:.0f}x")
     if not args.no_reference:
         err = discretisation_error()
         print(f"discretisation error vs 0.05 m (soft V at the 0.2 m points, max |V| "

@@ -53,11 +53,15 @@ max|T(V) - V| <= tol * max(1, max|V|). The fast path is not differentiable (use
 then takes two differentiable Newton steps from the detached fixed point, so first to third
 derivatives of V, Q, log pi (and of the dense occupancy) are those of the exact fixed point.
 
-Discretisation error (soft values at the lattice points of the 0.2 m lattice, which are also
-points of the 0.1 m and 0.05 m lattices; reference 0.05 m; r - c = -6 per step, a goal at
-(3.5, 10.5); ``bench/solver.py`` prints them): see ``bench/solver.py`` output in the README;
-measured on this machine: 0.1 m mean |dV| 0.07, max 1.6; 0.2 m mean 0.39, max 6.8
-(|V| up to ~600; the maxima sit at the goal edge).
+Discretisation error: soft values with r - c = -6 per step and the goal at (3.5, 10.5),
+compared at the 0.2 m lattice points with a 0.05 m reference lattice (|V| up to 339;
+``bench/solver.py``): 0.1 m lattice mean |dV| 0.38, max 3.5; 0.2 m lattice mean 1.54,
+max 7.2 (the maxima sit at the goal edge, where a step ends the episode or not).
+
+Speed (``bench/solver.py``, 1 torch thread, this 2-core machine under load; CPU time of the
+process in brackets): 0.1 m cold solve + occupancy 192 ms (126 ms), warm after a 2 % reward
+change 36 ms (24 ms); 0.2 m 79 ms (51 ms) and 16 ms (8 ms). Pass ``warm=`` (the previous
+solution), not only ``V0``, in inner loops: its LU is then reused.
 """
 
 from __future__ import annotations
