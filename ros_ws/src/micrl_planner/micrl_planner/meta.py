@@ -42,13 +42,13 @@ class MetaConfig:
     clip: largest norm of a task's hyper-gradient (0 = no clipping).
     """
 
-    alpha: float = 0.5
+    alpha: float = 0.02
     lam: float = 1.0
-    K: int = 3
-    tau: float = 0.05
-    beta: float = 0.2
-    delta: float = 1e-3
-    batch: int = 5
+    K: int = 2
+    tau: float = 0.02
+    beta: float = 0.02
+    delta: float = 1e-2
+    batch: int = 3
     lr_theta: float = 1e-3
     lr_omega: float = 1e-3
     optimizer: str = 'adam'
@@ -221,15 +221,23 @@ class MetaTrainer:
         rng = np.random.default_rng([self.seed, self.iteration])
         return sorted(int(i) for i in rng.choice(len(self.tasks), size=b, replace=False))
 
-    def step(self, hyper: Callable | None = None) -> dict:
-        """One iteration n of Algorithm 1; returns {'nll_eval': mean over the batch, ...}."""
+    def step(self, hyper: Callable | None = None, heldout: bool = True) -> dict:
+        """One iteration n of Algorithm 1.
+
+        Returns {'nll_eval': mean Φ(φ, η̂(φ, ω; D_eval); D_eval) over the batch (the
+        meta-objective), 'heldout_nll': mean −log π per step of D_eval under the model
+        adapted from D_tr alone (φ, η̂(θ, ω; D_tr)) — one extra solver call per task —,
+        'grad_theta', 'grad_omega': norms of the averaged hyper-gradients}.
+        """
         cfg = self.cfg
         g_t = torch.zeros_like(self.theta)
         g_w = torch.zeros_like(self.omega)
-        nlls = []
+        nlls, held = [], []
         for i in self.batch():
             task = self.tasks[i]
-            phi, _, _ = adapt_reward(task.tr, self.theta, self.omega, cfg)
+            phi, eta_tr, _ = adapt_reward(task.tr, self.theta, self.omega, cfg)
+            if heldout:
+                held.append(task.eval.nll(phi, eta_tr))
             hg = (hyper or hyper_gradient)(task.tr, task.eval, task.h, self.theta, self.omega,
                                            phi, cfg)
             gt, gw = hg.g_theta, hg.g_omega
@@ -249,8 +257,9 @@ class MetaTrainer:
             self.theta = self.theta - cfg.lr_theta * g_t
             self.omega = self.omega - cfg.lr_omega * g_w
         self.iteration += 1
-        return {'nll_eval': float(np.mean(nlls)), 'grad_theta': float(g_t.norm()),
-                'grad_omega': float(g_w.norm())}
+        return {'nll_eval': float(np.mean(nlls)),
+                'heldout_nll': float(np.mean(held)) if held else float('nan'),
+                'grad_theta': float(g_t.norm()), 'grad_omega': float(g_w.norm())}
 
     def state(self) -> dict:
         """Tensors that resume this run exactly (parameters, optimiser moments, iteration)."""

@@ -1,0 +1,199 @@
+"""`train`: a dataset of demonstrations -> a prior checkpoint (M-ICRL or a baseline).
+
+    train --data DIR/manifest.json --method micrl|icrl-pre|meta-irl --out PRIOR.pt
+          [--seed 0] [--iterations N] [--resume CKPT] [--resolution 0.2] [--max-eval N]
+          [--batch B] [--alpha A] [--lam L] [--K K] [--tau T] [--beta B] [--delta D]
+          [--lr-theta LR] [--lr-omega LR] [--threads 2] [--curve PNG] [--save-every N]
+
+- micrl: Algorithm 1 with Algorithms 2–3 (``meta.MetaTrainer``), D_h = D_eval.
+- icrl-pre: joint pre-training on all demonstrations of all training tasks
+  (``baselines.JointTrainer``).
+- meta-irl: Algorithm 1 with no cost and K = 1, i.e. MAML on the MaxEnt-IRL reward.
+
+The progress bar shows the meta-objective (loss) and the held-out NLL (−log π per step of
+each batch task's D_eval under the model adapted from its D_tr alone). The checkpoint holds
+θ, ω, the optimiser state and the learning curve, so ``--resume`` continues a run exactly
+(same batches, same numbers); two runs with one seed write identical checkpoints. The
+learning curve is saved as a PNG beside the checkpoint (``--curve``).
+Bad input: one line on stderr, exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import pathlib
+import sys
+import time
+
+import numpy as np
+import torch
+
+from micrl_planner import checkpoint as ck
+from micrl_planner.baselines import JointTrainer, meta_irl_config
+from micrl_planner.data import DataError, Dataset, load_dataset
+from micrl_planner.icrl import CallCounter, IcrlConfig, Problem
+from micrl_planner.meta import MetaConfig, MetaTask, MetaTrainer
+from micrl_planner.methods import Prior, build_model, default_config
+
+log = logging.getLogger(__name__)
+TRAINABLE = ('micrl', 'icrl-pre', 'meta-irl')
+
+
+def make_tasks(dataset: Dataset, config: dict, method: str, counter: CallCounter):
+    """MetaTask per training task: Problems on D_tr, D_eval (D_h = D_eval) on one lattice.
+
+    icrl-pre's ``tr`` pools D_tr ∪ D_eval (Appendix B's D_i)."""
+    model = build_model(config, use_cost=method != 'meta-irl')
+    out = []
+    for t in dataset.train_tasks:
+        if not t.eval:
+            raise DataError(f'{dataset.source}: training task {t.task_id} has no evaluation '
+                            f'demonstrations (D_eval)')
+        goal = t.goal_box()
+        tr = Problem(model, goal, t.train if method != 'icrl-pre' else t.train + t.eval,
+                     gamma=config['gamma'], counter=counter)
+        ev = Problem(model, goal, t.eval, gamma=config['gamma'], counter=counter, task=tr.task)
+        out.append(MetaTask(tr=tr, eval=ev, h=ev))
+    return model, out
+
+
+def make_trainer(method, tasks, theta, omega, mcfg: MetaConfig, seed: int):
+    if method == 'micrl':
+        return MetaTrainer(tasks, theta, omega, mcfg, seed=seed)
+    if method == 'meta-irl':
+        return MetaTrainer(tasks, theta, omega, meta_irl_config(mcfg), seed=seed)
+    return JointTrainer(tasks, theta, omega, mcfg, seed=seed)
+
+
+def save_curve(curve: list[dict], path: pathlib.Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    it = [c['iteration'] for c in curve]
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.4))
+    ax[0].plot(it, [c['loss'] for c in curve], lw=1)
+    ax[0].set_xlabel('iteration')
+    ax[0].set_ylabel('meta-objective Φ on D_eval')
+    ax[1].plot(it, [c['heldout_nll'] for c in curve], lw=1, color='tab:green')
+    ax[1].set_xlabel('iteration')
+    ax[1].set_ylabel('held-out NLL (per step)')
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def parse(argv):
+    d = MetaConfig()
+    p = argparse.ArgumentParser(prog='train', description=__doc__.split('\n')[0])
+    p.add_argument('--data', required=True, help='dataset manifest (DIR/manifest.json or DIR)')
+    p.add_argument('--method', default='micrl', choices=TRAINABLE)
+    p.add_argument('--out', required=True, help='checkpoint to write (.pt)')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--iterations', type=int, default=300)
+    p.add_argument('--resume', help='checkpoint of an earlier run to continue')
+    p.add_argument('--resolution', type=float, default=0.2, help='training lattice (m)')
+    p.add_argument('--gamma', type=float, default=0.99)
+    p.add_argument('--max-eval', type=int, default=None, help='D_eval demos kept per task')
+    p.add_argument('--max-tasks', type=int, default=None, help='training tasks kept')
+    for name in ('alpha', 'lam', 'tau', 'beta', 'delta', 'lr_theta', 'lr_omega', 'clip'):
+        p.add_argument('--' + name.replace('_', '-'), type=float, default=getattr(d, name))
+    p.add_argument('--K', type=int, default=d.K)
+    p.add_argument('--batch', type=int, default=d.batch)
+    p.add_argument('--threads', type=int, default=2)
+    p.add_argument('--curve', help='learning-curve PNG (default: OUT with .png)')
+    p.add_argument('--save-every', type=int, default=25)
+    p.add_argument('--no-progress', action='store_true')
+    return p.parse_args(argv)
+
+
+def _fail(msg: str) -> int:
+    print(f'train: {msg}', file=sys.stderr)
+    return 2
+
+
+def main(argv=None) -> int:
+    args = parse(sys.argv[1:] if argv is None else argv)
+    try:
+        mcfg = MetaConfig(alpha=args.alpha, lam=args.lam, K=args.K, tau=args.tau,
+                          beta=args.beta, delta=args.delta, batch=args.batch,
+                          lr_theta=args.lr_theta, lr_omega=args.lr_omega, clip=args.clip)
+        if args.iterations < 0 or not (0.05 <= args.resolution <= 1.0):
+            raise ValueError('need --iterations ≥ 0 and 0.05 ≤ --resolution ≤ 1')
+    except ValueError as exc:
+        return _fail(str(exc))
+    torch.set_num_threads(max(1, args.threads))
+    torch.manual_seed(args.seed)
+    try:
+        dataset = load_dataset(args.data, max_eval=args.max_eval,
+                               max_train_tasks=args.max_tasks)
+    except DataError as exc:
+        return _fail(str(exc))
+    if not dataset.train_tasks:
+        return _fail(f'{args.data}: no training tasks')
+    config = default_config(resolution=args.resolution, gamma=args.gamma, seed=args.seed,
+                            meta=mcfg, icrl_cfg=IcrlConfig())
+    config['train'] = {'method': args.method, 'seed': args.seed, 'data': str(args.data),
+                       'max_eval': args.max_eval, 'max_tasks': args.max_tasks}
+    counter = CallCounter()
+    try:
+        model, tasks = make_tasks(dataset, config, args.method, counter)
+    except DataError as exc:
+        return _fail(str(exc))
+    theta, omega = model.initial()
+    trainer = make_trainer(args.method, tasks, theta, omega, mcfg, args.seed)
+    curve: list[dict] = []
+    if args.resume:
+        try:
+            tensors, meta = ck.load_checkpoint(args.resume, config['n_headings'])
+        except ck.CheckpointError as exc:
+            return _fail(str(exc))
+        if meta.get('method') != args.method or meta.get('dataset') != dataset.digest:
+            return _fail(f'{args.resume}: made by another method or on another dataset')
+        if meta.get('config', {}).get('meta') != config['meta']:
+            return _fail(f'{args.resume}: made with another configuration')
+        try:
+            trainer.load_state({k[6:]: v for k, v in tensors.items() if k.startswith('state.')})
+        except KeyError as exc:
+            return _fail(f'{args.resume}: no resumable training state ({exc})')
+        curve = list(meta.get('curve', []))
+    out = pathlib.Path(args.out)
+    curve_png = pathlib.Path(args.curve) if args.curve else out.with_suffix('.png')
+
+    def save():
+        prior = Prior(args.method, trainer.theta, trainer.omega, config)
+        prior.save(out, extra_tensors={f'state.{k}': v for k, v in trainer.state().items()},
+                   extra_meta={'dataset': dataset.digest, 'dataset_source': dataset.source,
+                               'iterations': trainer.iteration, 'curve': curve})
+        if curve:
+            save_curve(curve, curve_png, f'{args.method} on {dataset.source}')
+
+    from tqdm import tqdm
+    t0 = time.perf_counter()
+    bar = tqdm(total=args.iterations, initial=min(trainer.iteration, args.iterations),
+               desc=f'train {args.method}', file=sys.stderr, disable=args.no_progress)
+    while trainer.iteration < args.iterations:
+        out_step = trainer.step()
+        rec = {'iteration': trainer.iteration, 'loss': out_step['nll_eval'],
+               'heldout_nll': out_step['heldout_nll'], 'solver_calls': counter.calls}
+        curve.append(rec)
+        bar.set_postfix(loss=f"{rec['loss']:.2f}", nll=f"{rec['heldout_nll']:.3f}")
+        bar.update()
+        if not np.isfinite(rec['loss']):
+            bar.close()
+            return _fail(f'training diverged at iteration {trainer.iteration} '
+                         f'(loss {rec["loss"]}); lower the step sizes')
+        if args.save_every and trainer.iteration % args.save_every == 0:
+            save()
+    bar.close()
+    save()
+    log.info('trained %s for %d iterations in %.1f s (%d solver calls)', args.method,
+             trainer.iteration, time.perf_counter() - t0, counter.calls)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
+
