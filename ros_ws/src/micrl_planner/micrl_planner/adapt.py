@@ -26,6 +26,10 @@ it, and exits.
 Every CLI option is also a ROS parameter of the same name (dashes → underscores; ``start``
 is the string 'X,Y'); ``--ros-args -p name:=value`` overrides the option.
 
+With ``--mavlink`` the autopilot must answer with a HEARTBEAT before adaptation starts (a
+silent one is reported at once); each plan is then uploaded as a mission (or streamed as
+setpoints along the 0.1 m path, ``--mavlink-mode setpoints``).
+
 Exit status: 0 a plan reaching the goal region was published (and sent over MAVLink when
 asked); 1 the plan does not reach the goal region, or the MAVLink exchange failed; 2 bad
 input (missing, corrupt or pose-less bag, NaN poses, a foreign or pickled checkpoint, bad
@@ -73,6 +77,7 @@ class AdaptConfig:
     mavlink: str = ''
     mavlink_mode: str = 'mission'
     mavlink_frame: str = 'ned'
+    mavlink_timeout_s: float = 5.0
     once: bool = False
     pose_timeout_s: float = 2.0
     replan_distance: float = 0.5
@@ -94,7 +99,7 @@ class AdaptConfig:
         if self.n_headings not in SUPPORTED_N_HEADINGS:
             raise AdaptError(f'adapt: n_headings must be one of {SUPPORTED_N_HEADINGS}')
         for name in ('pose_timeout_s', 'replan_distance', 'replan_period_s', 'linger_s',
-                     'tolerance'):
+                     'tolerance', 'mavlink_timeout_s'):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise AdaptError(f'adapt: {name} must be a finite number ≥ 0, got {v!r}')
@@ -103,12 +108,20 @@ class AdaptConfig:
         if self.start is not None:
             check_start(self.start, '--start')
         if self.mavlink:
-            from micrl_planner.mavlink import MavlinkConfig, MavlinkError
+            from micrl_planner.mavlink import MavlinkError
 
             try:
-                MavlinkConfig(url=self.mavlink, frame=self.mavlink_frame)
+                self.mavlink_config()
             except MavlinkError as err:
                 raise AdaptError(f'adapt: --mavlink {err}') from None
+
+
+    def mavlink_config(self):
+        """The micrl_planner.mavlink.MavlinkConfig of ``mavlink`` (heartbeat deadline too)."""
+        from micrl_planner.mavlink import MavlinkConfig
+
+        return MavlinkConfig(url=self.mavlink, frame=self.mavlink_frame,
+                             heartbeat_timeout_s=self.mavlink_timeout_s or 5.0)
 
 
 def parse_start(text: str) -> tuple[float, float] | None:
@@ -316,6 +329,11 @@ def _node_class():
             cfg = self.config
             demo = load_demo(cfg)
             prior = load_prior(cfg)
+            if cfg.mavlink:  # fail fast, before adapting, when the autopilot is silent
+                from micrl_planner import mavlink as mv
+
+                ids = mv.probe(cfg.mavlink_config())
+                self.get_logger().info(f'{cfg.mavlink}: autopilot {ids[0]}/{ids[1]} is up')
             from micrl_planner.methods import adapt
 
             self.demo, self.goal = demo, goal_region(demo)
@@ -373,7 +391,7 @@ def _node_class():
             from micrl_planner import mavlink as mv
 
             cfg = self.config
-            mcfg = mv.MavlinkConfig(url=cfg.mavlink, frame=cfg.mavlink_frame)
+            mcfg = cfg.mavlink_config()
             if cfg.mavlink_mode == 'mission':
                 try:
                     res = mv.upload_mission(mcfg, plan.waypoints)
@@ -459,6 +477,8 @@ def main(argv=None) -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.utilities import remove_ros_args
 
+    from micrl_planner.mavlink import MavlinkError
+
     argv = list(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.WARNING)
     try:
@@ -470,6 +490,7 @@ def main(argv=None) -> int:
     defaults = {'bag': args.bag, 'prior': args.prior, 'method': args.method,
                 'start': args.start, 'mavlink': args.mavlink,
                 'mavlink_mode': args.mavlink_mode, 'mavlink_frame': args.mavlink_frame,
+                'mavlink_timeout_s': 5.0,
                 'once': bool(args.once), 'seed': int(args.seed), 'budget': int(args.budget),
                 'pose_timeout_s': 2.0, 'replan_distance': 0.5, 'replan_period_s': 1.0,
                 'linger_s': 2.0, 'tolerance': 0.05, 'n_headings': DEFAULT_N_HEADINGS}
@@ -487,6 +508,9 @@ def main(argv=None) -> int:
     except AdaptError as err:
         print(err, file=sys.stderr)
         return 2
+    except MavlinkError as err:
+        print(f'adapt: {err}', file=sys.stderr)
+        return 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -285,6 +285,12 @@ class Link:
             it.x, it.y, it.z, MAV_MISSION_TYPE_MISSION)
 
 
+def probe(config: MavlinkConfig) -> tuple[int, int]:
+    """(system, component) of the autopilot at config.url; MavlinkError if it is silent."""
+    with Link(config) as link:
+        return link.wait_heartbeat()
+
+
 def upload_mission(config: MavlinkConfig, waypoints) -> UploadResult:
     """Upload waypoints (K, 3) in map as a mission (module docstring's protocol).
 

@@ -1,0 +1,262 @@
+"""`adapt` over real DDS: the installed executable, alone and with the installed `sim`.
+
+A bag made by the expert pilot (drone_sim.expert.demonstrate + write_episode_bag) is adapted
+with the shipped M-ICRL prior; a test node in its own rclpy context receives /planner/path
+and /drone/event. Every wait has a deadline; every process is killed in `finally`.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from conftest import executable, ros_env
+from nav_msgs.msg import Path
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from test_mavlink import Autopilot, free_port
+
+from demo_recorder.bag import write_episode_bag
+from demo_recorder.loader import load_demonstration
+from drone_sim.arena import Layout
+from drone_sim.env import DroneEnv, SimConfig
+from drone_sim.expert import demonstrate
+from micrl_planner import mavlink as mv
+
+pytestmark = pytest.mark.ros
+
+LAYOUT = Layout(goal=(2.0, 10.5), obstacle=(3.2, 4.3))
+DEADLINE = 90.0
+#: ICRL from no prior with 4 solver calls (~7 s here) plans to the goal round the obstacle here.
+METHOD_ARGS = ('--method', 'icrl', '--budget', '4')
+LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.fixture(scope='module')
+def bag(tmp_path_factory) -> pathlib.Path:
+    with DroneEnv(SimConfig()) as env:
+        ep = demonstrate(env, LAYOUT, seed=11)
+    return write_episode_bag(tmp_path_factory.mktemp('adapt-ros') / 'demo', ep)
+
+
+def env_2_threads() -> dict:
+    env = ros_env()
+    env['OMP_NUM_THREADS'] = '2'  # the machine is shared: keep torch to two threads
+    return env
+
+
+class Proc:
+    """An installed executable in its own process; output collected by a reader thread."""
+
+    def __init__(self, args):
+        self.p = subprocess.Popen([str(a) for a in args], env=env_2_threads(),
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+
+    def _read(self):
+        for line in self.p.stdout:
+            self.lines.append(line)
+
+    @property
+    def output(self) -> str:
+        return ''.join(self.lines)
+
+    def wait_for(self, text: str, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if text in self.output:
+                return
+            if self.p.poll() is not None:
+                time.sleep(0.2)
+                break
+            time.sleep(0.05)
+        if text not in self.output:
+            pytest.fail(f'{text!r} not seen (within {timeout} s or before the exit); '
+                        f'output:\n{self.output[-3000:]}')
+
+    def kill(self) -> None:
+        if self.p.poll() is None:
+            self.p.terminate()
+            try:
+                self.p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(timeout=10)
+        self._t.join(timeout=5)
+
+
+class Listener:
+    """Test node: records /planner/path (latched QoS) and /drone/event."""
+
+    def __init__(self):
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node('adapt_test_listener', context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.paths: list[Path] = []
+        self.events: list[str] = []
+        self.node.create_subscription(Path, '/planner/path', self.paths.append, LATCHED)
+        self.node.create_subscription(String, '/drone/event',
+                                      lambda m: self.events.append(m.data), LATCHED)
+
+    def spin_until(self, pred, timeout: float, what: str, procs=()) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if pred():
+                return
+            self.ex.spin_once(timeout_sec=0.05)
+        logs = '\n'.join(p.output[-2000:] for p in procs)
+        pytest.fail(f'{what} not within {timeout} s\n{logs}')
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.ctx.try_shutdown()
+
+
+def path_points(msg: Path) -> np.ndarray:
+    assert msg.header.frame_id == 'map'
+    assert all(ps.header.frame_id == 'map' for ps in msg.poses)
+    return np.array([[ps.pose.position.x, ps.pose.position.y, ps.pose.position.z]
+                     for ps in msg.poses])
+
+
+def adapt_cmd(bag, *extra):
+    return [executable('micrl_planner', 'adapt'), bag, *METHOD_ARGS, *extra]
+
+
+def test_latched_plan_reaches_a_late_subscriber(bag):
+    """No sim, no pose: the plan starts at the demo start; a subscriber made later gets it."""
+    demo = load_demonstration(bag)
+    adapt = Proc(adapt_cmd(bag, '--ros-args', '-p', 'pose_timeout_s:=0.5'))
+    listener = None
+    try:
+        adapt.wait_for('plan from the demonstration start', DEADLINE)
+        listener = Listener()  # joins after the plan was published
+        listener.spin_until(lambda: listener.paths, 10.0, 'latched /planner/path', [adapt])
+        pts = path_points(listener.paths[0])
+        assert len(pts) >= 2
+        assert np.allclose(pts[0], demo.states[0], atol=1e-9)
+        assert LAYOUT.in_goal(pts[-1, 0], pts[-1, 1])
+        adapt.wait_for('reaches the goal', 10.0)
+        assert adapt.p.poll() is None  # without --once the node keeps spinning
+    finally:
+        if listener is not None:
+            listener.close()
+        adapt.kill()
+
+
+def test_adapt_and_sim_fly_the_plan_to_the_goal(bag):
+    """sim (started at the demo's start) + adapt: adapt plans from /drone/pose, sim flies it."""
+    demo = load_demonstration(bag)
+    x0, y0 = (float(v) for v in demo.states[0, :2])
+    sim = Proc([executable('drone_sim', 'sim'), '--ros-args',
+                '-p', f'goal_x:={LAYOUT.goal[0]}', '-p', f'goal_y:={LAYOUT.goal[1]}',
+                '-p', f'obstacle_x:={LAYOUT.obstacle[0]}',
+                '-p', f'obstacle_y:={LAYOUT.obstacle[1]}',
+                '-p', f'start_x:={x0!r}', '-p', f'start_y:={y0!r}', '-p', 'rate:=100.0'])
+    listener = Listener()
+    adapt = None
+    try:
+        sim.wait_for('arena ready', DEADLINE)
+        listener.spin_until(lambda: listener.events, 20.0, 'the first sim event', [sim])
+        adapt = Proc(adapt_cmd(bag, '--once', '--ros-args', '-p', 'pose_timeout_s:=20.0'))
+        listener.spin_until(lambda: listener.paths, DEADLINE, '/planner/path', [adapt, sim])
+        pts = path_points(listener.paths[0])
+        adapt.wait_for('plan from /drone/pose', 10.0)
+        assert np.allclose(pts[0, :2], demo.states[0, :2], atol=1e-6)
+        assert LAYOUT.in_goal(pts[-1, 0], pts[-1, 1])
+        listener.spin_until(lambda: listener.events[-1] != 'none', DEADLINE,
+                            'the end of the flight', [adapt, sim])
+        assert listener.events[-1] == 'goal', sim.output[-2000:]
+        assert adapt.p.wait(timeout=DEADLINE) == 0, adapt.output
+    finally:
+        listener.close()
+        if adapt is not None:
+            adapt.kill()
+        sim.kill()
+
+
+def test_replans_when_the_drone_is_far_from_the_plan(bag):
+    """A first plan from --start 2 m away from the sim's drone; adapt re-plans from its pose."""
+    demo = load_demonstration(bag)
+    x0, y0 = (float(v) for v in demo.states[0, :2])
+    sim = Proc([executable('drone_sim', 'sim'), '--ros-args',
+                '-p', f'goal_x:={LAYOUT.goal[0]}', '-p', f'goal_y:={LAYOUT.goal[1]}',
+                '-p', f'obstacle_x:={LAYOUT.obstacle[0]}',
+                '-p', f'obstacle_y:={LAYOUT.obstacle[1]}',
+                '-p', f'start_x:={x0!r}', '-p', f'start_y:={y0!r}', '-p', 'rate:=20.0'])
+    listener = Listener()
+    adapt = None
+    try:
+        sim.wait_for('arena ready', DEADLINE)
+        adapt = Proc(adapt_cmd(bag, '--start', '1.0,2.0', '--ros-args',
+                               '-p', 'replan_period_s:=0.2', '-p', 'replan_distance:=0.5'))
+        listener.spin_until(lambda: len(listener.paths) >= 2, DEADLINE, 'a second plan',
+                            [adapt, sim])
+        first, second = (path_points(m) for m in listener.paths[:2])
+        assert np.allclose(first[0, :2], [1.0, 2.0])
+        assert np.hypot(*(second[0, :2] - first[0, :2])) > 0.5
+        adapt.wait_for('m off the plan', 10.0)
+        listener.spin_until(lambda: listener.events and listener.events[-1] != 'none',
+                            DEADLINE, 'the end of the flight', [adapt, sim])
+        assert listener.events[-1] == 'goal', sim.output[-2000:]
+    finally:
+        listener.close()
+        if adapt is not None:
+            adapt.kill()
+        sim.kill()
+
+
+def test_once_with_mavlink_uploads_the_published_waypoints(bag):
+    """--once --start --mavlink: a test autopilot gets the waypoints in NED (eq. M1/M2)."""
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', deadline_s=DEADLINE)
+    ap.start()
+    listener = Listener()
+    adapt = None
+    try:
+        adapt = Proc(adapt_cmd(bag, '--once', '--start', '1.5,2.0',
+                               '--mavlink', f'udpout:127.0.0.1:{port}'))
+        listener.spin_until(lambda: listener.paths, DEADLINE, '/planner/path', [adapt])
+        pts = path_points(listener.paths[0])
+        assert np.allclose(pts[0, :2], [1.5, 2.0])
+        assert adapt.p.wait(timeout=DEADLINE) == 0, adapt.output
+        assert ap.acked
+        got = np.array([mv.item_position(m.frame, m.x, m.y, m.z)
+                        for m in (ap.items[k] for k in sorted(ap.items))])
+        assert all(ap.items[k].frame == mv.MAV_FRAME_LOCAL_NED for k in ap.items)
+        assert got.shape == pts.shape and np.allclose(got, pts, atol=1e-4)
+        adapt.wait_for('accepted by system 1', 10.0)
+    finally:
+        listener.close()
+        if adapt is not None:
+            adapt.kill()
+        ap.stop.set()
+        ap.join(timeout=5)
+
+
+def test_silent_autopilot_gives_a_clear_error_and_exit_1(bag):
+    port = free_port()
+    adapt = Proc(adapt_cmd(bag, '--once', '--start', '3.5,1.0',
+                           '--mavlink', f'udpout:127.0.0.1:{port}',
+                           '--ros-args', '-p', 'mavlink_timeout_s:=1.0'))
+    try:
+        rc = adapt.p.wait(timeout=DEADLINE)
+        assert rc == 1, adapt.output
+        assert f'adapt: udpout:127.0.0.1:{port}: no HEARTBEAT from an autopilot within 1 s' \
+            in adapt.output
+        assert 'Traceback' not in adapt.output and 'adapted to' not in adapt.output
+    finally:
+        adapt.kill()
