@@ -121,6 +121,14 @@ def test_lemma3_grad_log_pi_matches_finite_differences(small):
         gd = torch.autograd.grad(sol_d.log_pi[s, a], list(theta.values()), retain_graph=True)
         for (k, got), want in zip(g.items(), gd, strict=True):
             torch.testing.assert_close(got, want, atol=1e-9, rtol=1e-7, msg=k)
+    # the cost half of Lemma 3, against finite differences in eta
+    w = _random_dir(small.eta, 1)
+    lp_p = small.solve(eta=tree_add(small.eta, w, eps))[0].log_pi
+    lp_m = small.solve(eta=tree_add(small.eta, w, -eps))[0].log_pi
+    for s, a in [(30, 2), (150, 6)]:
+        g = grad_log_pi(small.f_c, small.eta, small.feats, lin, s, a, of='cost')
+        fd = float(lp_p[s, a] - lp_m[s, a]) / (2 * eps)
+        assert abs(float(tree_dot(g, w)) - fd) <= 1e-5 * abs(fd) + 1e-7, (s, a)
 
 
 def test_grad_eta_G_is_demo_minus_expected_and_the_derivative_of_G(small):

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from drone_sim.arena import Layout
+from drone_sim.arena import ARENA, Layout
 from micrl_planner.lattice import Lattice
 from micrl_planner.networks import (
     CostNet,
@@ -19,7 +19,7 @@ from micrl_planner.networks import (
     params,
     unflatten,
 )
-from micrl_planner.solver import Task, features, soft_solve
+from micrl_planner.solver import Task, features, occupancy, soft_solve, start_distribution
 
 torch.set_num_threads(1)
 
@@ -60,6 +60,10 @@ def test_initial_networks_are_in_the_goal_reaching_regime():
     task = Task.build(lat, Layout(goal=(3.5, 10.5), obstacle=(1.0, 4.5)).goal_box())
     sol = soft_solve(r, c, task, method='vi', tol=1e-6)
     assert sol.sweeps < 600
+    # the soft policy reaches the goal: the expected discounted episode length from the
+    # start is well below 1 / (1 - gamma) = 100 (wandering forever)
+    d0 = start_distribution(lat, [(ARENA.start[0], ARENA.start[1], ARENA.altitude)])
+    assert float(occupancy(sol, task, d0).sum()) < 75.0
 
 
 def test_seeded_and_functional():

@@ -234,10 +234,19 @@ def conditional_occupancies(lin: Linearisation, s: int, a: int) -> tuple[np.ndar
     return rho_sa, rho_s
 
 
-def grad_log_pi(f_r, theta: dict, feats, lin: Linearisation, s: int, a: int) -> dict:
-    """Lemma 3: grad_theta log pi(a|s) = E[sum gamma^t grad r | s, a] - E[... | s]."""
+def grad_log_pi(f, p: dict, feats, lin: Linearisation, s: int, a: int,
+                of: str = 'reward') -> dict:
+    """Lemma 3 at lattice state s, action a.
+
+    of='reward': grad_theta log pi(a|s) = E[sum gamma^t grad r | s, a] - E[... | s];
+    of='cost':   grad_omega log pi(a|s) = E[sum gamma^t grad c | s] - E[... | s, a].
+    """
     rho_sa, rho_s = conditional_occupancies(lin, s, a)
-    return weighted_grad(f_r, theta, feats, rho_sa - rho_s)
+    if of == 'reward':
+        return weighted_grad(f, p, feats, rho_sa - rho_s)
+    if of == 'cost':
+        return weighted_grad(f, p, feats, rho_s - rho_sa)
+    raise ValueError(f"of must be 'reward' or 'cost', got {of!r}")
 
 
 def nll(sol: SoftSolution, r_fn, c_fn, demo: DemoSet) -> torch.Tensor:
