@@ -22,12 +22,14 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import String
 from test_mavlink import Autopilot, free_port
 
-from demo_recorder.bag import write_episode_bag
+from demo_recorder.bag import write_episode_bag, write_pose_bag
 from demo_recorder.loader import load_demonstration
 from drone_sim.arena import Layout
 from drone_sim.env import DroneEnv, SimConfig
 from drone_sim.expert import demonstrate
 from micrl_planner import mavlink as mv
+from micrl_planner.adapt import GoalRegion
+from micrl_planner.data import goal_box_of
 
 pytestmark = pytest.mark.ros
 
@@ -41,10 +43,28 @@ LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
 
 
 @pytest.fixture(scope='module')
-def bag(tmp_path_factory) -> pathlib.Path:
+def episode():
     with DroneEnv(SimConfig()) as env:
-        ep = demonstrate(env, LAYOUT, seed=11)
-    return write_episode_bag(tmp_path_factory.mktemp('adapt-ros') / 'demo', ep)
+        return demonstrate(env, LAYOUT, seed=11)
+
+
+@pytest.fixture(scope='module')
+def bag(tmp_path_factory, episode) -> pathlib.Path:
+    return write_episode_bag(tmp_path_factory.mktemp('adapt-ros') / 'demo', episode)
+
+
+@pytest.fixture(scope='module')
+def vicon_bag(tmp_path_factory, episode) -> pathlib.Path:
+    """The same flight as a real drone's bag: 100 Hz poses, 1 mm noise, no /arena/markers."""
+    rng = np.random.default_rng(5)
+    path = episode.path
+    hover = np.repeat(path[:1], 50, axis=0)  # half a second on the pad
+    fine = np.concatenate([path[k] + np.linspace(0, 1, 10, endpoint=False)[:, None]
+                           * (path[k + 1] - path[k]) for k in range(len(path) - 1)])
+    xyz = np.concatenate([hover, fine, path[-1:]])
+    xyz[:, :2] += rng.normal(0.0, 0.001, (len(xyz), 2))
+    t = np.arange(len(xyz)) * 10_000_000
+    return write_pose_bag(tmp_path_factory.mktemp('adapt-vicon') / 'vicon', t, xyz)
 
 
 def env_2_threads() -> dict:
@@ -260,3 +280,37 @@ def test_silent_autopilot_gives_a_clear_error_and_exit_1(bag):
         assert 'Traceback' not in adapt.output and 'adapted to' not in adapt.output
     finally:
         adapt.kill()
+
+
+def test_markerless_bag_plans_to_the_last_pose_and_streams_setpoints(vicon_bag):
+    """A bag of poses only: the goal is the square past the last pose; setpoints over UDP."""
+    demo = load_demonstration(vicon_bag)
+    assert demo.layout is None
+    goal = GoalRegion(goal_box_of(demo))
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', deadline_s=DEADLINE)
+    ap.start()
+    listener = Listener()
+    adapt = None
+    try:
+        adapt = Proc(adapt_cmd(vicon_bag, '--once', '--mavlink', f'udpout:127.0.0.1:{port}',
+                               '--mavlink-mode', 'setpoints', '--ros-args',
+                               '-p', 'pose_timeout_s:=0.2', '-p', 'mavlink_rate_hz:=200.0'))
+        listener.spin_until(lambda: listener.paths, DEADLINE, '/planner/path', [adapt])
+        pts = path_points(listener.paths[0])
+        assert np.allclose(pts[0], demo.states[0], atol=1e-9)
+        assert goal.in_goal(pts[-1, 0], pts[-1, 1])
+        assert adapt.p.wait(timeout=DEADLINE) == 0, adapt.output
+        adapt.wait_for('poses only', 10.0)
+        adapt.wait_for('streamed', 10.0)
+        sp = mv.ned_to_map(np.array([[m.x, m.y, m.z] for m in ap.setpoints]))
+        steps = np.linalg.norm(np.diff(sp[:, :2], axis=0), axis=1)
+        assert len(sp) > len(pts) and np.allclose(steps, 0.1, atol=1e-5)
+        assert np.allclose(sp[0], pts[0], atol=1e-5) and np.allclose(sp[-1], pts[-1], atol=1e-5)
+        assert all(np.min(np.linalg.norm(sp - w, axis=1)) < 1e-5 for w in pts)
+    finally:
+        listener.close()
+        if adapt is not None:
+            adapt.kill()
+        ap.stop.set()
+        ap.join(timeout=5)

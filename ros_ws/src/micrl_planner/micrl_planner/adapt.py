@@ -28,7 +28,8 @@ is the string 'X,Y'); ``--ros-args -p name:=value`` overrides the option.
 
 With ``--mavlink`` the autopilot must answer with a HEARTBEAT before adaptation starts (a
 silent one is reported at once); each plan is then uploaded as a mission (or streamed as
-setpoints along the 0.1 m path, ``--mavlink-mode setpoints``).
+setpoints along the 0.1 m path at ``mavlink_rate_hz``, default 10 Hz = 1 m/s,
+``--mavlink-mode setpoints``).
 
 Exit status: 0 a plan reaching the goal region was published (and sent over MAVLink when
 asked); 1 the plan does not reach the goal region, or the MAVLink exchange failed; 2 bad
@@ -78,6 +79,7 @@ class AdaptConfig:
     mavlink_mode: str = 'mission'
     mavlink_frame: str = 'ned'
     mavlink_timeout_s: float = 5.0
+    mavlink_rate_hz: float = 10.0
     once: bool = False
     pose_timeout_s: float = 2.0
     replan_distance: float = 0.5
@@ -99,7 +101,7 @@ class AdaptConfig:
         if self.n_headings not in SUPPORTED_N_HEADINGS:
             raise AdaptError(f'adapt: n_headings must be one of {SUPPORTED_N_HEADINGS}')
         for name in ('pose_timeout_s', 'replan_distance', 'replan_period_s', 'linger_s',
-                     'tolerance', 'mavlink_timeout_s'):
+                     'tolerance', 'mavlink_timeout_s', 'mavlink_rate_hz'):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise AdaptError(f'adapt: {name} must be a finite number ≥ 0, got {v!r}')
@@ -121,7 +123,8 @@ class AdaptConfig:
         from micrl_planner.mavlink import MavlinkConfig
 
         return MavlinkConfig(url=self.mavlink, frame=self.mavlink_frame,
-                             heartbeat_timeout_s=self.mavlink_timeout_s or 5.0)
+                             heartbeat_timeout_s=self.mavlink_timeout_s or 5.0,
+                             setpoint_rate_hz=self.mavlink_rate_hz or 10.0)
 
 
 def parse_start(text: str) -> tuple[float, float] | None:
@@ -490,7 +493,7 @@ def main(argv=None) -> int:
     defaults = {'bag': args.bag, 'prior': args.prior, 'method': args.method,
                 'start': args.start, 'mavlink': args.mavlink,
                 'mavlink_mode': args.mavlink_mode, 'mavlink_frame': args.mavlink_frame,
-                'mavlink_timeout_s': 5.0,
+                'mavlink_timeout_s': 5.0, 'mavlink_rate_hz': 10.0,
                 'once': bool(args.once), 'seed': int(args.seed), 'budget': int(args.budget),
                 'pose_timeout_s': 2.0, 'replan_distance': 0.5, 'replan_period_s': 1.0,
                 'linger_s': 2.0, 'tolerance': 0.05, 'n_headings': DEFAULT_N_HEADINGS}
