@@ -311,7 +311,7 @@ class _Factor:
         self.lu, self.fresh = _splu(self.M), True
 
     def solve(self, b: np.ndarray, trans: str = 'N', rtol: float = 1e-12) -> np.ndarray:
-        if not self.fresh and self.stale_solves >= _STALE_SOLVES:
+        if not self.fresh and (self.stale_solves >= _STALE_SOLVES or b.ndim > 1):
             self.refactor()
         if self.fresh:
             return self.lu.solve(b, trans=trans)
