@@ -34,13 +34,15 @@ from drone_sim.episode import Episode
 log = logging.getLogger(__name__)
 
 #: Clearance (m) between hull and obstacle/walls that the plan keeps (design: >= 0.35 m).
-PLAN_CLEARANCE = 0.45
+PLAN_CLEARANCE = 0.5
 #: Clearance (m) below which no step may go (unless it increases the clearance).
-SAFE_CLEARANCE = 0.35
+SAFE_CLEARANCE = 0.4
 #: Jitter (m): corridor line inset, via-point y, aim point within the goal square.
 VIA_Y_JITTER = (0.0, 0.6)
 GOAL_JITTER = 0.3
 REACHED = 0.08
+#: Clearance (m) a step must win back when a gust pushed the hull inside SAFE_CLEARANCE.
+RECOVER = 0.05
 
 
 class ExpertFailure(RuntimeError):
@@ -139,14 +141,16 @@ class ExpertPilot:
             here = float(np.linalg.norm(target - p))
             a, nxt = self._best(p, target)
             last = self._k == len(self.via) - 1
-            if last or (here > REACHED and nxt < here):
+            recovering = clearance(self.layout, p[0], p[1]) < SAFE_CLEARANCE
+            if last or (here > REACHED and (nxt < here or recovering)):
                 return a
             self._k += 1
 
     def _best(self, p: np.ndarray, target: np.ndarray) -> tuple[int, float]:
         """Heading minimising the distance to target among the safe ones; (index, distance)."""
         now = clearance(self.layout, p[0], p[1])
-        floor = min(SAFE_CLEARANCE, now)
+        # Inside the margin (a gust): only headings that win back RECOVER of clearance.
+        floor = SAFE_CLEARANCE if now >= SAFE_CLEARANCE else min(SAFE_CLEARANCE, now + RECOVER)
         best, best_d = -1, math.inf
         fallback, fallback_c = 0, -math.inf
         for i, hd in enumerate(self.headings):
@@ -159,7 +163,7 @@ class ExpertPilot:
             d = float(np.linalg.norm(target - q))
             if d < best_d:
                 best, best_d = i, d
-        if best < 0:  # every heading loses clearance: take the one that loses least
+        if best < 0:  # no heading meets the floor: take the one that keeps the most clearance
             q = p + ARENA.step * self.headings[fallback][:2]
             return fallback, float(np.linalg.norm(target - q))
         return best, best_d
