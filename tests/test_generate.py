@@ -209,3 +209,35 @@ def test_full_paper_split(tmp_path):
     m = generate(GenerateConfig(out=str(out), seed=0, jobs=2), progress=False)
     assert len(m['bags']) == 2560 and m['complete']
     assert len(read_manifest(out, verify=True)['bags']) == 2560
+
+
+def test_generate_killed_mid_run_then_resumed(tmp_path):
+    """SIGKILL a real `generate` part-way, rerun it: the result equals an uninterrupted run."""
+    import os
+    import signal
+    import time
+
+    args = ['--train-tasks', '2', '--eval-demos', '20', '--test-tasks', '1', '--seed', '4',
+            '--quiet']
+    out = tmp_path / 'killed'
+    cmd = [sys.executable, str(executable('demo_recorder', 'generate')), '--out', str(out),
+           *args]
+    proc = subprocess.Popen(cmd, env=ros_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while len(list(out.glob('*/*.mcap'))) + len(list(out.glob('*/*/*.mcap'))) < 10:
+        assert proc.poll() is None, 'generate finished before it could be killed'
+        assert time.monotonic() < deadline, 'generate wrote no bags within 60 s'
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+    partial = read_manifest(out, allow_incomplete=True)
+    assert not partial['complete'] and len(partial['bags']) < 43
+    r = subprocess.run(cmd, env=ros_env(), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    ref = tmp_path / 'ref'
+    generate(GenerateConfig(out=str(ref), train_tasks=2, eval_demos=20, test_tasks=1, seed=4),
+             progress=False)
+    got = read_manifest(out, verify=True)
+    assert got['bags'] == read_manifest(ref)['bags']
+    assert not list(out.glob('*/*.partial'))
