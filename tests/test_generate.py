@@ -233,6 +233,11 @@ def test_generate_killed_mid_run_then_resumed(tmp_path):
     proc.wait(timeout=10)
     partial = read_manifest(out, allow_incomplete=True)
     assert not partial['complete'] and len(partial['bags']) < 43
+    journal = [json.loads(ln) for ln in (out / 'progress.jsonl').read_text().splitlines()
+               if ln.endswith('}')]
+    assert len(journal) >= 9          # every finished bag is journalled at once
+    first = out / journal[0]['path']
+    inode = next(first.glob('*.mcap')).stat().st_ino
     r = subprocess.run(cmd, env=ros_env(), capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     ref = tmp_path / 'ref'
@@ -241,3 +246,5 @@ def test_generate_killed_mid_run_then_resumed(tmp_path):
     got = read_manifest(out, verify=True)
     assert got['bags'] == read_manifest(ref)['bags']
     assert not list(out.glob('*/*.partial'))
+    assert next(first.glob('*.mcap')).stat().st_ino == inode     # kept, not rewritten
+    assert not (out / 'progress.jsonl').exists()

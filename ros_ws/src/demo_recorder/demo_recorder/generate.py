@@ -17,10 +17,12 @@ come from ``SeedSequence([seed, 2, layout_index, demo_index, attempt])``; a flig
 not reach the goal is retried with the next attempt (the manifest stores the seed used).
 Everything is a function of the seed: the same seed gives the same bag bytes.
 
-Resumable: each bag is written to ``<bag>.partial`` and renamed when complete; the manifest
-(rewritten every few seconds while running, with ``complete: false``) stores each bag's
-SHA-256. A rerun with the same arguments keeps every bag whose checksum matches the
-manifest and redoes the rest. A directory holding a dataset of other arguments is refused.
+Resumable: each bag is written to ``<bag>.partial`` and renamed when complete; its manifest
+entry (with its SHA-256) is appended at once to ``DIR/progress.jsonl`` and the manifest is
+rewritten every few seconds with ``complete: false``. A rerun with the same arguments keeps
+every bag whose checksum matches the manifest or journal and redoes the rest; the journal
+is removed when the dataset is complete. A directory holding a dataset of other arguments
+is refused.
 
 Manifest ``DIR/manifest.json`` (format version 1)::
 
@@ -62,6 +64,8 @@ log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 MANIFEST = 'manifest.json'
+#: Append-only record of finished bags while generate runs (removed once complete).
+JOURNAL = 'progress.jsonl'
 ROLES = {'tr': 'train', 'eval': 'train', 'test': 'test'}
 #: A test layout must differ from every training layout by more than this (m, max-norm).
 MIN_LAYOUT_SEPARATION = 0.05
@@ -222,6 +226,7 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
             raise ManifestError(mpath, f'holds a dataset with {k}={was}, not {now}; '
                                        'choose another --out')
         known = {b['path']: b for b in old['bags']}
+        known.update(_read_journal(root / JOURNAL))
     layouts = plan_layouts(cfg)
     jobs = plan_bags(cfg, layouts)
     done, todo = {}, []
@@ -258,9 +263,12 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
         # script without a __main__ guard (e.g. the venv's `micrl`) would run again in each.
         pool = mp.get_context('fork').Pool(cfg.jobs, _worker_init, (cfg.mode, cfg.n_headings))
         results = pool.imap_unordered(_run_job, args, chunksize=4)
+    journal = (root / JOURNAL).open('a')
     try:
         for entry in results:
             done[entry['path']] = entry
+            journal.write(json.dumps(entry) + '\n')
+            journal.flush()
             bar.update(1)
             if time.monotonic() - last > _MANIFEST_PERIOD_S:
                 _write_json(mpath, manifest(False))
@@ -271,9 +279,25 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
             pool.terminate()
         elif _ENV is not None:
             _ENV.close()
+        journal.close()
         final = manifest(len(done) == len(jobs))
         _write_json(mpath, final)
+        if final['complete']:
+            (root / JOURNAL).unlink()
     return final
+
+
+def _read_journal(path: pathlib.Path) -> dict:
+    """path → entry of the bags an interrupted run finished (a torn last line is skipped)."""
+    out = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                entry = json.loads(line)
+                out[entry['path']] = entry
+            except (json.JSONDecodeError, KeyError, TypeError):
+                continue
+    return out
 
 
 def _fail(path, problem):
