@@ -263,3 +263,32 @@ def test_gradients_deterministic(small):
         outs.append(grad_theta_L(small.f_r, small.theta, small.feats, rho, small.demo))
     for k in outs[0]:
         assert torch.equal(outs[0][k], outs[1][k])
+
+
+def test_expert_demonstration_end_to_end():
+    """A real expert flight (drone_sim's kinematic PyBullet mode and expert pilot, which share
+    no code with the solver) on the 0.1 m lattice: no demonstrated move is blocked, the NLL is
+    finite, and A.3's occupancy gradient agrees with the exact NLL gradient (cosine)."""
+    from drone_sim.arena import sample_layouts
+    from drone_sim.env import DroneEnv, SimConfig
+    from drone_sim.expert import demonstrate
+
+    layout = sample_layouts(1, 0)[0]
+    ep = demonstrate(DroneEnv(SimConfig(mode='kinematic')), layout, seed=0)
+    lat = Lattice.build(0.1)
+    task = Task.build(lat, layout.goal_box(), 0.99)
+    feats = features(lat)
+    rnet, cnet = RewardNet(), CostNet()
+    f_r, f_c = functional(rnet), functional(cnet)
+    theta, eta = params(rnet), params(cnet)
+    demo = DemoSet.build(lat, [ep.demonstration()], 0.99)
+    _, blocked = lat.next_positions(demo.states)
+    assert not blocked[np.arange(len(demo.actions)), demo.actions].any()
+    with torch.no_grad():
+        sol = soft_solve(f_r(theta, feats), f_c(eta, feats), task)
+        L = float(nll(sol, rnet, cnet, demo))
+    assert np.isfinite(L) and 0 < L < len(demo.actions) * np.log(8)
+    rho = occupancy(sol, task, demo.d0)
+    a3 = grad_theta_L(f_r, theta, feats, rho, demo)
+    exact, _ = nll_grad(sol, f_r, theta, f_c, eta, demo, feats)
+    assert _cos(a3, exact) > 0.999
