@@ -43,12 +43,17 @@ With x(s, a) = r(s, a) - c(s, a) on the lattice of ``lattice.py``::
 
 Solving
 -------
-``method='newton'`` (default): a few value-iteration sweeps, then Newton steps on
-V - T(V) = 0 (soft policy iteration), V <- V + (I - gamma P_pi)^-1 (T(V) - V), each one
-sparse LU (SciPy SuperLU, float64). It converges quadratically, so cold solves need a handful
-of steps and warm starts (``V0``) one or two. ``method='vi'``: plain soft value iteration in
-torch (input dtype). Both stop on the relative residual
-max|T(V) - V| <= tol * max(1, max|V|). The fast path is not differentiable (use
+``method='newton'`` (default): Newton steps on V - T(V) = 0 (soft policy iteration),
+V <- V + (I - gamma P_pi)^-1 (T(V) - V), each one sparse LU (SciPy SuperLU, float64). It
+converges quadratically. Once a fresh step has cut the residual 10x, chord steps reuse the
+last LU (undone if they do not halve the residual). A cold solve on a big lattice starts from
+the solution on the 2h lattice (then 5 sweeps): 2 LUs on the fine lattice. A warm start
+(``warm=`` the previous solution) reuses its LU: chord steps, then the occupancy by GMRES
+preconditioned with that LU, no factorisation at all for small changes. ``method='vi'``:
+plain soft value iteration in torch (input dtype; ~180 sweeps at 0.1 m). Both stop on the
+relative residual max|T(V) - V| <= tol * max(1, max|V|); float32 results are computed in
+float64 and rounded (log pi = Q - V cancels).
+The fast path is not differentiable (use
 ``gradients.py``); ``dense=True`` is: it converges with dense Newton steps under no_grad and
 then takes two differentiable Newton steps from the detached fixed point, so first to third
 derivatives of V, Q, log pi (and of the dense occupancy) are those of the exact fixed point.
