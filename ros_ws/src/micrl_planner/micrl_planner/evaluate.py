@@ -328,29 +328,37 @@ def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: path
     fig.savefig(out_dir / 'table.png', dpi=110)
     plt.close(fig)
 
-    colors = {'micrl': 'tab:green', 'icrl': 'tab:orange', 'icrl-pre': 'tab:purple',
-              'meta-irl': 'tab:brown', 'icrl-full': 'tab:olive', 'expert': 'k'}
+    learned = [m for m in names if m != 'expert']
     for task in tasks:
-        fig, ax = plt.subplots(figsize=(4, 6.5))
-        model = models.get(('micrl', task.task_id))
-        if model is not None:
-            cmap = np.asarray(model.cost_map())
-            ax.imshow(cmap, origin='lower', extent=model.map_extent(), cmap='magma', alpha=0.8)
-        gx0, gx1, gy0, gy1 = task.layout.goal_box()
-        ox0, ox1, oy0, oy1 = task.layout.obstacle_box()
-        ax.add_patch(Rectangle((gx0, gy0), gx1 - gx0, gy1 - gy0, fill=False, ec='lime', lw=2))
-        ax.add_patch(Rectangle((ox0, oy0), ox1 - ox0, oy1 - oy0, fill=False, ec='cyan', lw=2))
-        ax.plot(task.demo.states[:, 0], task.demo.states[:, 1], 'w--', lw=2, label='demo')
-        for e in results['episodes']:
-            if e['task'] == task.task_id and e['kind'] == 'greedy':
-                p = np.asarray(e['path'])
-                ax.plot(p[:, 0], p[:, 1], color=colors.get(e['method'], 'b'), lw=1.5,
-                        label=f"{LABELS[e['method']]} ({e['event']})")
-        ax.set_xlim(0, ARENA.x_max)
-        ax.set_ylim(0, ARENA.y_max)
-        ax.set_aspect('equal')
-        ax.set_title(f'{task.task_id}: greedy paths, M-ICRL cost map', fontsize=9)
-        ax.legend(fontsize=6, loc='upper left')
+        panels = learned or ['expert']
+        fig, axes = plt.subplots(1, len(panels), figsize=(2.6 * len(panels) + 0.6, 5.2),
+                                 squeeze=False)
+        for ax, method in zip(axes[0], panels, strict=True):
+            model = models.get((method, task.task_id))
+            if model is not None:
+                im = ax.imshow(np.asarray(model.cost_map()), origin='lower',
+                               extent=model.map_extent(), cmap='magma')
+                fig.colorbar(im, ax=ax, fraction=0.05, pad=0.02, label='cost c(s)')
+            gx0, gx1, gy0, gy1 = task.layout.goal_box()
+            ox0, ox1, oy0, oy1 = task.layout.obstacle_box()
+            ax.add_patch(Rectangle((gx0, gy0), gx1 - gx0, gy1 - gy0, fill=False, ec='lime',
+                                   lw=2))
+            ax.add_patch(Rectangle((ox0, oy0), ox1 - ox0, oy1 - oy0, fill=False, ec='cyan',
+                                   lw=2))
+            ax.plot(task.demo.states[:, 0], task.demo.states[:, 1], '--', color='deepskyblue',
+                    lw=2, label='demonstration')
+            for e in results['episodes']:
+                if e['task'] == task.task_id and e['kind'] == 'greedy' and e['method'] == method:
+                    p = np.asarray(e['path'])
+                    ax.plot(p[:, 0], p[:, 1], color='w' if model is not None else 'k', lw=1.5,
+                            label=f"greedy: {e['event']}")
+            ax.set_xlim(0, ARENA.x_max)
+            ax.set_ylim(0, ARENA.y_max)
+            ax.set_aspect('equal')
+            ax.set_title(LABELS[method], fontsize=9)
+            ax.legend(fontsize=6, loc='upper left')
+        fig.suptitle(f'{task.task_id}: demonstration, greedy path and learned cost map',
+                     fontsize=9)
         fig.tight_layout()
         fig.savefig(out_dir / f'{task.task_id}.png', dpi=100)
         plt.close(fig)
