@@ -216,10 +216,12 @@ class Linearisation:
         self.nongoal = (~task.goal).astype(float)
         M = _system(task, pi)
         # an LU made at a nearby policy preconditions the first solves; else a new one
-        near = factor is not None and factor.pi is not None and float(
-            np.abs(factor.pi - pi).max()) <= _REUSE_PI_TOL
-        self.factor = _Factor(M, factor.lu if near else None, pi)
-        if near and float(np.abs(factor.pi - pi).max()) <= 1e-12:
+        gap = (math.inf if factor is None or factor.lu_pi is None
+               else float(np.abs(factor.lu_pi - pi).max()))
+        near = gap <= _REUSE_PI_TOL
+        self.factor = _Factor(M, factor.lu if near else None, pi,
+                              factor.lu_pi if near else None)
+        if gap <= 1e-12:
             self.factor.fresh = True                     # the very same policy
         self.S, self.A = S, A
 
@@ -293,7 +295,7 @@ def _system(task: Task, pi: np.ndarray) -> sp.csc_matrix:
 
 
 #: max |pi' - pi| at which an LU made at pi' still preconditions solves for pi
-_REUSE_PI_TOL = 0.05
+_REUSE_PI_TOL = 0.2
 
 
 class _Factor:
@@ -305,15 +307,17 @@ class _Factor:
     does not converge, M gets its own LU (repeated solves, e.g. HVPs, then cost one each).
     """
 
-    def __init__(self, M: sp.csc_matrix, lu=None, pi: np.ndarray | None = None):
+    def __init__(self, M: sp.csc_matrix, lu=None, pi: np.ndarray | None = None,
+                 lu_pi: np.ndarray | None = None):
         self.M = M
-        self.pi = pi
+        self.pi = pi                                   # the policy of M
         self.fresh = lu is None
         self.lu = _splu(M) if lu is None else lu
+        self.lu_pi = pi if lu is None else lu_pi       # the policy the LU was made at
         self.stale_solves = 0
 
     def refactor(self) -> None:
-        self.lu, self.fresh = _splu(self.M), True
+        self.lu, self.fresh, self.lu_pi = _splu(self.M), True, self.pi
 
     def solve(self, b: np.ndarray, trans: str = 'N', rtol: float = 1e-12) -> np.ndarray:
         if not self.fresh and (self.stale_solves >= _STALE_SOLVES or b.ndim > 1):
