@@ -155,12 +155,22 @@ def test_pickled_and_foreign_checkpoints_exit_2(bags, tmp_path):
     payload = torch.load(foreign, weights_only=True)
     payload['metadata'] = payload['metadata'].replace('"x_max": 7.0', '"x_max": 9.0')
     torch.save(payload, foreign)
-    for path, words in ((pickled, ['refused']), (raw, ['refused']),
-                        (foreign, ['another arena', 'x_max']),
-                        (tmp_path / 'absent.pt', ['no such checkpoint'])):
-        res = run_adapt(bags['good'], '--once', '--prior', path)
-        err = assert_one_line_exit_2(res, str(path), *words)
-        assert 'pwned' not in res.stdout + err
+    cases = ((pickled, ['refused']), (raw, ['refused']),
+             (foreign, ['another arena', 'x_max']),
+             (tmp_path / 'absent.pt', ['no such checkpoint']))
+    procs = [subprocess.Popen([str(executable('micrl_planner', 'adapt')), str(bags['good']),
+                               '--once', '--prior', str(path)], env=ros_env(),
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for path, _ in cases]  # in parallel: each start imports torch
+    try:
+        outs = [p.communicate(timeout=60) for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+    for (path, words), p, (out, err) in zip(cases, procs, outs, strict=True):
+        res = subprocess.CompletedProcess(p.args, p.returncode, out, err)
+        msg = assert_one_line_exit_2(res, str(path), *words)
+        assert 'pwned' not in out + msg
 
 
 def test_prior_of_another_method_or_for_icrl_exits_2(bags, tmp_path):

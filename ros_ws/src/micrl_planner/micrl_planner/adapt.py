@@ -11,7 +11,9 @@ TRANSIENT_LOCAL depth 1, so a late subscriber such as the sim still gets it), lo
 with ``--mavlink``, sends them to an autopilot (micrl_planner.mavlink, loopback UDP only).
 
 Start of the plan, first that applies: ``--start X,Y``; the latest /drone/pose if one
-arrives within ``pose_timeout_s`` (default 2 s); the demonstration's first state.
+arrives within ``pose_timeout_s`` (default 2 s); the demonstration's first state. From
+``--start`` or a pose the plan flies at ARENA.altitude (the paper fixes z; a real drone's
+pose on the pad has z ≈ 0).
 
 Goal region that stops the greedy path (the rule of micrl_planner.data.goal_box_of): the
 layout's goal square when the bag has /arena/markers; for a bag of poses only (a real
@@ -23,8 +25,11 @@ at most once per ``replan_period_s`` (default 1 s), unless the drone is in the g
 With ``--once`` it publishes one plan, waits up to ``linger_s`` for a subscriber to take
 it, and exits.
 
-Every CLI option is also a ROS parameter of the same name (dashes → underscores; ``start``
-is the string 'X,Y'); ``--ros-args -p name:=value`` overrides the option.
+Parameters: every CLI option under its name (dashes → underscores; ``start`` is the string
+'X,Y'; ``--ros-args -p name:=value`` overrides the option), plus pose_timeout_s (2.0),
+replan_distance (0.5 m), replan_period_s (1.0), linger_s (2.0), tolerance (0.05 m, the
+waypoint thinning of path.thin), mavlink_timeout_s (5.0, the HEARTBEAT deadline),
+mavlink_rate_hz (10.0) and n_headings (8); all copied into the frozen AdaptConfig.
 
 With ``--mavlink`` the autopilot must answer with a HEARTBEAT before adaptation starts (a
 silent one is reported at once); each plan is then uploaded as a mission (or streamed as
@@ -365,7 +370,7 @@ def _node_class():
                 rclpy.spin_once(self, timeout_sec=min(0.1, max(deadline - time.monotonic(),
                                                                0.0)))
             if self.pose is not None:
-                return self.pose.copy(), POSE_TOPIC
+                return np.array([*self.pose[:2], ARENA.altitude]), POSE_TOPIC
             return self.demo.states[0].copy(), 'the demonstration start'
 
         # -- planning
@@ -446,7 +451,7 @@ def _node_class():
             off = distance_to_path(pose, self.plan.path)
             if off > cfg.replan_distance:
                 try:
-                    start = np.array([*check_start(pose[:2], POSE_TOPIC), pose[2]])
+                    start = np.array([*check_start(pose[:2], POSE_TOPIC), ARENA.altitude])
                 except AdaptError as err:
                     self.get_logger().warning(f'not re-planning: {err}',
                                               throttle_duration_sec=1.0)
