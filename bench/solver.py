@@ -99,6 +99,39 @@ def bench_ours(res: float, repeats: int) -> dict:
             'sum_rho': float(rho.sum())}
 
 
+def bench_gradients(repeats: int) -> dict:
+    """A.3 gradients and the two HVPs at 0.1 m (float32 networks over S x A inputs)."""
+    from micrl_planner.gradients import (
+        DemoSet,
+        grad_eta_G,
+        grad_theta_L,
+        hvp_eta_eta,
+        hvp_theta_eta,
+    )
+    from micrl_planner.networks import functional, params
+
+    lat, task, _, _, d0 = _setup(0.1)
+    feats = features(lat)
+    rnet, cnet = RewardNet(seed=0), CostNet(seed=1)
+    f_r, f_c = functional(rnet), functional(cnet)
+    theta, eta = params(rnet), params(cnet)
+    ys = np.arange(1.0, 10.3, 0.1)
+    states = np.stack([np.full_like(ys, 3.5), ys, np.full_like(ys, ARENA.altitude)], 1)
+    demo = DemoSet.build(lat, [(states, np.full(len(ys), 2))], GAMMA)
+    with torch.no_grad():
+        sol = soft_solve(f_r(theta, feats), f_c(eta, feats), task)
+    rho = occupancy(sol, task, demo.d0)
+    lin = sol.linearisation()
+    _, g_ms, g_cpu = _ms(lambda: (grad_theta_L(f_r, theta, feats, rho, demo),
+                                  grad_eta_G(f_c, eta, feats, rho, demo)), repeats)
+    v = {k: torch.ones_like(t) for k, t in eta.items()}
+    _, h1_ms, h1_cpu = _ms(lambda: hvp_eta_eta(f_c, eta, feats, lin, rho, demo, v), repeats)
+    _, h2_ms, h2_cpu = _ms(lambda: hvp_theta_eta(f_r, theta, f_c, eta, feats, lin, v,
+                                                 demo.d0), repeats)
+    return {'grads_ms': g_ms, 'grads_cpu_ms': g_cpu, 'hvp_ee_ms': h1_ms, 'hvp_ee_cpu_ms': h1_cpu,
+            'hvp_te_ms': h2_ms, 'hvp_te_cpu_ms': h2_cpu}
+
+
 def bench_imitation(res: float) -> dict:
     """Run inside the imitation venv: time mce_partition_fh + mce_occupancy_measures."""
     from imitation.algorithms import mce_irl
@@ -215,6 +248,11 @@ def main(argv=None) -> int:
               f"(CPU {o['warm_cpu_ms']:.0f}) | {o['warm_steps']} | {o['vi_ms']:.0f} ms "
               f"({o['vi_sweeps']}) |")
     print(f"(cold with a freshly built Task, 0.1 m: {rows[0]['cold_new_task_ms']:.0f} ms)")
+    gr = bench_gradients(args.repeats)
+    print(f"0.1 m, given the solve: grad_theta_L + grad_eta_G {gr['grads_ms']:.0f} ms "
+          f"(CPU {gr['grads_cpu_ms']:.0f}); hvp_eta_eta {gr['hvp_ee_ms']:.0f} ms "
+          f"(CPU {gr['hvp_ee_cpu_ms']:.0f}); hvp_theta_eta {gr['hvp_te_ms']:.0f} ms "
+          f"(CPU {gr['hvp_te_cpu_ms']:.0f})")
     if not args.no_imitation:
         imi = run_imitation(0.2, args.threads)
         if imi is not None:
