@@ -11,6 +11,9 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>drone_sim</exec_depend>
   <exec_depend>demo_recorder</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
