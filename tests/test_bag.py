@@ -25,6 +25,7 @@ from demo_recorder.bag import (
     bag_sha256,
     write_episode_bag,
 )
+from demo_recorder.loader import read_poses
 from drone_sim.arena import ARENA, Event, Layout, headings
 from drone_sim.episode import Episode
 from drone_sim.ros_msgs import markers_layout, pose_msg
@@ -143,6 +144,8 @@ def test_streaming_writer_readable_up_to_last_flush(tmp_path):
         assert stamps == list(range(expected)), where
         msgs = mcap_messages(where / 'live.mcap')
         assert [m.log_time for _, c, m, _ in msgs if c.topic == POSE_TOPIC] == stamps
+        t_ns, xyz, layout = read_poses(where)          # our loader reads it as well
+        assert t_ns.tolist() == stamps and xyz.shape == (expected, 3) and layout is not None
         assert sum(c.topic == MARKERS_TOPIC for _, c, _, _ in msgs) == 1
 
 

@@ -156,8 +156,8 @@ BAD = {
     'not a bag (text file)': (lambda d: (d / 'x.txt', (d / 'x.txt').write_text('hi'))[0],
                               'not a bag'),
     'not a bag (empty dir)': (lambda d: (d / 'empty', (d / 'empty').mkdir())[0], 'not a bag'),
-    'truncated MCAP': (lambda d: _cut(_good_bag(d), 0.6), 'truncated or corrupt'),
-    'corrupt MCAP': (lambda d: _scramble(_good_bag(d)), 'truncated or corrupt'),
+    'truncated MCAP': (lambda d: _cut(_good_bag(d), 0.6), 'truncated or corrupt MCAP'),
+    'corrupt MCAP': (lambda d: _scramble(_good_bag(d)), 'truncated or corrupt MCAP'),
     'no pose topic': (lambda d: _bag_with(d, 'nopose', None), 'no pose topic /drone/pose'),
     'wrong pose type': (lambda d: _bag_with(d, 'wrongtype', [(1.0, 1.0, 1.0)] * 3,
                                             pose_type='geometry_msgs/msg/PointStamped'),
@@ -205,5 +205,5 @@ def test_console_command_turns_bag_error_into_exit_2(tmp_path):
                        timeout=60)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and str(bag) in lines[0] and 'truncated or corrupt' in lines[0]
+    assert len(lines) == 1 and str(bag) in lines[0] and 'truncated or corrupt MCAP' in lines[0]
     assert 'Traceback' not in r.stderr

@@ -5,6 +5,10 @@ directory, or a bare ``.mcap`` file (or a directory whose ``metadata.yaml`` is m
 after a crash: its ``.mcap`` is read directly). Every problem with the input raises
 ``BagError``, whose text is one line naming the file and the problem.
 
+Reading goes through mcap's reader and rosbags' CDR decoder, not rosbags' directory reader:
+the latter parses metadata.yaml and every QoS profile with ruamel.yaml, which made loading
+~7x slower (34 vs 5 ms per generated bag; 2,560 bags in ~13 s instead of ~90 s).
+
 Resampling (``resample_path``): walking the pose samples p_0 … p_{N-1} in time order, the
 next state is the point of the polyline at horizontal distance exactly ``ARENA.step`` from
 the previous state (the first crossing of the circle ‖(x, y) − s_k‖ = step, interpolated
@@ -21,6 +25,7 @@ import math
 import pathlib
 
 import numpy as np
+import yaml
 
 from demo_recorder.bag import MARKERS_TOPIC, MARKERS_TYPE, POSE_TOPIC, POSE_TYPE, typestore
 from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, headings, nearest_heading
@@ -31,6 +36,7 @@ log = logging.getLogger(__name__)
 _MCAP_MAGIC = b'\x89MCAP0\r\n'
 #: A sample this close (m) to a full step counts as one (float round-off of 0.1 m moves).
 _TOL = 1e-6
+_YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 
 
 class BagError(Exception):
@@ -42,13 +48,27 @@ class BagError(Exception):
         super().__init__(f'{self.path}: {self.problem}')
 
 
-def _storage_path(path: pathlib.Path) -> pathlib.Path:
-    """What rosbags' Reader should open: the bag directory, or its .mcap if no metadata."""
+def _mcap_file(path: pathlib.Path) -> pathlib.Path:
+    """The .mcap of a bag: named by the directory's metadata.yaml, its only .mcap, or path."""
     if not path.exists():
         raise BagError(path, 'no such file or directory')
     if path.is_dir():
-        if (path / 'metadata.yaml').is_file():
-            return path
+        meta = path / 'metadata.yaml'
+        if meta.is_file():
+            try:
+                info = yaml.load(meta.read_text(), Loader=_YAML_LOADER)
+                files = info['rosbag2_bagfile_information']['relative_file_paths']
+                storage = info['rosbag2_bagfile_information']['storage_identifier']
+            except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as err:
+                raise BagError(path, f'unreadable metadata.yaml ({type(err).__name__}: '
+                                     f'{err})') from None
+            if storage != 'mcap' or len(files) != 1:
+                raise BagError(path, f'not a one-file MCAP bag (storage {storage!r}, '
+                                     f'{len(files)} files)')
+            mcap = path / pathlib.PurePath(str(files[0])).name
+            if not mcap.is_file():
+                raise BagError(path, f'metadata.yaml names {mcap.name}, which is missing')
+            return mcap
         mcaps = sorted(path.glob('*.mcap'))
         if len(mcaps) == 1:
             log.warning('%s has no metadata.yaml; reading %s directly', path, mcaps[0].name)
@@ -61,8 +81,6 @@ def _storage_path(path: pathlib.Path) -> pathlib.Path:
         raise BagError(path, f'cannot read: {err.strerror}') from None
     if magic != _MCAP_MAGIC:
         raise BagError(path, 'not a bag (neither a rosbag2 directory nor an MCAP file)')
-    if path.suffix != '.mcap':
-        raise BagError(path, 'MCAP file without the .mcap suffix')
     return path
 
 
@@ -70,46 +88,60 @@ def read_poses(path, topic: str = POSE_TOPIC):
     """Pose samples of one bag: (t_ns (N,) int64, xyz (N, 3) float, layout or None).
 
     t_ns are the bag's log times, ascending. layout is decoded from the first message on
-    /arena/markers when the bag has that topic. Raises BagError on any problem.
+    /arena/markers when the bag has that topic. The MCAP is read with mcap's reader (its
+    index when the file has a summary, a linear scan otherwise, e.g. after a crash) and the
+    CDR decoded by rosbags' Jazzy type store. Raises BagError on any problem.
     """
-    from rosbags.rosbag2 import Reader
+    from mcap.reader import make_reader
 
     from drone_sim.arena import LayoutError
     from drone_sim.ros_msgs import markers_layout
 
     path = pathlib.Path(path)
-    store = _storage_path(path)
+    mcap = _mcap_file(path)
+    with mcap.open('rb') as f:
+        head = f.read(8)
+        f.seek(max(0, mcap.stat().st_size - 8))
+        tail = f.read(8)
+    if head != _MCAP_MAGIC:
+        raise BagError(path, f'not a bag ({mcap.name} is not an MCAP file)')
+    if tail != _MCAP_MAGIC or mcap.stat().st_size < 16:
+        raise BagError(path, f'truncated or corrupt MCAP ({mcap.name} lacks its end magic: '
+                             'cut short, or torn by a crash; try `record --recover`)')
     ts = typestore()
-    times, xyz, layout = [], [], None
+    poses, marks, types = [], [], {}
     try:
-        with Reader(store) as reader:
-            conns = [c for c in reader.connections if c.topic == topic]
-            if not conns:
-                found = sorted({c.topic for c in reader.connections}) or ['none']
-                raise BagError(path, f'no pose topic {topic} (topics: {", ".join(found)})')
-            wrong = [c.msgtype for c in conns if c.msgtype != POSE_TYPE]
-            if wrong:
-                raise BagError(path, f'pose topic {topic} has type {wrong[0]}, '
-                                     f'expected {POSE_TYPE}')
-            marks = [c for c in reader.connections
-                     if c.topic == MARKERS_TOPIC and c.msgtype == MARKERS_TYPE]
-            for conn, t, data in reader.messages(connections=conns + marks[:1]):
-                if conn.topic == topic:
-                    p = ts.deserialize_cdr(data, POSE_TYPE).pose.position
-                    times.append(t)
-                    xyz.append((p.x, p.y, p.z))
-                elif layout is None:
-                    try:
-                        layout = markers_layout(ts.deserialize_cdr(data, MARKERS_TYPE))
-                    except LayoutError as err:
-                        raise BagError(path, f'bad layout on {MARKERS_TOPIC}: {err}') from None
+        with mcap.open('rb') as f:
+            for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+                msgtype = schema.name if schema is not None else '(no schema)'
+                types.setdefault(channel.topic, msgtype)
+                if channel.topic == topic and msgtype == POSE_TYPE:
+                    poses.append((message.log_time, message.data))
+                elif channel.topic == MARKERS_TOPIC and msgtype == MARKERS_TYPE and not marks:
+                    marks.append(message.data)
+        if topic not in types:
+            found = ', '.join(sorted(types)) or 'none'
+            raise BagError(path, f'no pose topic {topic} (topics with messages: {found})')
+        if types[topic] != POSE_TYPE:
+            raise BagError(path, f'pose topic {topic} has type {types[topic]}, '
+                                 f'expected {POSE_TYPE}')
+        poses.sort(key=lambda p: p[0])
+        times = [t for t, _ in poses]
+        xyz = []
+        for _, data in poses:
+            p = ts.deserialize_cdr(data, POSE_TYPE).pose.position
+            xyz.append((p.x, p.y, p.z))
+        layout = None
+        if marks:
+            try:
+                layout = markers_layout(ts.deserialize_cdr(marks[0], MARKERS_TYPE))
+            except LayoutError as err:
+                raise BagError(path, f'bad layout on {MARKERS_TOPIC}: {err}') from None
     except BagError:
         raise
-    except FileNotFoundError as err:
-        raise BagError(path, f'not a bag ({err})') from None
-    except Exception as err:  # rosbags/mcap errors of every kind mean a damaged file
+    except Exception as err:  # mcap/CDR errors of every kind mean a damaged file
         kind = type(err).__name__
-        raise BagError(path, f'truncated or corrupt bag ({kind}: {err})') from None
+        raise BagError(path, f'truncated or corrupt MCAP ({kind}: {err})') from None
     return np.asarray(times, dtype=np.int64), np.asarray(xyz, dtype=float).reshape(-1, 3), layout
 
 
