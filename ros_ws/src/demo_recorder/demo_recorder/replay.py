@@ -10,6 +10,7 @@ goal, obstacle and walls as boxes. Per episode of an ``evaluate`` results file (
 layout. Without --save or --spawn the recording is saved to ``replay.rrd``.
 
 Bad input (a BagError, an unreadable results file) → one line on stderr, exit code 2.
+--spawn needs a display for the viewer (not exercised by the tests, which run headless).
 """
 
 from __future__ import annotations
@@ -145,7 +146,9 @@ def replay(bags, results=None, save=None, spawn=False, topic: str = POSE_TOPIC) 
     if save:
         sinks.append(rr.FileSink(str(save)))
     if spawn:
-        rr.spawn(connect=False)
+        # The viewer binary of rerun-sdk sits next to this interpreter (venv/bin/rerun).
+        beside = pathlib.Path(sys.executable).with_name('rerun')
+        rr.spawn(connect=False, executable_path=str(beside) if beside.exists() else None)
         sinks.append(rr.GrpcSink())
     rec.set_sinks(*sinks)
     poses = sum(log_bag(rec, b, topic) for b in bags)
