@@ -1,10 +1,12 @@
 """Algorithms 2–3's hyper-gradient against the exact one (Lemmas 1–2), dense float64 path.
 
-Exact: autograd through the whole of problem (2)–(3) on the 0.5 m lattice, with the lower
-level (3) unrolled from ω for N gradient steps until it has converged (step < 1e-10), the
-reward adaptation φ = θ − α dL(θ, η*(θ, ω; D_tr); D_tr)/dθ differentiated through it, and
-the soft values from the solver's exact differentiable path (``dense=True``). D_h = D_tr
-here, so that (4)–(5) are exactly the gradient of F(θ, ω) = L(φ, η*(φ, ω; D_eval); D_eval).
+Exact: autograd through the whole of problem (2)–(3) on the 0.5 m lattice — L the
+demonstrations' discounted NLL at their continuous states, G the lower level's objective —
+with the lower level (3) unrolled from ω for N gradient steps until it has converged
+(step < 1e-9), the reward adaptation φ = θ − α dL(θ, η*(θ, ω; D_tr); D_tr)/dθ
+differentiated through it, and the soft values from the solver's exact differentiable
+path (``dense=True``). D_h = D_tr here, so that (4)–(5) are exactly the gradient of
+F(θ, ω) = L(φ, η*(φ, ω; D_eval); D_eval).
 
 The networks are B.1's with tanh in place of ReLU: Lemmas 1–2 assume a smooth G (with ReLU's
 kinks gradient descent on the lower level ends in a 2-cycle and no exact optimum exists).
@@ -52,12 +54,20 @@ def setup():
 
 
 def _phi(model, p, theta, eta):
-    """Φ(θ, η; D) = d0·V − Σ (γ^t/D) x(s_t, a_t), exact differentiable solve."""
+    """G(η; θ, D) − J_r(D) = d0·V − Σ w_D x, exact differentiable solve (lower level)."""
     r, c = p.maps(theta, eta)
     sol = sv.soft_solve(r, c, p.task, dense=True, tol=1e-12)
-    d = p.data
-    return (torch.as_tensor(d.d0) @ sol.V
-            - (d.g * (model.r(theta, d.f) - model.c(eta, d.f))).sum())
+    x = (r - c).masked_fill(torch.as_tensor(p.task.lattice.blocked), 0.0)
+    return torch.as_tensor(p.data.d0) @ sol.V - (p.data.w * x).sum()
+
+
+def _nll(model, p, theta, eta):
+    """L(θ, η; D) = −Σ (γ^t/D) log π(a_t|s_t) at the continuous states, exact solve."""
+    r, c = p.maps(theta, eta)
+    sol = sv.soft_solve(r, c, p.task, dense=True, tol=1e-12)
+    lp = sv.log_policy_at(sol, lambda f: model.r(theta, f), lambda f: model.c(eta, f),
+                          p.data.states)
+    return -(p.data.g * lp[torch.arange(lp.shape[0]), torch.as_tensor(p.data.actions)]).sum()
 
 
 def _lower(model, p, theta, omega, n):
@@ -76,11 +86,11 @@ def exact(setup):
     th = theta.clone().requires_grad_(True)
     om = omega.clone().requires_grad_(True)
     eta_tr, step_tr = _lower(model, p_tr, th, om, N_EXACT)
-    (g,) = torch.autograd.grad(_phi(model, p_tr, th, eta_tr), th, create_graph=True)
+    (g,) = torch.autograd.grad(_nll(model, p_tr, th, eta_tr), th, create_graph=True)
     phi = th - ALPHA * g
     eta_ev, step_ev = _lower(model, p_ev, phi, om, N_EXACT)
     assert step_tr < 1e-9 and step_ev < 1e-9, 'exact lower level did not converge'
-    g_th, g_om = torch.autograd.grad(_phi(model, p_ev, phi, eta_ev), (th, om))
+    g_th, g_om = torch.autograd.grad(_nll(model, p_ev, phi, eta_ev), (th, om))
     return torch.cat([g_th, g_om])
 
 

@@ -52,7 +52,8 @@ class JointTrainer:
         idx = self.batch()
         for i in idx:
             task = self.tasks[i]
-            phi, gt, gw = task.tr.grads(self.theta, self.omega)
+            phi, gt, _ = task.tr.grads(self.theta, self.omega)
+            gw = task.tr.grad_eta(self.theta, self.omega)
             if heldout:
                 held.append(task.eval.nll(self.theta, self.omega))
             g_t += gt

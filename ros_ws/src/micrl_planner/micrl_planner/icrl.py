@@ -7,7 +7,13 @@ parameter vectors θ (P_r,) and η (P_c,), and the shared feature table F (S, A,
 With x = r_θ − c_η it evaluates (Appendix A.3), per solver call (one soft solve + one
 occupancy), at the demonstrations' start distribution d0 (S,):
 
-    Φ(θ, η; D) = d0·V(x) − (1/D) Σ_j Σ_t γ^t x(s_t^j, a_t^j)
+    Φ(θ, η; D) = d0·V(x) − Σ_{s,a} w_D(s, a) x(s, a)
+
+with w_D = (1/D) Σ_j Σ_t γ^t [bilinear share of s_t^j at lattice state s, a = a_t^j]
+(``solver.demo_occupancy``): the demonstrations' discounted visits on the lattice the
+values live on. (Evaluating x at the continuous demonstrated states instead lets the networks
+raise x exactly there and lower it at the lattice points, because recorded states do not chain
+exactly under the heading set: Φ then runs off to −∞ while the true NLL rises.)
 
 whose gradients are the paper's
     ∇_θ L = E_ρ[Σ γ^t ∇_θ r] − (1/D) Σ_j ∇_θ J_r(ζ_j)                    (A.3)
@@ -108,12 +114,12 @@ class Model:
 class DemoSet:
     """A data set D of demonstrations as the oracle needs them.
 
-    f (N, 6) network inputs of every demonstrated (s_t, a_t), g (N,) γ^t / D weights,
+    w (S, A) discounted lattice visits (1/D) Σ_j demo_occupancy(ζ_j), g (N,) γ^t / D weights,
     states (N, 3), actions (N,) heading indices, d0 (S,) empirical start distribution,
     steps: total number of demonstrated steps, n: number of demonstrations D.
     """
 
-    f: torch.Tensor
+    w: torch.Tensor
     g: torch.Tensor
     states: np.ndarray
     actions: np.ndarray
@@ -126,16 +132,16 @@ class DemoSet:
         demos = list(demos)
         if not demos:
             raise ValueError('a data set needs at least one demonstration')
-        fs, gs, ss, aa = [], [], [], []
+        w = torch.zeros((lat.n_states, lat.n_actions), dtype=torch.float64)
+        gs, ss, aa = [], [], []
         for d in demos:
             a = d.action_indices(lat.n_headings)
-            f, g = sv.demo_features(d.states, a, lat.n_headings, gamma, dtype)
-            fs.append(f)
-            gs.append(g / len(demos))
+            w += sv.demo_occupancy(lat, d.states, a, gamma) / len(demos)
+            gs.append(sv.discounts(len(d), gamma, dtype) / len(demos))
             ss.append(d.states)
             aa.append(a)
         starts = np.stack([d.states[0] for d in demos])
-        return cls(f=torch.cat(fs), g=torch.cat(gs), states=np.concatenate(ss),
+        return cls(w=w.to(dtype), g=torch.cat(gs), states=np.concatenate(ss),
                    actions=np.concatenate(aa), d0=sv.start_distribution(lat, starts),
                    steps=int(sum(len(d) for d in demos)), n=len(demos))
 
@@ -180,29 +186,59 @@ class Problem:
         return sol, rho
 
     def _surrogate(self, theta, eta, rho) -> torch.Tensor:
-        """Σ ρ x(F) − Σ_demo (γ^t/D) x(s_t, a_t), with ρ held fixed; its gradient is ∇Φ."""
+        """Σ (ρ − w_D) x(F), with ρ held fixed; its gradient is ∇Φ."""
         r, c = self.maps(theta, eta)
         x = (r - c).masked_fill(torch.as_tensor(self.model.lattice.blocked), 0.0)
-        d = self.data
-        xd = self.model.r(theta, d.f) - self.model.c(eta, d.f)
-        return (rho.to(x.dtype) * x).sum() - (d.g * xd).sum()
+        return ((rho.to(x.dtype) - self.data.w) * x).sum()
 
     def grads(self, theta, eta) -> tuple[float, torch.Tensor, torch.Tensor]:
-        """(Φ, ∇_θ L (P_r,), ∇_η L = ∇_η G (P_c,)) at (θ, η): one solver call."""
-        sol, rho = self.solve(theta, eta)
+        """(L, ∇_θ L (P_r,), ∇_η L (P_c,)) of the exact discounted NLL at (θ, η).
+
+        L = −Σ_j Σ_t (γ^t/D) log π(a_t | s_t) at the continuous demonstrated states
+        (``solver.log_policy_at``). Its gradient: the direct part through x at s_t and the
+        interpolated V, plus, for u = ∂L/∂V (S,), Σ ρ_u ∇x with ρ_u = occupancy(u) — the
+        envelope term ∂V/∂x = (I − γP_π)^-1 π (Lemma 3 at continuous states). One solver call.
+        """
+        sol, _ = self.solve(theta, eta)
         th = theta.detach().requires_grad_(True)
         et = eta.detach().requires_grad_(True)
+        d = self.data
         with torch.enable_grad():
-            s = self._surrogate(th, et, rho)
-            gt, ge = torch.autograd.grad(s, (th, et), allow_unused=True)
-        ge = torch.zeros_like(et) if ge is None else ge
-        phi = float(torch.as_tensor(self.data.d0, dtype=sol.V.dtype) @ sol.V) \
-            - float((self.data.g * (self.model.r(theta, self.data.f)
-                                    - self.model.c(eta, self.data.f))).sum())
-        return phi, gt.detach(), ge.detach()
+            V = sol.V.detach().clone().requires_grad_(True)
+            sv_ = dataclasses.replace(sol, V=V)
+            lp = sv.log_policy_at(sv_, lambda f: self.model.r(th, f),
+                                  lambda f: self.model.c(et, f), d.states)
+            lp = lp[torch.arange(lp.shape[0]), torch.as_tensor(d.actions)]
+            loss = -(d.g * lp).sum()
+            g_t, g_e, u = torch.autograd.grad(loss, (th, et, V), allow_unused=True)
+            rho_u = torch.as_tensor(sol.linearisation().occupancy(u.detach()),
+                                    dtype=self.model.dtype)
+            r, c = self.maps(th, et)
+            x = (r - c).masked_fill(torch.as_tensor(self.model.lattice.blocked), 0.0)
+            h_t, h_e = torch.autograd.grad((rho_u * x).sum(), (th, et), allow_unused=True)
+        g_e = torch.zeros_like(et) if g_e is None else g_e
+        h_e = torch.zeros_like(et) if h_e is None else h_e
+        return float(loss.detach()), (g_t + h_t).detach(), (g_e + h_e).detach()
 
     def grad_eta(self, theta, eta) -> torch.Tensor:
-        return self.grads(theta, eta)[2]
+        """∇_η G(η; θ, D) = (1/D)Σ_j ∇_η J_c(ζ_j) − E_ρ[Σ γ^t ∇_η c] (A.3), on the lattice
+        (the demonstrations' visits w_D). One solver call (shared with ``grads``)."""
+        _, rho = self.solve(theta, eta)
+        et = eta.detach().requires_grad_(True)
+        with torch.enable_grad():
+            s = self._surrogate(theta.detach(), et, rho)
+            (g,) = torch.autograd.grad(s, et, allow_unused=True)
+        return torch.zeros_like(et) if g is None else g.detach()
+
+    def G(self, theta, eta) -> float:
+        """G(η; θ, D) − J_r(D) = d0·V − Σ w_D x (the lower level's objective, up to a
+        constant in η)."""
+        sol, _ = self.solve(theta, eta)
+        with torch.no_grad():
+            r, c = self.maps(theta, eta)
+            x = (r - c).masked_fill(torch.as_tensor(self.model.lattice.blocked), 0.0)
+            return float(torch.as_tensor(self.data.d0, dtype=sol.V.dtype) @ sol.V) \
+                - float((self.data.w * x).sum())
 
     def _drho(self, theta, eta, v) -> torch.Tensor:
         """Occupancy tangent dρ (S, A) along the cost direction v (P_c,): dx = −J_c v."""
@@ -297,8 +333,8 @@ def icrl(problem: Problem, theta: torch.Tensor, omega: torch.Tensor, cfg: IcrlCo
         for k in range(cfg.K - 1):
             if budget is not None and problem.counter.calls - start >= budget:
                 return theta, eta
-            phi, g_t, g_e = problem.grads(theta, eta)
-            g_e = g_e + cfg.lam * (eta - omega)
+            phi, g_t, _ = problem.grads(theta, eta)
+            g_e = problem.grad_eta(theta, eta) + cfg.lam * (eta - omega)
             eta = opt_e.step(eta, g_e) if cfg.lower == 'adam' else eta - cfg.tau * g_e
             if k == cfg.K - 2:
                 theta = opt_t.step(theta, g_t)
