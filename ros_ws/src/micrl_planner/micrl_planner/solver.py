@@ -288,10 +288,33 @@ def _policy_matrix(task: Task, pi: np.ndarray) -> sp.csr_matrix:
     return sp.csr_matrix((data, (rows, P.indices)), shape=(S, S))
 
 
+def _system_pattern(task: Task):
+    """Fixed CSC sparsity of I - gamma P_pi (the policy only changes values): (indptr,
+    indices, position of each stored entry of P, position of each diagonal entry)."""
+    if 'pattern' not in task._cache:
+        S, A = task.n_states, task.n_actions
+        P = task.P
+        rows = np.repeat(np.arange(S * A), np.diff(P.indptr)) // A        # source state s
+        diag = np.arange(S)
+        key = np.concatenate([P.indices.astype(np.int64) * S + rows, diag * S + diag])
+        uniq, inv = np.unique(key, return_inverse=True)
+        cols = uniq // S
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=S))])
+        n = P.indices.size
+        task._cache['pattern'] = (indptr, (uniq % S).astype(np.int32), inv[:n], inv[n:],
+                                  uniq.size)
+    return task._cache['pattern']
+
+
 def _system(task: Task, pi: np.ndarray) -> sp.csc_matrix:
-    """I - gamma P_pi (S, S), CSC."""
+    """I - gamma P_pi (S, S), CSC, for pi (S, A) (goal rows: pi = 0 there)."""
     S = task.n_states
-    return (sp.identity(S, format='csc') - task.gamma * _policy_matrix(task, pi)).tocsc()
+    indptr, indices, pos_p, pos_d, nnz = _system_pattern(task)
+    P = task.P
+    w = P.data * np.repeat(pi.ravel(), np.diff(P.indptr))
+    data = -task.gamma * np.bincount(pos_p, weights=w, minlength=nnz)
+    data[pos_d] += 1.0
+    return sp.csc_matrix((data, indices, indptr), shape=(S, S))
 
 
 #: max |pi' - pi| at which an LU made at pi' still preconditions solves for pi
@@ -384,7 +407,7 @@ def _finish(x: torch.Tensor, V: torch.Tensor, task: Task, sweeps: int, residual:
 
 
 def _rel(res: float, V) -> float:
-    return res / max(1.0, float(V.abs().max()))
+    return res / max(1.0, float(abs(V).max()))
 
 
 def soft_solve(r_sa, c_sa, task: Task, V0=None, tol: float = 1e-6, max_sweeps: int = 5000,
@@ -423,7 +446,7 @@ def soft_solve(r_sa, c_sa, task: Task, V0=None, tol: float = 1e-6, max_sweeps: i
         fac = None if warm is None else warm.linearisation().factor
         warmup = warmup_sweeps if V0 is None else 0     # sweeps only help a cold start
         if V0 is None and coarse and task.n_states >= _COARSE_MIN_STATES:
-            V = _coarse_guess(x, task).to(x.dtype)
+            V = torch.from_numpy(_coarse_guess(x.to(torch.float64).cpu().numpy(), task))
             warmup = 5          # smooths the coarse error at the goal edge: one LU fewer
         return _solve_newton(x, V, task, tol, max_sweeps, warmup, fac)
 
@@ -432,7 +455,7 @@ def soft_solve(r_sa, c_sa, task: Task, V0=None, tol: float = 1e-6, max_sweeps: i
 _COARSE_MIN_STATES = 3000
 
 
-def _coarse_guess(x: torch.Tensor, task: Task) -> torch.Tensor:
+def _coarse_guess(x: np.ndarray, task: Task) -> np.ndarray:
     """V (S,) float64: soft values on the 2h lattice, interpolated to this lattice."""
     if 'coarse' not in task._cache:
         lat = task.lattice
@@ -440,16 +463,15 @@ def _coarse_guess(x: torch.Tensor, task: Task) -> torch.Tensor:
         taskc = Task.build(latc, task.goal_box, task.gamma)
         fc = lat.interp(latc.centres)                     # fine -> coarse
         cf = latc.interp(lat.centres)                     # coarse -> fine
-        task._cache['coarse'] = (taskc, tuple(torch.from_numpy(a) for a in fc + cf))
+        task._cache['coarse'] = (taskc, fc + cf)
     taskc, (i_fc, w_fc, i_cf, w_cf) = task._cache['coarse']
-    x64 = x.to(torch.float64)
-    xc = (w_fc[:, :, None] * x64[i_fc]).sum(1)          # (Sc, A)
+    xc = np.einsum('sk,ska->sa', w_fc, x[i_fc])         # (Sc, A)
     if taskc.n_states >= _COARSE_MIN_STATES:             # recursively (0.05 -> 0.1 -> 0.2 m)
         V0c, sweeps = _coarse_guess(xc, taskc), 5
     else:
-        V0c, sweeps = torch.zeros(taskc.n_states, dtype=torch.float64), 0
-    solc = _solve_newton(xc, V0c, taskc, 1e-4, 100, sweeps, None)
-    return (w_cf * solc.V[i_cf]).sum(1)
+        V0c, sweeps = np.zeros(taskc.n_states), 0
+    Vc = _newton_np(xc, V0c, taskc, 1e-4, 100, sweeps, None)[0]
+    return (w_cf * Vc[i_cf]).sum(1)
 
 
 def _solve_vi(x, V, task, tol, max_sweeps) -> SoftSolution:
@@ -464,16 +486,26 @@ def _solve_vi(x, V, task, tol, max_sweeps) -> SoftSolution:
     return _finish(x, V, task, max_sweeps, res)
 
 
-def _solve_newton(x, V, task, tol, max_steps, warmup_sweeps, warm_factor) -> SoftSolution:
-    x64 = x.to(torch.float64)
-    V = V.to(torch.float64)
-    n = 0
-    # optional sweeps first (cheap)
-    res = math.inf
-    for _ in range(warmup_sweeps):
-        _, TV = _bellman(x64, V, task)
+def _bellman_np(x: np.ndarray, V: np.ndarray, task: Task):
+    """``_bellman`` in NumPy float64 (faster than torch's float64 gather, and immune to
+    thread oversubscription): (Q (S, A), T(V) (S,))."""
+    lat = task.lattice
+    EV = np.einsum('sak,sak->sa', task.w_eff, V[lat.next_idx])
+    Q = x + task.gamma * EV
+    Q[lat.blocked] = -np.inf
+    m = Q.max(1)
+    TV = m + np.log(np.exp(Q - m[:, None]).sum(1))
+    TV[task.goal] = 0.0
+    return Q, TV
+
+
+def _newton_np(x, V, task, tol, max_steps, warmup_sweeps, warm_factor):
+    """Newton / chord iteration in float64 NumPy: (V, steps, residual, last _Factor)."""
+    n, res = 0, math.inf
+    for _ in range(warmup_sweeps):                       # optional sweeps first
+        _, TV = _bellman_np(x, V, task)
         n += 1
-        res = float((TV - V).abs().max())
+        res = float(np.abs(TV - V).max())
         V = TV
         if _rel(res, V) <= tol:
             break
@@ -481,8 +513,8 @@ def _solve_newton(x, V, task, tol, max_steps, warmup_sweeps, warm_factor) -> Sof
     # chord steps reuse the last LU; a chord step that does not halve the residual is undone
     fac, prev, last, back = warm_factor, math.inf, 'chord', None
     while n < max_steps:
-        Q, TV = _bellman(x64, V, task)
-        res = float((TV - V).abs().max())
+        Q, TV = _bellman_np(x, V, task)
+        res = float(np.abs(TV - V).max())
         if _rel(res, V) <= tol:
             break
         if last == 'chord' and back is not None and res > 0.5 * prev:
@@ -492,18 +524,31 @@ def _solve_newton(x, V, task, tol, max_steps, warmup_sweeps, warm_factor) -> Sof
         if chord:
             back, last = (V, Q, TV, res), 'chord'
         else:
-            pi = (Q - TV[:, None]).exp().numpy()
+            pi = np.exp(Q - TV[:, None])
             pi[task.goal] = 0.0
-            fac, back, last = _Factor(_system(task, pi)), None, 'fresh'
-        V = V + torch.from_numpy(fac.lu.solve((TV - V).numpy()))
+            fac, back, last = _Factor(_system(task, pi), None, pi), None, 'fresh'
+        V = V + fac.lu.solve(TV - V)
         prev = res
         n += 1
     else:
         log.warning('Newton soft solve stopped after %d steps, residual %.3g', max_steps, res)
-    sol = _finish(x64, V, task, n, res)
-    if x.dtype != torch.float64:          # log pi = Q - V cancels: finish in float64
-        sol = dataclasses.replace(sol, Q=sol.Q.to(x.dtype), V=sol.V.to(x.dtype),
-                                  log_pi=sol.log_pi.to(x.dtype), _cache={})
+    return V, n, res, fac
+
+
+def _solve_newton(x, V, task, tol, max_steps, warmup_sweeps, warm_factor) -> SoftSolution:
+    x64 = x.detach().to(torch.float64).cpu().numpy()
+    V64, n, res, fac = _newton_np(x64, V.detach().to(torch.float64).cpu().numpy(), task, tol,
+                                  max_steps, warmup_sweeps, warm_factor)
+    # log pi = Q - V cancels: finish in float64, then round to the input dtype
+    Q, TV = _bellman_np(x64, V64, task)
+    blocked = task.lattice.blocked
+    n_free = (~blocked).sum(1, keepdims=True)
+    Q[task.goal] = np.where(blocked, -np.inf, -np.log(n_free))[task.goal]
+    log_pi = Q - TV[:, None]
+    log_pi[blocked] = -np.inf
+    sol = SoftSolution(Q=torch.from_numpy(Q).to(x), V=torch.from_numpy(TV).to(x),
+                       log_pi=torch.from_numpy(log_pi).to(x), sweeps=n, task=task,
+                       residual=float(res))
     if fac is not None:
         sol._cache['lin'] = Linearisation(sol, fac)
     return sol
