@@ -15,9 +15,11 @@ goal square. Each segment lies in a convex obstacle-free region, so the straight
 clear by construction.
 
 Control (closed loop, from the actual pose each step): among the shared headings, drop
-those after which the clearance would fall below ``SAFE_CLEARANCE`` (or, when already
-below it, would shrink further); take the one that brings the centre closest to the current
-via-point. A via-point is passed when within ``REACHED`` or when no heading gets closer.
+those after which the clearance would fall below ``SAFE_CLEARANCE``; when a gust has pushed
+the hull inside that margin, keep only headings that win back ``RECOVER`` of clearance
+(none: the one keeping the most). Take the one that brings the centre closest to the current
+via-point. A via-point is passed when within ``REACHED`` or when no heading gets closer
+(never while recovering).
 """
 
 from __future__ import annotations
