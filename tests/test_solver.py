@@ -370,3 +370,31 @@ def test_discretisation_error_against_005_reference():
     e1, e2 = np.abs(at(0.1) - ref), np.abs(at(0.2) - ref)
     assert e1.mean() < e2.mean()
     assert e1.mean() < 0.5
+
+
+def test_warm_start_from_stale_or_foreign_solutions_stays_exact():
+    """The reused LU is only a preconditioner: a warm start from another task's solution, or
+    a chain of warm starts, gives the cold answer (values, policy and occupancy)."""
+    lat = Lattice.build(0.2)
+    task = Task.build(lat, LAYOUT.goal_box(), 0.99)
+    other = Task.build(lat, Layout(goal=(1.0, 10.2), obstacle=(3.0, 4.0)).goal_box(), 0.99)
+    d0 = start_distribution(lat, [START])
+    r, c = maps(lat)
+    foreign = soft_solve(r * 0.7, c, other)
+    g = torch.Generator().manual_seed(0)
+    sol = soft_solve(r, c, task)
+    for _ in range(6):                                    # an inner loop of small changes
+        r = r * (1.0 + 0.03 * torch.rand(r.shape, generator=g, dtype=r.dtype))
+        sol = soft_solve(r, c, task, warm=sol, tol=1e-10)
+        occupancy(sol, task, d0)
+    for warm in (sol, foreign):
+        got = soft_solve(r, c, task, warm=warm, tol=1e-10)
+        ref = soft_solve(r, c, task, tol=1e-10)
+        np.testing.assert_allclose(got.V.numpy(), ref.V.numpy(), rtol=1e-9)
+        np.testing.assert_allclose(got.pi.numpy(), ref.pi.numpy(), atol=1e-9)
+        lin_ref = ref.linearisation()
+        np.testing.assert_allclose(occupancy(got, task, d0).numpy(),
+                                   lin_ref.occupancy(d0), atol=1e-9)
+        dx = torch.randn(r.shape, generator=g, dtype=r.dtype).numpy()
+        np.testing.assert_allclose(got.linearisation().tangent(d0, dx),
+                                   lin_ref.tangent(d0, dx), atol=1e-8)
