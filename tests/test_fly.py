@@ -46,3 +46,9 @@ def test_installed_console_script_runs():
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert 'event: goal' in proc.stdout
+
+
+def test_gui_without_a_display_is_a_clear_error(capsys, monkeypatch):
+    monkeypatch.delenv('DISPLAY', raising=False)
+    assert main(['--gui']) == 2
+    assert 'needs a display' in capsys.readouterr().err

@@ -30,6 +30,8 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import os
+import sys
 
 import numpy as np
 import pybullet as pb
@@ -114,6 +116,10 @@ class DroneEnv:
     def __init__(self, config: SimConfig | None = None):
         self.config = SimConfig() if config is None else config
         self.headings = headings(self.config.n_headings)
+        if self.config.gui and sys.platform.startswith('linux') \
+                and not os.environ.get('DISPLAY'):
+            # PyBullet would exit the whole process on 'cannot connect to X server'
+            raise RuntimeError('the PyBullet GUI needs a display, and DISPLAY is not set')
         self._cid = pb.connect(pb.GUI if self.config.gui else pb.DIRECT)
         if self._cid < 0:
             raise RuntimeError('could not connect to PyBullet')

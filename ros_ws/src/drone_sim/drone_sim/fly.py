@@ -46,7 +46,12 @@ def main(argv=None) -> int:
         print(f'fly: {e}', file=sys.stderr)
         return 2
     layout = sample_layout(np.random.default_rng(args.seed))
-    with DroneEnv(cfg) as env:
+    try:
+        env = DroneEnv(cfg)
+    except RuntimeError as e:
+        print(f'fly: {e}', file=sys.stderr)
+        return 2
+    with env:
         pilot = ExpertPilot(layout, cfg.n_headings)
         if args.gui:
             inner = pilot
