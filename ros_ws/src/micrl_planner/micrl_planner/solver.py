@@ -63,10 +63,11 @@ compared at the 0.2 m lattice points with a 0.05 m reference lattice (|V| up to 
 ``bench/solver.py``): 0.1 m lattice mean |dV| 0.38, max 3.5; 0.2 m lattice mean 1.54,
 max 7.2 (the maxima sit at the goal edge, where a step ends the episode or not).
 
-Speed (``bench/solver.py``, 1 torch thread, this 2-core machine under load; CPU time of the
-process in brackets): 0.1 m cold solve + occupancy 192 ms (126 ms), warm after a 2 % reward
-change 36 ms (24 ms); 0.2 m 79 ms (51 ms) and 16 ms (8 ms). Pass ``warm=`` (the previous
-solution), not only ``V0``, in inner loops: its LU is then reused.
+Speed (``bench/solver.py``, 1 torch thread, this 2-core machine shared, load ~6; CPU time
+of the process in brackets): 0.1 m cold solve + occupancy 220 ms (106 ms), warm after a 2 %
+reward change 39 ms (17 ms); 0.2 m 44 ms (22 ms) and 8 ms (4 ms); imitation's MCE-IRL
+(horizon 400, dense T) at 0.2 m: 21 s, about 500x the cold solve. Pass ``warm=`` (the
+previous solution), not only ``V0``, in inner loops: its LU is then reused.
 """
 
 from __future__ import annotations
