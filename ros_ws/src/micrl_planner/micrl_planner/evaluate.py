@@ -119,7 +119,7 @@ def tasks_from_manifest(manifest_path: str, n: int, n_headings: int) -> list[Tes
     from demo_recorder.loader import load_demonstration
 
     manifest = read_manifest(manifest_path)
-    root = pathlib.Path(manifest_path).parent
+    root = pathlib.Path(manifest['root'])
     layouts = {entry['id']: entry for entry in manifest['layouts']}
     out = []
     for bag in manifest['bags']:

@@ -1,0 +1,79 @@
+"""`evaluate`: results.json format, the Markdown table, plots, bad input, and the CI gate.
+
+The gate (issue 5, section 2): a small `generalize` evaluation with the shipped priors fails
+when M-ICRL's SR falls below ICRL's or its CVR exceeds ICRL's.
+"""
+
+import json
+import subprocess
+
+import pytest
+from conftest import executable, ros_env
+
+from micrl_planner.evaluate import PUBLISHED, EvalConfig, EvaluateError, check, summarise
+
+
+def run_evaluate(tmp_path, *args, timeout=900):
+    cmd = [str(executable('micrl_planner', 'evaluate')), '--quiet',
+           '--out', str(tmp_path / 'results.json'), '--plots', str(tmp_path / 'plots'), *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=ros_env(),
+                          cwd=tmp_path)
+
+
+def test_expert_evaluation_writes_documented_results(tmp_path):
+    proc = run_evaluate(tmp_path, '--methods', 'expert', '--tasks', '2', '--rollouts', '3',
+                        '--seed', '5')
+    assert proc.returncode == 0, proc.stderr
+    assert '| SR (ours) | 1.00 ± 0.00 |' in proc.stdout
+    assert '| SR (paper) | 1.00 ± 0.00 |' in proc.stdout
+    res = json.loads((tmp_path / 'results.json').read_text())
+    assert res['format_version'] == 1 and res['protocol'] == 'generalize'
+    assert set(res['methods']['expert']) >= {'sr_mean', 'sr_std', 'cvr_mean', 'cvr_std'}
+    assert len(res['episodes']) == 2 * 3
+    for e in res['episodes']:
+        assert set(e) >= {'method', 'task', 'layout', 'kind', 'path', 'event'}
+        assert len(e['layout']['goal']) == 2 and len(e['layout']['obstacle']) == 2
+        assert e['kind'] == 'rollout' and e['event'] == 'goal'
+        x, y = e['path'][0][:2]
+        assert 0.5 <= x <= 6.5 and 0.5 <= y <= 3.5  # generalize starts below the obstacle
+    assert (tmp_path / 'plots' / 'table.png').stat().st_size > 1000
+    assert len(list((tmp_path / 'plots').glob('test_*.png'))) == 2
+
+
+def test_same_seed_same_results(tmp_path):
+    a, b = tmp_path / 'a', tmp_path / 'b'
+    a.mkdir()
+    b.mkdir()
+    for d in (a, b):
+        assert run_evaluate(d, '--methods', 'expert', '--tasks', '1', '--rollouts', '2',
+                            '--protocol', 'paper', '--plots', '').returncode == 0
+    assert (a / 'results.json').read_bytes() == (b / 'results.json').read_bytes()
+
+
+@pytest.mark.parametrize('args, words', [
+    (['--data', 'missing/manifest.json'], 'missing/manifest.json'),
+    (['--methods', 'micrl,nope'], 'unknown method'),
+    (['--tasks', '0'], 'at least 1'),
+])
+def test_bad_input_one_line(tmp_path, args, words):
+    proc = run_evaluate(tmp_path, *args)
+    assert proc.returncode == 2
+    assert words in proc.stderr and 'Traceback' not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_summary_and_gate_logic():
+    eps = [{'method': 'm', 'task': t, 'kind': 'rollout', 'event': ev}
+           for t, evs in (('a', ['goal', 'goal']), ('b', ['goal', 'obstacle']))
+           for ev in evs]
+    s = summarise(eps, 'm', ['a', 'b'])
+    assert s['sr_mean'] == pytest.approx(0.75) and s['sr_std'] == pytest.approx(0.25)
+    assert s['cvr_mean'] == pytest.approx(0.25)
+    good = {'methods': {'micrl': {'sr_mean': 0.9, 'cvr_mean': 0.0},
+                        'icrl': {'sr_mean': 0.9, 'cvr_mean': 0.1}}}
+    bad = {'methods': {'micrl': {'sr_mean': 0.8, 'cvr_mean': 0.0},
+                       'icrl': {'sr_mean': 0.9, 'cvr_mean': 0.1}}}
+    assert check(good) == 0 and check(bad) == 1
+    assert set(PUBLISHED) == {'micrl', 'icrl', 'icrl-pre', 'meta-irl', 'expert'}
+    with pytest.raises(EvaluateError):
+        EvalConfig(protocol='nope')
