@@ -21,8 +21,8 @@ rho = dPhi/dx, so the occupancy's tangent map drho = H_Phi dx is symmetric
     hess_theta_eta G . v = -J_r^T H_Phi (J_c v)       (v in eta-space, result in theta-space)
     hess_eta_theta G . u = -J_c^T H_Phi (J_r u)       (u in theta-space, result in eta-space)
 
-The network's own second derivatives come from forward-over-reverse autograd
-(torch.func.jvp of torch.func.grad). The paper's A.3 expression for the eta-eta Hessian omits
+The network's own second derivatives come from double backward (autograd), never a dense
+network Hessian. The paper's A.3 expression for the eta-eta Hessian omits
 the demonstration term sum_t w_t grad^2 c_t; we differentiate the empirical gradient above
 exactly, so the products match finite differences of ``grad_eta_G``.
 
@@ -43,7 +43,6 @@ import dataclasses
 
 import numpy as np
 import torch
-from torch.func import grad as fgrad
 from torch.func import jvp, vjp
 
 from micrl_planner.lattice import Lattice
@@ -166,16 +165,6 @@ def _jvp_map(f, p: dict, feats, v: dict) -> torch.Tensor:
     return jvp(lambda q: f(q, feats), (p,), (v,))[1]
 
 
-def _net_hvp(f, p: dict, parts, v: dict) -> dict:
-    """(d^2/dp^2 sum_i w_i f(p, x_i)) v for parts = [(inputs, weights), ...], w fixed."""
-    ws = [(x, _w(w, x)) for x, w in parts]
-
-    def g(q):
-        return sum((w * f(q, x)).sum() for x, w in ws)
-
-    return jvp(fgrad(g), (p,), (v,))[1]
-
-
 def _to_out(a: np.ndarray, like: torch.Tensor) -> torch.Tensor:
     return torch.from_numpy(a).to(dtype=like.dtype, device=like.device)
 
@@ -185,15 +174,23 @@ def hvp_eta_eta(f_c, eta: dict, feats, lin: Linearisation, rho, demo: DemoSet,
     """hess_eta_eta G(eta; theta, D) . v (eta-space), exact derivative of ``grad_eta_G``.
 
     lin: ``sol.linearisation()`` of the solution rho came from; d0 defaults to demo.d0 (it
-    must be the d0 rho was computed from).
+    must be the d0 rho was computed from). One forward, one backward with graph and two
+    double-backward passes of the network over the S x A inputs (J_c v comes from the
+    double-vjp identity J v = d/dW (J^T W . v)), plus the two tangent solves.
     """
     d0 = demo.d0 if d0 is None else d0
-    dc = _jvp_map(f_c, eta, feats, v)                       # (S, A)
-    drho = lin.tangent(d0, -dc.detach().to(torch.float64).cpu().numpy())
-    rho_t = rho if isinstance(rho, torch.Tensor) else torch.from_numpy(np.asarray(rho))
-    net = _net_hvp(f_c, eta, [(demo.feats, demo.w), (feats, -rho_t)], v)
-    occ = weighted_grad(f_c, eta, feats, _to_out(drho, dc))
-    return tree_add(net, occ, -1.0)
+    with torch.enable_grad():
+        p = {k: t.detach().requires_grad_(True) for k, t in eta.items()}
+        out = f_c(p, feats)                                  # (S, A)
+        out_d = f_c(p, demo.feats)                           # (T,)
+        W = (-_w(rho, out)).requires_grad_(True)
+        g = torch.autograd.grad([out, out_d], list(p.values()),
+                                grad_outputs=[W, _w(demo.w, out_d)], create_graph=True)
+        gv = sum((gi * v[k].to(gi)).sum() for gi, k in zip(g, p, strict=True))
+        (dc,) = torch.autograd.grad(gv, W, retain_graph=True)   # J_c v (S, A)
+        drho = lin.tangent(d0, -dc.detach().to(torch.float64).cpu().numpy())
+        h = torch.autograd.grad(gv - (_to_out(drho, out) * out).sum(), list(p.values()))
+    return {k: hk.detach() for k, hk in zip(p, h, strict=True)}
 
 
 def hvp_theta_eta(f_r, theta: dict, f_c, eta: dict, feats, lin: Linearisation,
