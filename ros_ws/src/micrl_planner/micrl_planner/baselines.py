@@ -52,6 +52,8 @@ class JointTrainer:
         idx = self.batch()
         for i in idx:
             task = self.tasks[i]
+            task.tr.reset()
+            task.eval.reset()
             phi, gt, _ = task.tr.grads(self.theta, self.omega)
             gw = task.tr.grad_eta(self.theta, self.omega)
             if heldout:

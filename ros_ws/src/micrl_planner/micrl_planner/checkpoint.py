@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.metadata
+import io
 import json
 import pathlib
-import pickle
 
 import torch
 
@@ -65,8 +65,10 @@ def save_checkpoint(path, tensors: dict, metadata: dict, n_headings: int) -> pat
                'tensors': {k: v.detach().cpu().clone().contiguous()
                            for k, v in sorted(tensors.items())}}
     path.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()   # a buffer, so the archive's inner name never depends on the file's
+    torch.save(payload, buf)
     tmp = path.with_name(path.name + '.tmp')
-    torch.save(payload, tmp)
+    tmp.write_bytes(buf.getvalue())
     tmp.replace(path)
     return path
 
@@ -83,8 +85,7 @@ def load_checkpoint(path, n_headings: int | None = None) -> tuple[dict, dict]:
         raise CheckpointError(f'{path}: no such checkpoint file')
     try:
         payload = torch.load(path, map_location='cpu', weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError,
-            AttributeError, ImportError, TypeError) as exc:
+    except Exception as exc:  # noqa: BLE001 - whatever the safe unpickler rejects is refused
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CheckpointError(f'{path}: refused, not a safe tensor-only checkpoint '
                               f'({first[:160]})') from None

@@ -166,6 +166,11 @@ class Problem:
         self._V = None
 
     # -- solving -----------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the cached solution and warm start: what follows depends on its inputs only
+        (trainers call this per task step, so a resumed run repeats an uninterrupted one)."""
+        self._key = self._sol = self._rho = self._V = None
+
     def maps(self, theta, eta) -> tuple[torch.Tensor, torch.Tensor]:
         """r (S, A), c (S, A) on the lattice."""
         F = self.model.F

@@ -235,6 +235,8 @@ class MetaTrainer:
         nlls, held = [], []
         for i in self.batch():
             task = self.tasks[i]
+            for prob in (task.tr, task.eval, task.h):
+                prob.reset()
             phi, eta_tr, _ = adapt_reward(task.tr, self.theta, self.omega, cfg)
             if heldout:
                 held.append(task.eval.nll(phi, eta_tr))

@@ -94,6 +94,8 @@ def parse(argv):
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--iterations', type=int, default=300)
     p.add_argument('--resume', help='checkpoint of an earlier run to continue')
+    p.add_argument('--init', help="prior whose θ, ω initialise this run (Algorithm 1's "
+                                  'θ(0), ω(0)), e.g. an icrl-pre prior')
     p.add_argument('--resolution', type=float, default=0.2, help='training lattice (m)')
     p.add_argument('--gamma', type=float, default=0.99)
     p.add_argument('--max-eval', type=int, default=None, help='D_eval demos kept per task')
@@ -143,6 +145,17 @@ def main(argv=None) -> int:
     except DataError as exc:
         return _fail(str(exc))
     theta, omega = model.initial()
+    if args.init:
+        try:
+            init = Prior.load(args.init, config['n_headings'])
+        except ck.CheckpointError as exc:
+            return _fail(str(exc))
+        if init.theta.shape != theta.shape or init.omega.shape != omega.shape:
+            return _fail(f'{args.init}: networks of another shape')
+        theta, omega = init.theta.to(theta.dtype), init.omega.to(omega.dtype)
+        config['train']['init'] = {'path': str(args.init), 'method': init.method,
+                                   'dataset': init.metadata.get('dataset'),
+                                   'iterations': init.metadata.get('iterations')}
     trainer = make_trainer(args.method, tasks, theta, omega, mcfg, args.seed)
     curve: list[dict] = []
     if args.resume:
@@ -159,6 +172,7 @@ def main(argv=None) -> int:
         except KeyError as exc:
             return _fail(f'{args.resume}: no resumable training state ({exc})')
         curve = list(meta.get('curve', []))
+        counter.calls = int(curve[-1]['solver_calls']) if curve else 0
     out = pathlib.Path(args.out)
     curve_png = pathlib.Path(args.curve) if args.curve else out.with_suffix('.png')
 

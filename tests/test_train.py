@@ -1,0 +1,80 @@
+"""`train`: seeded and resumable (identical checkpoints), safe loading, bad input -> exit 2."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from micrl_planner import checkpoint as ck
+from micrl_planner.methods import Prior
+from micrl_planner.train import main
+
+FAST = ['--resolution', '0.5', '--batch', '1', '--threads', '1', '--no-progress',
+        '--save-every', '0']
+
+
+@pytest.fixture(scope='module')
+def dataset(tmp_path_factory):
+    from demo_recorder.generate import main as generate
+    out = tmp_path_factory.mktemp('data')
+    assert generate(['--out', str(out), '--train-tasks', '2', '--eval-demos', '2',
+                     '--test-tasks', '1', '--seed', '3']) in (0, None)
+    return out / 'manifest.json'
+
+
+@pytest.mark.parametrize('method', ['micrl', 'icrl-pre', 'meta-irl'])
+def test_two_runs_one_seed_identical(dataset, tmp_path, method):
+    a, b = tmp_path / 'a.pt', tmp_path / 'b.pt'
+    args = ['--data', str(dataset), '--method', method, '--iterations', '2'] + FAST
+    assert main(args + ['--out', str(a)]) == 0
+    assert main(args + ['--out', str(b)]) == 0
+    assert a.read_bytes() == b.read_bytes()
+    prior = Prior.load(a, n_headings=8)
+    assert prior.method == method and prior.metadata['iterations'] == 2
+    assert len(prior.metadata['curve']) == 2 and prior.metadata['dataset']
+    assert a.with_suffix('.png').stat().st_size > 1000
+    if method == 'micrl':
+        c = tmp_path / 'c.pt'
+        assert main(args[:-len(FAST)] + ['--seed', '1'] + FAST + ['--out', str(c)]) == 0
+        assert not torch.equal(Prior.load(c).theta, prior.theta)
+
+
+def test_resume_equals_uninterrupted(dataset, tmp_path):
+    full, part = tmp_path / 'full.pt', tmp_path / 'part.pt'
+    base = ['--data', str(dataset), '--method', 'micrl'] + FAST
+    assert main(base + ['--iterations', '3', '--out', str(full)]) == 0
+    assert main(base + ['--iterations', '1', '--out', str(part)]) == 0
+    assert main(base + ['--iterations', '3', '--resume', str(part), '--out', str(part)]) == 0
+    a, b = Prior.load(full), Prior.load(part)
+    assert torch.equal(a.theta, b.theta) and torch.equal(a.omega, b.omega)
+    assert a.metadata['curve'] == b.metadata['curve']
+
+
+def test_bad_input_one_line_exit_2(dataset, tmp_path, capsys):
+    out = str(tmp_path / 'p.pt')
+    assert main(['--data', str(tmp_path / 'missing.json'), '--out', out]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count('\n') == 0 and 'missing.json' in err
+    bad = tmp_path / 'bad.json'
+    bad.write_text('{not json')
+    assert main(['--data', str(bad), '--out', out]) == 2
+    assert 'bad.json' in capsys.readouterr().err
+    assert main(['--data', str(dataset), '--out', out, '--K', '0']) == 2
+    assert capsys.readouterr().err.strip().count('\n') == 0
+    junk = tmp_path / 'junk.pt'
+    junk.write_bytes(b'junk')
+    assert main(['--data', str(dataset), '--out', out, '--resume', str(junk)] + FAST) == 2
+    assert 'junk.pt' in capsys.readouterr().err
+
+
+def test_checkpoint_metadata(dataset, tmp_path):
+    out = tmp_path / 'p.pt'
+    assert main(['--data', str(dataset), '--iterations', '1', '--out', str(out)] + FAST) == 0
+    tensors, meta = ck.load_checkpoint(out, n_headings=8)
+    assert {'theta', 'omega', 'state.theta'} <= set(tensors)
+    assert meta['method'] == 'micrl' and meta['config']['meta']['K'] >= 1
+    assert meta['arena']['x_max'] == 7.0 and len(meta['headings']) == 8
+    assert meta['versions']['torch'] == torch.__version__
+    json.dumps(meta)
