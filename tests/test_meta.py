@@ -1,0 +1,85 @@
+"""Algorithm 1's trainer and the reductions of section 2.2 (MAML, iMAML, ICRL)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from drone_sim.arena import sample_layouts
+from drone_sim.env import DroneEnv, SimConfig
+from drone_sim.expert import demonstrate
+from micrl_planner import meta
+from micrl_planner.icrl import CallCounter, Model, Problem
+from micrl_planner.lattice import Lattice
+from micrl_planner.networks import CostNet, RewardNet, cost_config, reward_config
+
+
+@pytest.fixture(scope='module')
+def tasks():
+    torch.set_num_threads(1)
+    model = Model(Lattice.build(0.5), RewardNet(reward_config(hidden=(16, 16))),
+                  CostNet(cost_config(hidden=(16, 16))))
+    counter = CallCounter()
+    out = []
+    with DroneEnv(SimConfig()) as env:
+        for layout in sample_layouts(3, 5):
+            demos = [demonstrate(env, layout, seed=s).demonstration() for s in range(3)]
+            tr = Problem(model, layout.goal_box(), demos[:1], counter=counter)
+            ev = Problem(model, layout.goal_box(), demos[1:], counter=counter, task=tr.task)
+            out.append(meta.MetaTask(tr=tr, eval=ev, h=ev))
+    return model, out, counter
+
+
+def test_config_checks():
+    for bad in ({'K': 0}, {'batch': 0}, {'optimizer': 'rmsprop'}, {'alpha': -1.0},
+                {'delta': 0.0}):
+        with pytest.raises(ValueError):
+            meta.MetaConfig(**bad)
+
+
+def test_maml_reduction_k1(tasks):
+    """K = 1 (no lower level): φ = θ − α∇_θL(θ, ω; D_tr), MAML's step (λ plays no role)."""
+    model, ts, _ = tasks
+    theta, omega = model.initial()
+    cfg = meta.MetaConfig(K=1, alpha=0.01)
+    phi, eta, _ = meta.adapt_reward(ts[0].tr, theta, omega, cfg)
+    _, g, _ = ts[0].tr.grads(theta, omega)
+    assert torch.equal(eta, omega)
+    assert torch.allclose(phi, theta - 0.01 * g)
+
+
+def test_icrl_reduction_alpha0(tasks):
+    """α = 0: no reward adaptation and Algorithm 2 returns the partial gradients (8)–(9)."""
+    model, ts, _ = tasks
+    theta, omega = model.initial()
+    cfg = meta.MetaConfig(alpha=0.0)
+    phi, _, _ = meta.adapt_reward(ts[0].tr, theta, omega, cfg)
+    assert torch.equal(phi, theta)
+    ts[0].eval.reset()
+    hg = meta.hyper_gradient(ts[0].tr, ts[0].eval, ts[0].h, theta, omega, phi, cfg)
+    ts[0].eval.reset()
+    part = meta.partial_gradient(ts[0].eval, ts[0].eval, theta, omega, cfg)
+    assert torch.allclose(hg.g_theta, part.d_theta) and torch.allclose(hg.g_omega, part.d_omega)
+
+
+def test_trainer_seeded_and_resumable(tasks):
+    model, ts, counter = tasks
+    theta, omega = model.initial()
+    cfg = meta.MetaConfig(batch=2, K=2)
+    a = meta.MetaTrainer(ts, theta, omega, cfg, seed=4)
+    batches = []
+    for _ in range(2):
+        batches.append(a.batch())
+        out = a.step()
+    assert set(out) >= {'nll_eval', 'heldout_nll', 'grad_theta', 'grad_omega'}
+    assert not torch.equal(a.theta, theta)
+    b = meta.MetaTrainer(ts, theta, omega, cfg, seed=4)
+    b.step()
+    c = meta.MetaTrainer(ts, theta, omega, cfg, seed=4)
+    c.load_state(b.state())
+    assert c.batch() == batches[1]
+    c.step()
+    assert torch.equal(c.theta, a.theta) and torch.equal(c.omega, a.omega)
+    calls = counter.calls
+    a.step()
+    assert counter.calls > calls
