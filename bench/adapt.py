@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import pathlib
 import sys
-import time
 
 import numpy as np
 import torch
@@ -62,9 +61,8 @@ def main(argv=None) -> int:
                     for k in range(args.heldout)]
             for m in names:
                 budget = args.icrl_calls if m in ('icrl', 'icrl-pre') else None
-                t0 = time.perf_counter()
                 model = M.adapt(m, t.train[0], priors.get(m), budget=budget, seed=args.seed)
-                secs = time.perf_counter() - t0
+                secs = model.adapt_seconds
                 res[m]['nll'].append(nll(model, held))
                 res[m]['calls'].append(model.solver_calls)
                 res[m]['secs'].append(secs)

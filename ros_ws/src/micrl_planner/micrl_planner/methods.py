@@ -3,6 +3,7 @@
     model = adapt(method, demo, prior=None, budget=None, seed=0)
     model.policy(states (N, 3)) -> (N, A) probabilities      model.solution  (SoftSolution)
     model.reward_map() / model.cost_map() -> (ny, nx)        model.solver_calls
+    model.adapt_seconds  (the inner loop alone, without the final 0.1 m solve)
     model.map_extent() -> (x0, x1, y0, y1) for imshow(origin='lower')
 
 Methods (Appendix B):
@@ -25,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import pathlib
+import time
 
 import numpy as np
 import torch
@@ -181,6 +183,7 @@ def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = No
     if method not in METHODS:
         raise ValueError(f'unknown method {method!r}; choose one of {METHODS}')
     torch.manual_seed(seed)
+    t0 = time.perf_counter()
     if method != 'icrl' and prior is None:
         prior = load_default_prior(method)
     cfg = prior.config if prior is not None else (config or default_config(seed=seed))
@@ -201,5 +204,8 @@ def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = No
         else:
             theta0, omega0 = prior.theta.to(model.dtype), prior.omega.to(model.dtype)
         theta, eta = icrl(problem, theta0, omega0, icrl_config(cfg), budget=budget)
+    inner = time.perf_counter() - t0
     fine = build_model(cfg, resolution=POLICY_RESOLUTION, use_cost=use_cost)
-    return AdaptedModel(method, fine, theta, eta, goal, cfg['gamma'], counter.calls)
+    out = AdaptedModel(method, fine, theta, eta, goal, cfg['gamma'], counter.calls)
+    out.adapt_seconds = inner
+    return out

@@ -104,6 +104,9 @@ def parse(argv):
         p.add_argument('--' + name.replace('_', '-'), type=float, default=getattr(d, name))
     p.add_argument('--K', type=int, default=d.K)
     p.add_argument('--batch', type=int, default=d.batch)
+    p.add_argument('--icrl-lr', type=float, default=IcrlConfig().lr_theta,
+                   help='step size (θ and η) of the ICRL fine-tuning a prior gets on a new '
+                        'task (stored in the prior; used by icrl-pre at adaptation)')
     p.add_argument('--threads', type=int, default=2)
     p.add_argument('--curve', help='learning-curve PNG (default: OUT with .png)')
     p.add_argument('--save-every', type=int, default=25)
@@ -136,7 +139,8 @@ def main(argv=None) -> int:
     if not dataset.train_tasks:
         return _fail(f'{args.data}: no training tasks')
     config = default_config(resolution=args.resolution, gamma=args.gamma, seed=args.seed,
-                            meta=mcfg, icrl_cfg=IcrlConfig())
+                            meta=mcfg, icrl_cfg=IcrlConfig(lr_theta=args.icrl_lr,
+                                                           tau=args.icrl_lr))
     config['train'] = {'method': args.method, 'seed': args.seed, 'data': str(args.data),
                        'max_eval': args.max_eval, 'max_tasks': args.max_tasks}
     counter = CallCounter()

@@ -1,0 +1,89 @@
+"""The uniform adaptation interface evaluation uses, and the shipped priors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from drone_sim.arena import sample_layouts
+from drone_sim.env import DroneEnv, SimConfig
+from drone_sim.episode import Demonstration
+from drone_sim.expert import demonstrate
+from micrl_planner import methods as M
+from micrl_planner.checkpoint import CheckpointError
+from micrl_planner.data import goal_box_of
+
+
+@pytest.fixture(scope='module')
+def demo():
+    torch.set_num_threads(1)
+    layout = sample_layouts(1, 7)[0]
+    with DroneEnv(SimConfig()) as env:
+        return demonstrate(env, layout, seed=0).demonstration()
+
+
+@pytest.fixture(scope='module')
+def prior():
+    cfg = M.default_config(resolution=0.5)
+    theta, omega = M.build_model(cfg).initial()
+    return M.Prior('micrl', theta, omega, cfg)
+
+
+@pytest.mark.parametrize('method', ['micrl', 'meta-irl', 'icrl-pre', 'icrl'])
+def test_adapt_interface(demo, prior, method):
+    p = prior if method != 'icrl' else None
+    cfg = prior.config if method == 'icrl' else None
+    model = M.adapt(method, demo, p, budget=3, seed=0, config=cfg)
+    probs = model.policy(demo.states[:7])
+    assert probs.shape == (7, 8) and np.allclose(probs.sum(1), 1.0)
+    assert (probs >= 0).all()
+    ny, nx = model.model.lattice.shape
+    assert model.reward_map().shape == (ny, nx) and model.cost_map('mean').shape == (ny, nx)
+    assert model.model.lattice.resolution == M.POLICY_RESOLUTION
+    assert model.solver_calls >= 2 and model.adapt_seconds >= 0.0
+    if method.startswith('icrl'):
+        assert model.solver_calls <= 3 + 1
+    if method == 'meta-irl':
+        assert np.nanmax(np.abs(model.cost_map())) == 0.0
+    x0, x1, y0, y1 = model.map_extent()
+    assert x0 < x1 and y0 < y1
+
+
+def test_same_seed_same_model(demo, prior):
+    a = M.adapt('micrl', demo, prior, seed=0)
+    b = M.adapt('micrl', demo, prior, seed=0)
+    assert torch.equal(a.theta, b.theta) and torch.equal(a.eta, b.eta)
+
+
+def test_goal_rule_without_layout(demo):
+    bare = Demonstration(states=demo.states, actions=demo.actions, layout=None)
+    x0, x1, y0, y1 = goal_box_of(bare)
+    end = demo.states[-1, :2] + 0.1 * demo.actions[-1, :2]
+    assert x0 <= end[0] <= x1 and y0 <= end[1] <= y1
+    assert demo.layout.in_goal(*end)
+    gx0, gx1, gy0, gy1 = demo.layout.goal_box()
+    assert abs((x0 + x1) / 2 - (gx0 + gx1) / 2) < 0.75
+
+
+def test_unknown_method(demo, prior):
+    with pytest.raises(ValueError, match='unknown method'):
+        M.adapt('bc', demo, prior)
+
+
+@pytest.mark.parametrize('method', ['micrl', 'icrl-pre', 'meta-irl'])
+def test_shipped_priors_load_safely(method):
+    path = M.DATA_DIR / f'{method}.pt'
+    if not path.is_file():
+        pytest.fail(f'{path} is not shipped')
+    assert path.stat().st_size < 1_000_000
+    prior = M.load_default_prior(method)
+    assert prior.method == method and prior.config['n_headings'] == 8
+    model = M.build_model(prior.config, use_cost=method != 'meta-irl')
+    assert prior.theta.shape == (model.n_theta,) and prior.omega.shape == (model.n_eta,)
+    assert M.load_default_prior('icrl') is None
+
+
+def test_missing_prior_message(tmp_path):
+    with pytest.raises(CheckpointError, match='no such'):
+        M.Prior.load(tmp_path / 'none.pt')
