@@ -10,7 +10,8 @@
   (``baselines.JointTrainer``).
 - meta-irl: Algorithm 1 with no cost and K = 1, i.e. MAML on the MaxEnt-IRL reward.
 
-The progress bar shows the meta-objective (loss) and the held-out NLL (−log π per step of
+The progress bar shows the objective (loss: discounted NLL of D_eval at the adapted
+parameters) and the held-out NLL (−log π per step of
 each batch task's D_eval under the model adapted from its D_tr alone). The checkpoint holds
 θ, ω, the optimiser state and the learning curve, so ``--resume`` continues a run exactly
 (same batches, same numbers); two runs with one seed write identical checkpoints. The
@@ -71,14 +72,20 @@ def save_curve(curve: list[dict], path: pathlib.Path, title: str) -> None:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    it = [c['iteration'] for c in curve]
+    it = np.array([c['iteration'] for c in curve])
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.4))
-    ax[0].plot(it, [c['loss'] for c in curve], lw=1)
-    ax[0].set_xlabel('iteration')
-    ax[0].set_ylabel('meta-objective Φ on D_eval')
-    ax[1].plot(it, [c['heldout_nll'] for c in curve], lw=1, color='tab:green')
-    ax[1].set_xlabel('iteration')
-    ax[1].set_ylabel('held-out NLL (per step)')
+    for a, key, label, color in ((ax[0], 'loss', 'objective: discounted NLL of D_eval', 'C0'),
+                                 (ax[1], 'heldout_nll', 'held-out NLL per step (D_eval, '
+                                  'adapted on D_tr)', 'C2')):
+        y = np.array([c[key] for c in curve], dtype=float)
+        a.plot(it, y, lw=0.8, color=color, alpha=0.45)
+        k = max(1, min(10, len(y) // 5))
+        if len(y) >= k:
+            a.plot(it[k - 1:], np.convolve(y, np.ones(k) / k, mode='valid'), lw=1.8,
+                   color=color, label=f'mean of {k}')
+            a.legend(fontsize=7)
+        a.set_xlabel('iteration')
+        a.set_ylabel(label, fontsize=8)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
