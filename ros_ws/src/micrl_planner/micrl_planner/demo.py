@@ -1,0 +1,101 @@
+"""`micrl demo` (what `make demo` runs): the main job end to end on the embedded defaults.
+
+1. a layout is sampled from ``--seed`` and the expert demonstrates it once in the simulator;
+2. the flight is written as a rosbag2/MCAP bag and read back by the bag loader;
+3. the shipped M-ICRL prior is adapted to that one demonstration;
+4. the greedy plan (thinned to the waypoints `adapt` would publish) and sampled rollouts of
+   the adapted policy are flown in the PyBullet simulator, from the demonstration's start and
+   from starts below the obstacle that the demonstration never visited;
+5. the bag is written to a Rerun recording (.rrd) beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+from drone_sim.arena import GENERALIZE_START_BOX, Event, sample_generalize_start, sample_layouts
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog='micrl demo', description=__doc__.split('\n')[0])
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--out', default='out/demo', help='folder for the bag (a new one each run)')
+    p.add_argument('--rollouts', type=int, default=10, help='rollouts from unseen starts')
+    p.add_argument('--mode', default='kinematic', choices=('kinematic', 'dynamic'))
+    return p.parse_args(argv)
+
+
+def new_dir(root: pathlib.Path, stem: str) -> pathlib.Path:
+    """root/stem-N for the first N not taken (a demo never overwrites an earlier bag)."""
+    root.mkdir(parents=True, exist_ok=True)
+    n = 0
+    while (root / f'{stem}-{n}').exists():
+        n += 1
+    return root / f'{stem}-{n}'
+
+
+def main(argv=None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    from demo_recorder.bag import write_episode_bag
+    from demo_recorder.loader import BagError, load_demonstration
+    from demo_recorder.replay import replay
+    from drone_sim.env import DroneEnv, SimConfig
+    from drone_sim.expert import demonstrate
+    from micrl_planner.evaluate import fly_policy
+    from micrl_planner.methods import adapt, load_default_prior
+    from micrl_planner.path import greedy_path
+
+    layout = sample_layouts(1, args.seed + 424_242)[0]
+    print(f'layout: goal centre ({layout.goal[0]:.2f}, {layout.goal[1]:.2f}), obstacle corner '
+          f'({layout.obstacle[0]:.2f}, {layout.obstacle[1]:.2f})')
+    with DroneEnv(SimConfig(mode=args.mode)) as env:
+        ep = demonstrate(env, layout, seed=args.seed)
+        bag = write_episode_bag(new_dir(pathlib.Path(args.out), f'demo-seed{args.seed}'), ep)
+        print(f'1. expert demonstration: {len(ep.actions)} steps, {ep.event.value}; bag {bag}')
+        try:
+            demo = load_demonstration(bag)
+        except BagError as exc:
+            print(f'demo: {exc}', file=sys.stderr)
+            return 2
+        print(f'2. loaded back: {len(demo)} (state, heading) pairs, layout from /arena/markers')
+        t0 = time.perf_counter()
+        model = adapt('micrl', demo, load_default_prior('micrl'), seed=args.seed)
+        print(f'3. M-ICRL adapted to the one demonstration in {time.perf_counter() - t0:.2f} s '
+              f'({model.solver_calls} solver calls)')
+        start = demo.states[0]
+        plan = greedy_path(model.policy, start, layout, env.config.n_headings)
+        wps = plan.waypoints()
+        print(f'4. greedy plan: {len(plan.actions)} steps -> {len(wps)} waypoints '
+              f'({"reaches" if plan.reached else "does not reach"} the goal):')
+        for w in wps:
+            print(f'     ({w[0]:.2f}, {w[1]:.2f}, {w[2]:.2f})')
+        flown = fly_policy(env, layout, model.policy, start, args.seed, greedy=True)
+        print(f'   flown from the demonstration start: {flown.event.value} after '
+              f'{len(flown.actions)} steps')
+        rng = np.random.default_rng(args.seed)
+        events = []
+        for k in range(args.rollouts):
+            s = sample_generalize_start(rng)
+            events.append(fly_policy(env, layout, model.policy, s, args.seed + k,
+                                     greedy=False).event)
+        n = max(len(events), 1)
+        sr = sum(e is Event.GOAL for e in events) / n
+        cvr = sum(e is Event.OBSTACLE for e in events) / n
+        x0, x1, y0, y1 = GENERALIZE_START_BOX
+        print(f'5. {len(events)} sampled rollouts from unseen starts (x in [{x0}, {x1}], '
+              f'y in [{y0}, {y1}]): SR {sr:.2f}, CVR {cvr:.2f}')
+    rrd = bag.parent / f'{bag.name}.rrd'
+    counts = replay([bag], save=rrd)
+    print(f"6. Rerun recording of the demonstration ({counts['poses']} poses): {rrd}")
+    print('next: `micrl evaluate` for the SR/CVR table against the baselines, '
+          '`micrl replay BAG --spawn` to watch a bag')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
