@@ -78,3 +78,11 @@ def test_checkpoint_metadata(dataset, tmp_path):
     assert meta['arena']['x_max'] == 7.0 and len(meta['headings']) == 8
     assert meta['versions']['torch'] == torch.__version__
     json.dumps(meta)
+
+
+def test_bad_option_one_line(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(['--data', 'x', '--out', 'y', '--method', 'bogus'])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith('train:') and '\n' not in err

@@ -92,9 +92,15 @@ def save_curve(curve: list[dict], path: pathlib.Path, title: str) -> None:
     plt.close(fig)
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        print(f'train: {message}', file=sys.stderr)
+        sys.exit(2)
+
+
 def parse(argv):
     d = MetaConfig()
-    p = argparse.ArgumentParser(prog='train', description=__doc__.split('\n')[0])
+    p = _Parser(prog='train', description=__doc__.split('\n')[0])
     p.add_argument('--data', required=True, help='dataset manifest (DIR/manifest.json or DIR)')
     p.add_argument('--method', default='micrl', choices=TRAINABLE)
     p.add_argument('--out', required=True, help='checkpoint to write (.pt)')
