@@ -1,8 +1,9 @@
 """`adapt` over real DDS: the installed executable, alone and with the installed `sim`.
 
 A bag made by the expert pilot (drone_sim.expert.demonstrate + write_episode_bag) is adapted
-with the shipped M-ICRL prior; a test node in its own rclpy context receives /planner/path
-and /drone/event. Every wait has a deadline; every process is killed in `finally`.
+with the shipped M-ICRL prior (the default method); a test node in its own rclpy context
+receives /planner/path and /drone/event. Every wait has a deadline; every process is
+killed in `finally`.
 """
 
 from __future__ import annotations
@@ -35,8 +36,8 @@ pytestmark = pytest.mark.ros
 
 LAYOUT = Layout(goal=(2.0, 10.5), obstacle=(3.2, 4.3))
 DEADLINE = 90.0
-#: ICRL from no prior with 4 solver calls (~7 s here) plans to the goal round the obstacle here.
-METHOD_ARGS = ('--method', 'icrl', '--budget', '4')
+#: The default: M-ICRL from the shipped prior (what `adapt BAG` does).
+METHOD_ARGS = ()
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)
