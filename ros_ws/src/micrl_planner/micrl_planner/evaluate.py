@@ -331,14 +331,19 @@ def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: path
     learned = [m for m in names if m != 'expert']
     for task in tasks:
         panels = learned or ['expert']
-        fig, axes = plt.subplots(1, len(panels), figsize=(2.6 * len(panels) + 0.6, 5.2),
+        fig, axes = plt.subplots(1, len(panels), figsize=(2.9 * len(panels), 4.4),
                                  squeeze=False)
         for ax, method in zip(axes[0], panels, strict=True):
             model = models.get((method, task.task_id))
             if model is not None:
-                im = ax.imshow(np.asarray(model.cost_map()), origin='lower',
-                               extent=model.map_extent(), cmap='magma')
-                fig.colorbar(im, ax=ax, fraction=0.05, pad=0.02, label='cost c(s)')
+                # Meta-IRL learns no cost: show its reward instead.
+                grid, what = np.asarray(model.cost_map()), 'max_a c(s, a)'
+                if method == 'meta-irl':
+                    grid, what = np.asarray(model.reward_map()), 'max_a r(s, a)'
+                im = ax.imshow(grid, origin='lower', extent=model.map_extent(), cmap='magma')
+                bar = fig.colorbar(im, ax=ax, fraction=0.08, pad=0.02, format='%.3g')
+                bar.ax.tick_params(labelsize=6)
+                bar.set_label(what, fontsize=7)
             gx0, gx1, gy0, gy1 = task.layout.goal_box()
             ox0, ox1, oy0, oy1 = task.layout.obstacle_box()
             ax.add_patch(Rectangle((gx0, gy0), gx1 - gx0, gy1 - gy0, fill=False, ec='lime',
@@ -357,7 +362,7 @@ def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: path
             ax.set_aspect('equal')
             ax.set_title(LABELS[method], fontsize=9)
             ax.legend(fontsize=6, loc='upper left')
-        fig.suptitle(f'{task.task_id}: demonstration, greedy path and learned cost map',
+        fig.suptitle(f'{task.task_id}: demonstration, greedy path, learned cost map',
                      fontsize=9)
         fig.tight_layout()
         fig.savefig(out_dir / f'{task.task_id}.png', dpi=100)
