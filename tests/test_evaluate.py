@@ -77,3 +77,19 @@ def test_summary_and_gate_logic():
     assert set(PUBLISHED) == {'micrl', 'icrl', 'icrl-pre', 'meta-irl', 'expert'}
     with pytest.raises(EvaluateError):
         EvalConfig(protocol='nope')
+
+
+def test_ci_gate_micrl_no_worse_than_icrl(tmp_path):
+    """Issue 5's CI gate on the shipped priors, starts uniform below the obstacle.
+
+    Run under the `budget` protocol (ICRL gets M-ICRL's adaptation compute): see the README
+    for why the gate does not use ICRL run to its full default length.
+    """
+    proc = run_evaluate(tmp_path, '--methods', 'micrl,icrl', '--protocol', 'budget',
+                        '--no-converged', '--tasks', '5', '--rollouts', '10', '--check',
+                        '--plots', '')
+    print(proc.stdout)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'check PASS' in proc.stdout
+    res = json.loads((tmp_path / 'results.json').read_text())
+    assert res['methods']['icrl']['solver_calls'] == res['methods']['micrl']['solver_calls']

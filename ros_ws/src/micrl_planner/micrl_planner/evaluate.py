@@ -82,6 +82,7 @@ class EvalConfig:
     gust_prob: float = 0.0
     seed: int = 0
     n_headings: int = DEFAULT_N_HEADINGS
+    converged: bool = True  # budget protocol: also report ICRL at its full default length
 
     def __post_init__(self):
         if self.protocol not in PROTOCOLS:
@@ -212,7 +213,7 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
         if m not in priors and m != 'icrl':
             priors[m] = load_default_prior(m)
     run_methods = list(cfg.methods)
-    if cfg.protocol == 'budget' and 'icrl' in cfg.methods:
+    if cfg.protocol == 'budget' and 'icrl' in cfg.methods and cfg.converged:
         run_methods.append('icrl-full')
     episodes, models, stats = [], {}, {m: {'solver_calls': [], 'adapt_s': []} for m in run_methods}
     sim = SimConfig(mode=cfg.mode, n_headings=cfg.n_headings, gust_prob=cfg.gust_prob)
@@ -223,7 +224,9 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
             task_starts = starts(cfg, ti)
             budget = None
             if cfg.protocol == 'budget':
-                budget = adapt('micrl', task.demo, priors.get('micrl'), seed=cfg.seed).solver_calls
+                # M-ICRL's adaptation calls; the final 0.1 m policy solve (+1) is common to all.
+                ref = adapt('micrl', task.demo, priors.get('micrl'), seed=cfg.seed)
+                budget = ref.solver_calls - 1
             for method in run_methods:
                 bar.set_postfix_str(f'{task.task_id} {method}')
                 seeds = [int(cfg.seed * 100_003 + ti * 1009 + k) for k in range(cfg.rollouts + 1)]
@@ -384,6 +387,8 @@ def parse_args(argv):
                         'dynamic mode, else 0)')
     p.add_argument('--out', default='results.json')
     p.add_argument('--plots', default='plots', help='folder for the PNG plots ("" for none)')
+    p.add_argument('--no-converged', action='store_true',
+                   help='budget protocol: skip the converged ICRL column (icrl-full)')
     p.add_argument('--check', action='store_true',
                    help='exit 1 unless M-ICRL SR >= ICRL SR and M-ICRL CVR <= ICRL CVR')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
@@ -402,7 +407,7 @@ def main(argv=None) -> int:
         cfg = EvalConfig(protocol=args.protocol,
                          methods=tuple(m.strip() for m in args.methods.split(',') if m.strip()),
                          tasks=args.tasks, rollouts=args.rollouts, mode=args.mode,
-                         gust_prob=gusts, seed=args.seed)
+                         gust_prob=gusts, seed=args.seed, converged=not args.no_converged)
         with tempfile.TemporaryDirectory(prefix='micrl-eval-') as tmp:
             if args.data:
                 tasks = tasks_from_manifest(args.data, cfg.tasks, cfg.n_headings)
