@@ -103,6 +103,7 @@ def bench_gradients(repeats: int) -> dict:
     """A.3 gradients and the two HVPs at 0.1 m (float32 networks over S x A inputs)."""
     from micrl_planner.gradients import (
         DemoSet,
+        LatticeNets,
         grad_eta_G,
         grad_theta_L,
         hvp_eta_eta,
@@ -115,6 +116,7 @@ def bench_gradients(repeats: int) -> dict:
     rnet, cnet = RewardNet(seed=0), CostNet(seed=1)
     f_r, f_c = functional(rnet), functional(cnet)
     theta, eta = params(rnet), params(cnet)
+    nets = LatticeNets.build(f_r, f_c, lat, feats)
     ys = np.arange(1.0, 10.3, 0.1)
     states = np.stack([np.full_like(ys, 3.5), ys, np.full_like(ys, ARENA.altitude)], 1)
     demo = DemoSet.build(lat, [(states, np.full(len(ys), 2))], GAMMA)
@@ -122,12 +124,11 @@ def bench_gradients(repeats: int) -> dict:
         sol = soft_solve(f_r(theta, feats), f_c(eta, feats), task)
     rho = occupancy(sol, task, demo.d0)
     lin = sol.linearisation()
-    _, g_ms, g_cpu = _ms(lambda: (grad_theta_L(f_r, theta, feats, rho, demo),
-                                  grad_eta_G(f_c, eta, feats, rho, demo)), repeats)
+    _, g_ms, g_cpu = _ms(lambda: (grad_theta_L(nets, theta, eta, rho, demo),
+                                  grad_eta_G(nets, theta, eta, rho, demo)), repeats)
     v = {k: torch.ones_like(t) for k, t in eta.items()}
-    _, h1_ms, h1_cpu = _ms(lambda: hvp_eta_eta(f_c, eta, feats, lin, rho, demo, v), repeats)
-    _, h2_ms, h2_cpu = _ms(lambda: hvp_theta_eta(f_r, theta, f_c, eta, feats, lin, v,
-                                                 demo.d0), repeats)
+    _, h1_ms, h1_cpu = _ms(lambda: hvp_eta_eta(nets, theta, eta, lin, rho, demo, v), repeats)
+    _, h2_ms, h2_cpu = _ms(lambda: hvp_theta_eta(nets, theta, eta, lin, demo.d0, v), repeats)
     return {'grads_ms': g_ms, 'grads_cpu_ms': g_cpu, 'hvp_ee_ms': h1_ms, 'hvp_ee_cpu_ms': h1_cpu,
             'hvp_te_ms': h2_ms, 'hvp_te_cpu_ms': h2_cpu}
 

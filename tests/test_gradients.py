@@ -14,8 +14,7 @@ import torch
 from drone_sim.arena import Layout
 from micrl_planner.gradients import (
     DemoSet,
-    demo_grad,
-    expected_grad,
+    LatticeNets,
     grad_eta_G,
     grad_log_pi,
     grad_theta_L,
@@ -24,11 +23,13 @@ from micrl_planner.gradients import (
     hvp_theta_eta,
     nll,
     nll_grad,
+    phi,
     tree_add,
     tree_dot,
+    weighted_grad,
 )
 from micrl_planner.lattice import Lattice
-from micrl_planner.networks import CostNet, RewardNet, functional, params
+from micrl_planner.networks import CostNet, RewardNet, flatten, functional, params
 from micrl_planner.solver import Task, features, occupancy, soft_solve
 
 torch.set_num_threads(1)
@@ -53,7 +54,7 @@ def _cos(a: dict, b: dict) -> float:
 
 
 class Problem:
-    """Networks, lattice, task, demo; solve(theta, eta) -> (sol, rho)."""
+    """Networks (dict parameters), lattice, task, demo; solve(theta, eta) -> (sol, rho)."""
 
     def __init__(self, res: float, demo_states, demo_actions):
         self.lat = Lattice.build(res)
@@ -63,7 +64,13 @@ class Problem:
         self.cnet = CostNet(seed=4, init_bias=-1.0, dtype=DT)
         self.f_r, self.f_c = functional(self.rnet), functional(self.cnet)
         self.theta, self.eta = params(self.rnet), params(self.cnet)
+        self.nets = LatticeNets.build(self.f_r, self.f_c, self.lat, self.feats)
         self.demo = DemoSet.build(self.lat, [(demo_states, demo_actions)], GAMMA, DT)
+
+    def demo_cost(self, eta) -> torch.Tensor:
+        """sum w_D c on the lattice (the demonstrations' discounted visits), 0 if blocked."""
+        c = self.f_c(eta, self.feats).masked_fill(self.nets.blocked, 0.0)
+        return (self.demo.w * c).sum()
 
     def solve(self, theta=None, eta=None, dense=False):
         theta = self.theta if theta is None else theta
@@ -75,17 +82,17 @@ class Problem:
         return sol, occupancy(sol, self.task, self.demo.d0)
 
     def G(self, theta=None, eta=None) -> float:
-        """G(eta; theta, D) = max_pi H + J_r - J_c + (1/D) sum J_c(zeta) = d0.V + demo cost."""
+        """G(eta; theta, D) = max_pi H + J_r - J_c + (1/D) sum J_c(zeta) = d0.V + demo cost,
+        the demonstrations' cost taken on their lattice visits w_D."""
         eta = self.eta if eta is None else eta
         sol, _ = self.solve(theta, eta)
-        dem = (self.demo.w * self.f_c(eta, self.demo.feats)).sum()
-        return float(torch.as_tensor(self.demo.d0) @ sol.V + dem)
+        return float(torch.as_tensor(self.demo.d0) @ sol.V + self.demo_cost(eta))
 
     def grad_G(self, theta=None, eta=None) -> dict:
         theta = self.theta if theta is None else theta
         eta = self.eta if eta is None else eta
         _, rho = self.solve(theta, eta)
-        return grad_eta_G(self.f_c, eta, self.feats, rho, self.demo)
+        return grad_eta_G(self.nets, theta, eta, rho, self.demo)
 
 
 def _demo_path(start, moves, n=8):
@@ -133,17 +140,16 @@ def test_lemma3_grad_log_pi_matches_finite_differences(small):
 
 def test_grad_eta_G_is_demo_minus_expected_and_the_derivative_of_G(small):
     sol, rho = small.solve()
-    g = grad_eta_G(small.f_c, small.eta, small.feats, rho, small.demo)
-    # the A.3 expression, assembled by hand with plain autograd
+    g = grad_eta_G(small.nets, small.theta, small.eta, rho, small.demo)
+    # the A.3 expression, assembled by hand with plain autograd (lattice visits w_D)
     eta = {k: v.clone().requires_grad_(True) for k, v in small.eta.items()}
-    dem = (small.demo.w * small.f_c(eta, small.demo.feats)).sum()
-    exp = (rho * small.f_c(eta, small.feats)).sum()
-    want = torch.autograd.grad(dem - exp, list(eta.values()))
+    c = small.f_c(eta, small.feats).masked_fill(small.nets.blocked, 0.0)
+    want = torch.autograd.grad(((small.demo.w - rho) * c).sum(), list(eta.values()))
     for (k, got), w in zip(g.items(), want, strict=True):
         torch.testing.assert_close(got, w, msg=k)
-    ref = tree_add(demo_grad(small.f_c, small.eta, small.demo),
-                   expected_grad(small.f_c, small.eta, small.feats, rho), -1.0)
-    assert _cos(g, ref) > 1 - 1e-12
+    # one vjp with weights w_D - rho (0 on blocked moves) gives the same
+    wts = (small.demo.w - rho).masked_fill(small.nets.blocked, 0.0)
+    assert _cos(g, weighted_grad(small.f_c, small.eta, small.feats, wts)) > 1 - 1e-12
     # ... and it is the gradient of G(eta) = d0.V + demo cost (envelope theorem)
     for seed in (1, 2):
         v = _random_dir(small.eta, seed)
@@ -151,6 +157,11 @@ def test_grad_eta_G_is_demo_minus_expected_and_the_derivative_of_G(small):
         fd = (small.G(eta=tree_add(small.eta, v, eps))
               - small.G(eta=tree_add(small.eta, v, -eps))) / (2 * eps)
         assert abs(float(tree_dot(g, v)) - fd) <= 1e-5 * abs(fd) + 1e-7
+    # Phi = G - J_r(D): phi() agrees with the hand-made value
+    J_r = float((small.demo.w * small.f_r(small.theta, small.feats)
+                 .masked_fill(small.nets.blocked, 0.0)).sum())
+    assert phi(small.nets, sol, small.theta, small.eta, small.demo) == pytest.approx(
+        small.G() - J_r, rel=1e-12)
 
 
 def test_grad_theta_L_matches_finite_differences_of_the_nll_on_lattice_points():
@@ -160,11 +171,10 @@ def test_grad_theta_L_matches_finite_differences_of_the_nll_on_lattice_points():
     states, actions = _demo_path((3.45, 1.05, 1.0), [2] * 12 + [0] * 5 + [2] * 78)
     p = Problem(0.1, states, actions)
     sol, rho = p.solve()
-    g = grad_theta_L(p.f_r, p.theta, p.feats, rho, p.demo)
-    g_exact, _ = nll_grad(sol, p.f_r, p.theta, p.f_c, p.eta, p.demo, p.feats)
+    g = grad_theta_L(p.nets, p.theta, p.eta, rho, p.demo)
+    _, g_exact, _ = nll_grad(sol, p.nets, p.theta, p.eta, p.demo)
     assert _cos(g, g_exact) > 1 - 1e-9
     v = _random_dir(p.theta, 5)
-    eps = EPS
 
     def L(theta):
         s, _ = p.solve(theta)
@@ -178,14 +188,14 @@ def test_grad_theta_L_matches_finite_differences_of_the_nll_on_lattice_points():
 def test_exact_nll_gradient_off_lattice(small):
     """Off lattice points nll_grad is exact; the A.3 form stays close (interpolation)."""
     sol, rho = small.solve()
-    g_t, g_e = nll_grad(sol, small.f_r, small.theta, small.f_c, small.eta, small.demo,
-                        small.feats)
+    L0, g_t, g_e = nll_grad(sol, small.nets, small.theta, small.eta, small.demo)
 
     def L(theta, eta):
         s, _ = small.solve(theta, eta)
         return float(nll(s, lambda f: small.f_r(theta, f), lambda f: small.f_c(eta, f),
                          small.demo))
 
+    assert L0 == pytest.approx(L(small.theta, small.eta), rel=1e-12)
     eps = EPS
     for seed in (7, 8):
         vt, ve = _random_dir(small.theta, seed), _random_dir(small.eta, seed + 10)
@@ -193,15 +203,47 @@ def test_exact_nll_gradient_off_lattice(small):
               - L(tree_add(small.theta, vt, -eps), tree_add(small.eta, ve, -eps))) / (2 * eps)
         got = float(tree_dot(g_t, vt) + tree_dot(g_e, ve))
         assert abs(got - fd) <= 1e-5 * abs(fd) + 1e-7
-    a3 = grad_theta_L(small.f_r, small.theta, small.feats, rho, small.demo)
+    a3 = grad_theta_L(small.nets, small.theta, small.eta, rho, small.demo)
     assert _cos(a3, g_t) > 0.9
+
+
+def test_exact_nll_gradient_matches_autograd_through_the_dense_solve(small):
+    """nll_grad (envelope term by one sparse solve) against plain autograd through the exact
+    differentiable dense solve, and the per-step NLL against its own definition."""
+    theta = {k: t.clone().requires_grad_(True) for k, t in small.theta.items()}
+    eta = {k: t.clone().requires_grad_(True) for k, t in small.eta.items()}
+    sol_d, _ = small.solve(theta, eta, dense=True)
+    ref = nll(sol_d, lambda f: small.f_r(theta, f), lambda f: small.f_c(eta, f), small.demo)
+    want = torch.autograd.grad(ref, list(theta.values()) + list(eta.values()))
+    sol, _ = small.solve()
+    L0, g_t, g_e = nll_grad(sol, small.nets, small.theta, small.eta, small.demo)
+    assert L0 == pytest.approx(float(ref.detach()), rel=1e-10)
+    for (k, got), w in zip(list(g_t.items()) + list(g_e.items()), want, strict=True):
+        torch.testing.assert_close(got, w, atol=1e-9, rtol=1e-7, msg=k)
+    # the reference itself: gradcheck of the dense NLL along two random directions
+    u, w = _random_dir(small.theta, 51), _random_dir(small.eta, 52)
+
+    def along(t):
+        th, et = tree_add(small.theta, u, t[0]), tree_add(small.eta, w, t[1])
+        s, _ = small.solve(th, et, dense=True)
+        return nll(s, lambda f: small.f_r(th, f), lambda f: small.f_c(et, f), small.demo)
+
+    t0 = torch.zeros(2, dtype=DT, requires_grad=True)
+    assert torch.autograd.gradcheck(along, (t0,), eps=1e-6, atol=1e-6, rtol=1e-5)
+    (dt,) = torch.autograd.grad(along(t0), t0)
+    assert float(dt[0]) == pytest.approx(float(tree_dot(g_t, u)), rel=1e-7, abs=1e-9)
+    assert float(dt[1]) == pytest.approx(float(tree_dot(g_e, w)), rel=1e-7, abs=1e-9)
+    with torch.no_grad():
+        step = nll(sol, lambda f: small.f_r(small.theta, f),
+                   lambda f: small.f_c(small.eta, f), small.demo, per_step=True)
+    assert 0 < float(step) < np.log(8)
 
 
 def test_hvp_eta_eta_matches_finite_differences_and_double_backward(small):
     sol, rho = small.solve()
     lin = sol.linearisation()
     v = _random_dir(small.eta, 21)
-    h = hvp_eta_eta(small.f_c, small.eta, small.feats, lin, rho, small.demo, v)
+    h = hvp_eta_eta(small.nets, small.theta, small.eta, lin, rho, small.demo, v)
     eps = EPS
     gp = small.grad_G(eta=tree_add(small.eta, v, eps))
     gm = small.grad_G(eta=tree_add(small.eta, v, -eps))
@@ -212,8 +254,7 @@ def test_hvp_eta_eta_matches_finite_differences_and_double_backward(small):
     # differentiable solve (its gradient is grad_eta_G, its Hessian what we want)
     eta = {k: t.clone().requires_grad_(True) for k, t in small.eta.items()}
     sol_d, _ = small.solve(eta=eta, dense=True)
-    G = (torch.as_tensor(small.demo.d0) @ sol_d.V
-         + (small.demo.w * small.f_c(eta, small.demo.feats)).sum())
+    G = torch.as_tensor(small.demo.d0) @ sol_d.V + small.demo_cost(eta)
     gG = torch.autograd.grad(G, list(eta.values()), create_graph=True)
     hv = torch.autograd.grad(sum((g_ * v[k]).sum() for g_, k in zip(gG, eta, strict=True)),
                              list(eta.values()))
@@ -229,10 +270,8 @@ def test_hvp_theta_eta_and_eta_theta_match_finite_differences(small):
     v_eta = _random_dir(small.eta, 31)
     u_th = _random_dir(small.theta, 32)
     d0 = small.demo.d0
-    h_te = hvp_theta_eta(small.f_r, small.theta, small.f_c, small.eta, small.feats, lin, v_eta,
-                         d0)
-    h_et = hvp_eta_theta(small.f_r, small.theta, small.f_c, small.eta, small.feats, lin, u_th,
-                         d0)
+    h_te = hvp_theta_eta(small.nets, small.theta, small.eta, lin, d0, v_eta)
+    h_et = hvp_eta_theta(small.nets, small.theta, small.eta, lin, d0, u_th)
     eps = EPS
     gp = small.grad_G(theta=tree_add(small.theta, u_th, eps))
     gm = small.grad_G(theta=tree_add(small.theta, u_th, -eps))
@@ -243,8 +282,7 @@ def test_hvp_theta_eta_and_eta_theta_match_finite_differences(small):
     theta = {k: t.clone().requires_grad_(True) for k, t in small.theta.items()}
     eta = {k: t.clone().requires_grad_(True) for k, t in small.eta.items()}
     sol_d, _ = small.solve(theta, eta, dense=True)
-    G = (torch.as_tensor(d0) @ sol_d.V
-         + (small.demo.w * small.f_c(eta, small.demo.feats)).sum())
+    G = torch.as_tensor(d0) @ sol_d.V + small.demo_cost(eta)
     gG = torch.autograd.grad(G, list(eta.values()), create_graph=True)
     hv = torch.autograd.grad(sum((g_ * v_eta[k]).sum() for g_, k in zip(gG, eta, strict=True)),
                              list(theta.values()))
@@ -256,13 +294,65 @@ def test_hvp_theta_eta_and_eta_theta_match_finite_differences(small):
     assert a == pytest.approx(float(tree_dot(fd, v_eta)), rel=1e-5)
 
 
+def test_flat_vectors_and_dicts_give_the_same_oracle(small):
+    """icrl.Problem passes flat vectors, these tests dicts: one implementation, same numbers."""
+    sol, rho = small.solve()
+    lin = sol.linearisation()
+    th_f, et_f = flatten(small.theta), flatten(small.eta)
+    v = _random_dir(small.eta, 41)
+    v_f = flatten(v)
+    nets_f = LatticeNets.build(functional(small.rnet), functional(small.cnet), small.lat,
+                               small.feats)
+    d = small.demo
+    pairs = [
+        (grad_eta_G(small.nets, small.theta, small.eta, rho, d),
+         grad_eta_G(nets_f, th_f, et_f, rho, d)),
+        (grad_theta_L(small.nets, small.theta, small.eta, rho, d),
+         grad_theta_L(nets_f, th_f, et_f, rho, d)),
+        (hvp_eta_eta(small.nets, small.theta, small.eta, lin, rho, d, v),
+         hvp_eta_eta(nets_f, th_f, et_f, lin, rho, d, v_f)),
+        (hvp_theta_eta(small.nets, small.theta, small.eta, lin, d.d0, v),
+         hvp_theta_eta(nets_f, th_f, et_f, lin, d.d0, v_f)),
+        (nll_grad(sol, small.nets, small.theta, small.eta, d)[1],
+         nll_grad(sol, nets_f, th_f, et_f, d)[1]),
+        (nll_grad(sol, small.nets, small.theta, small.eta, d)[2],
+         nll_grad(sol, nets_f, th_f, et_f, d)[2]),
+    ]
+    for i, (as_dict, as_flat) in enumerate(pairs):
+        assert isinstance(as_dict, dict) and as_flat.shape == flatten(as_dict).shape, i
+        torch.testing.assert_close(flatten(as_dict), as_flat, atol=1e-12, rtol=1e-10, msg=i)
+
+
 def test_gradients_deterministic(small):
     outs = []
     for _ in range(2):
         sol, rho = small.solve()
-        outs.append(grad_theta_L(small.f_r, small.theta, small.feats, rho, small.demo))
+        outs.append(grad_theta_L(small.nets, small.theta, small.eta, rho, small.demo))
     for k in outs[0]:
         assert torch.equal(outs[0][k], outs[1][k])
+
+
+def test_demo_set_from_pairs_and_demonstrations_agree():
+    """DemoSet.build takes (states, actions) pairs or Demonstration objects; both views of D
+    (lattice visits w (S, A) summing to the discounted length, g_t = gamma^t / D) are there."""
+    from drone_sim.episode import Demonstration
+    lat = Lattice.build(0.5)
+    s1, a1 = _demo_path((3.55, 1.05, 1.0), [2] * 20)
+    s2, a2 = _demo_path((3.3, 1.2, 1.0), [1] * 5 + [2] * 10)
+    demos = [Demonstration(states=s, actions=np.stack([lat.heading[i] for i in a]),
+                           layout=None, source='test') for s, a in ((s1, a1), (s2, a2))]
+    from_pairs = DemoSet.build(lat, [(s1, a1), (s2, a2)], GAMMA, DT)
+    from_demos = DemoSet.build(lat, demos, GAMMA, DT)
+    for f in ('w', 'g'):
+        assert torch.equal(getattr(from_pairs, f), getattr(from_demos, f))
+    np.testing.assert_array_equal(from_pairs.actions, from_demos.actions)
+    assert (from_pairs.n, from_pairs.steps) == (2, 35) and from_pairs.g.shape == (35,)
+    want = (sum(GAMMA ** np.arange(20)) + sum(GAMMA ** np.arange(15))) / 2
+    assert float(from_pairs.w.sum()) == pytest.approx(want, rel=1e-12)
+    assert float(from_pairs.g.sum()) == pytest.approx(want, rel=1e-12)
+    assert from_pairs.d0.sum() == pytest.approx(1.0)
+    with pytest.raises(ValueError):
+        DemoSet.build(lat, [], GAMMA)
 
 
 def test_expert_demonstration_end_to_end():
@@ -280,6 +370,7 @@ def test_expert_demonstration_end_to_end():
     feats = features(lat)
     rnet, cnet = RewardNet(), CostNet()
     f_r, f_c = functional(rnet), functional(cnet)
+    nets = LatticeNets.build(f_r, f_c, lat, feats)
     theta, eta = params(rnet), params(cnet)
     demo = DemoSet.build(lat, [ep.demonstration()], 0.99)
     _, blocked = lat.next_positions(demo.states)
@@ -289,6 +380,7 @@ def test_expert_demonstration_end_to_end():
         L = float(nll(sol, rnet, cnet, demo))
     assert np.isfinite(L) and 0 < L < len(demo.actions) * np.log(8)
     rho = occupancy(sol, task, demo.d0)
-    a3 = grad_theta_L(f_r, theta, feats, rho, demo)
-    exact, _ = nll_grad(sol, f_r, theta, f_c, eta, demo, feats)
+    a3 = grad_theta_L(nets, theta, eta, rho, demo)
+    L2, exact, _ = nll_grad(sol, nets, theta, eta, demo)
+    assert L2 == pytest.approx(L, rel=1e-5)
     assert _cos(a3, exact) > 0.999

@@ -56,12 +56,12 @@ def test_gradients_and_hvps_match_dense_autograd(demos):
     th = theta.clone().requires_grad_(True)
     et = eta.clone().requires_grad_(True)
     ref = _nll_exact(p, th, et)
-    assert abs(float(ref) - nll) < 1e-6 * max(1.0, abs(nll))
+    assert abs(float(ref.detach()) - nll) < 1e-6 * max(1.0, abs(nll))
     assert abs(p.nll(theta, eta, per_step=False) - nll) < 1e-9 * max(1.0, nll)
     r_t, r_e = torch.autograd.grad(ref, (th, et))
     assert _cos(g_t, r_t) > 0.999999 and _cos(g_e, r_e) > 0.999999
     val = _phi_exact(p, th, et)
-    assert abs(float(val) - p.G(theta, eta)) < 1e-6 * max(1.0, abs(float(val)))
+    assert abs(float(val.detach()) - p.G(theta, eta)) < 1e-6 * max(1.0, abs(float(val.detach())))
     e_t, e_e = torch.autograd.grad(val, (th, et), create_graph=True)
     assert _cos(p.grad_eta(theta, eta), e_e.detach()) > 0.999999
     v = torch.randn(m.n_eta, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
@@ -85,8 +85,6 @@ def test_eta_gradient_is_demo_minus_expected_cost(demos):
     exp_c = (rho * m.c(et, m.F).masked_fill(blocked, 0.0)).sum()
     ref = torch.autograd.grad(demo_c - exp_c, et)[0]
     assert torch.allclose(p.grad_eta(theta, eta), ref, rtol=1e-9, atol=1e-10)
-
-
 
 
 def test_icrl_lowers_nll_and_respects_budget(demos):
@@ -114,3 +112,39 @@ def test_icrl_config_checked():
         IcrlConfig(K=1)
     with pytest.raises(ValueError):
         IcrlConfig(lower='newton')
+
+
+def test_problem_delegates_to_the_one_gradients_implementation(demos):
+    """Problem's flat-vector oracle equals gradients.py called with dict parameters
+    (networks.params / functional): the Model's flat layout is networks.unflatten's."""
+    from micrl_planner import gradients as gr
+    from micrl_planner.networks import flatten, functional, unflatten
+
+    layout, ds = demos
+    m = _model()
+    p = Problem(m, layout.goal_box(), ds[:2], gamma=0.99, tol=1e-12)
+    theta, eta = m.initial()
+    sol, rho = p.solve(theta, eta)
+    nets = gr.LatticeNets.build(functional(m.reward_net), functional(m.cost_net), m.lattice,
+                                m.F)
+    th, et = unflatten(m.reward_net, theta), unflatten(m.cost_net, eta)
+    v = torch.randn(m.n_eta, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    L, g_t, g_e = gr.nll_grad(sol, nets, th, et, p.data)
+    nll, f_t, f_e = p.grads(theta, eta)
+    assert nll == L
+    torch.testing.assert_close(f_t, flatten(g_t), rtol=1e-10, atol=1e-13)
+    torch.testing.assert_close(f_e, flatten(g_e), rtol=1e-10, atol=1e-13)
+    torch.testing.assert_close(p.grad_eta(theta, eta),
+                               flatten(gr.grad_eta_G(nets, th, et, rho, p.data)),
+                               rtol=1e-10, atol=1e-13)
+    lin = sol.linearisation()
+    torch.testing.assert_close(
+        p.hvp_eta_eta(theta, eta, v),
+        flatten(gr.hvp_eta_eta(nets, th, et, lin, rho, p.data, unflatten(m.cost_net, v))),
+        rtol=1e-10, atol=1e-13)
+    torch.testing.assert_close(
+        p.hvp_theta_eta(theta, eta, v),
+        flatten(gr.hvp_theta_eta(nets, th, et, lin, p.data.d0, unflatten(m.cost_net, v))),
+        rtol=1e-10, atol=1e-13)
+    assert p.G(theta, eta) == gr.phi(nets, sol, th, et, p.data)
+    assert p.counter.calls == 1

@@ -1,85 +1,105 @@
 """Gradients of Appendix A.3 by occupancy measures, and their Hessian-vector products.
 
-Pure torch / NumPy / SciPy; no ROS. Never autograd through truncated value iteration (wrong
-when truncated: shared/notes/solver-measurements.md) and never dense network Hessians.
+The one implementation of the per-task oracle's mathematics (``icrl.Problem`` delegates
+here). Pure torch / NumPy / SciPy; no ROS. Never autograd through truncated value iteration
+(wrong when truncated: shared/notes/solver-measurements.md) and never dense network Hessians.
 
-Notation: x(s, a) = r_theta(s, a) - c_eta(s, a) on the lattice, J_r = d r / d theta and
-J_c = d c / d eta (S A x n) never formed (vjp / jvp instead), rho the discounted occupancy of
-pi_{eta; theta} from d0, and for the demonstration set D (size D) the empirical weights
-w_t = gamma^t / D at the demonstrated (s_t, a_t) (``DemoSet``).
+Notation: x(s, a) = r_theta(s, a) - c_eta(s, a) on the lattice, with x = 0 on blocked moves
+(``LatticeNets.x``); J_r = d r / d theta and J_c = d c / d eta (S A x n) never formed (vjp /
+jvp instead); rho the discounted occupancy of pi_{eta; theta} from the demonstrations' start
+distribution d0 (S,). A data set D of demonstrations (``DemoSet``) is seen two ways:
 
-A.3, empirical versions (each: one solve + one network vjp over S x A inputs)::
+* w_D (S, A) = (1/D) sum_j sum_t gamma^t [bilinear share of s_t^j at lattice state s,
+  a = a_t^j] (``solver.demo_occupancy``): the discounted visits on the lattice the values
+  live on. Phi, G and their derivatives use these.
+* g_t = gamma^t / D at the continuous demonstrated states: the exact NLL uses these.
 
-    grad_theta L = E_rho[grad r] - sum_t w_t grad r(s_t, a_t)           (grad_theta_L)
-    grad_eta G   = sum_t w_t grad c(s_t, a_t) - E_rho[grad c]  (= grad_omega L)  (grad_eta_G)
+Phi and G (lattice visits; ``phi``, ``surrogate``)::
 
-Second order (Hessian-vector products; Algorithm 3 needs both). With Phi(x) = d0 . V(x),
-rho = dPhi/dx, so the occupancy's tangent map drho = H_Phi dx is symmetric
-(``Linearisation.tangent``, two extra sparse solves with the cached LU)::
+    Phi(theta, eta; D) = d0 . V(x) - sum_{s,a} w_D(s, a) x(s, a),   G = Phi + J_r(D)
 
-    hess_eta_eta G . v   = sum_t w_t (grad^2 c_t) v - sum rho (grad^2 c) v + J_c^T H_Phi J_c v
-    hess_theta_eta G . v = -J_r^T H_Phi (J_c v)       (v in eta-space, result in theta-space)
-    hess_eta_theta G . u = -J_c^T H_Phi (J_r u)       (u in theta-space, result in eta-space)
+    grad_theta Phi = E_rho[grad r] - sum w_D grad r                    (A.3, grad_theta_L)
+    grad_eta G     = sum w_D grad c - E_rho[grad c]  (= grad_omega L)   (A.3, grad_eta_G)
 
-The network's own second derivatives come from double backward (autograd), never a dense
-network Hessian. The paper's A.3 expression for the eta-eta Hessian omits
-the demonstration term sum_t w_t grad^2 c_t; we differentiate the empirical gradient above
-exactly, so the products match finite differences of ``grad_eta_G``.
+since grad d0.V = sum rho grad x (rho = dPhi/dx). Evaluating x at the continuous
+demonstrated states instead lets the networks raise x exactly there and lower it at the
+lattice points (recorded states do not chain exactly under the heading set): Phi then runs
+off to -inf while the true NLL rises.
+
+Second order (Hessian-vector products; Algorithm 3 needs them). The occupancy's tangent
+map drho = H_Phi dx is symmetric (``solver.Linearisation.tangent``, two extra sparse solves
+with the cached LU)::
+
+    hess_eta_eta G . v   = sum (w_D - rho) (grad^2 c) v + J_c^T H_Phi J_c v  (hvp_eta_eta)
+    hess_theta_eta G . v = J_r^T H_Phi (-J_c v)     (v in eta-space, result in theta-space)
+    hess_eta_theta G . u = -J_c^T H_Phi (J_r u)     (u in theta-space, result in eta-space)
+
+The networks' own second derivatives come from double backward (autograd). The paper's A.3
+expression for the eta-eta Hessian omits the demonstration term sum w_D grad^2 c; we
+differentiate grad_eta_G exactly, so the products match finite differences of it.
+
+The exact NLL (``nll``, ``nll_grad``): L = -sum_t g_t log pi(a_t | s_t) at the continuous
+demonstrated states (``solver.log_policy_at``, V interpolated at the next positions). Its
+gradient is the direct part through x at s_t plus, for u = dL/dV (S,), the envelope term
+sum rho_u grad x with rho_u = occupancy(u), since dV/dx = (I - gamma P_pi)^-1 pi (Lemma 3 at
+continuous states). The A.3 form of grad_theta above equals it when every demonstrated state
+is a lattice point and the episode ends in the goal (the telescoping behind A.3), and is
+close otherwise.
 
 Lemma 3 (``grad_log_pi``): grad_theta log pi(a|s) = J_r^T (rho_{s,a} - rho_s), the
 occupancies conditioned on (s0, a0) = (s, a) and on s0 = s.
 
-The exact gradient of the discretised NLL (``nll_grad``) differs from the A.3 form only
-through interpolation: the telescoping behind A.3 holds exactly when every demonstrated state
-is a lattice point, and in expectation otherwise.
-
-Parameters are dicts of tensors (``networks.params``) and networks are functions
-f(params, inputs) (``networks.functional``); every gradient is returned as a dict.
+Parameters are pytrees that the network functions f(p, inputs) accept: a flat vector
+(``icrl.Model``) or a dict of tensors (``networks.params`` with ``networks.functional``);
+every gradient comes back in the same form as the parameters it is taken with respect to.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import operator
 
 import numpy as np
 import torch
 from torch.func import jvp, vjp
 
+from micrl_planner import solver as sv
 from micrl_planner.lattice import Lattice
-from micrl_planner.solver import (
-    Linearisation,
-    SoftSolution,
-    demo_features,
-    log_policy_at,
-    start_distribution,
-    state_features,
-)
+from micrl_planner.solver import Linearisation, SoftSolution
 
-__all__ = ['DemoSet', 'weighted_grad', 'expected_grad', 'demo_grad', 'grad_theta_L',
-           'grad_omega_L', 'grad_eta_G', 'hvp_eta_eta', 'hvp_theta_eta', 'hvp_eta_theta',
-           'grad_log_pi', 'nll', 'nll_grad', 'tree_add', 'tree_scale', 'tree_dot']
+__all__ = ['DemoSet', 'LatticeNets', 'weighted_grad', 'surrogate', 'phi', 'grad_theta_L',
+           'grad_omega_L', 'grad_eta_G', 'occupancy_tangent', 'hvp_eta_eta', 'hvp_theta_eta',
+           'hvp_eta_theta', 'conditional_occupancies', 'grad_log_pi', 'nll', 'nll_grad',
+           'tree_add', 'tree_scale', 'tree_dot']
 
 
 # --------------------------------------------------------------------------------------------
-# Demonstrations (the empirical side)
+# Demonstrations (the empirical side) and the networks on the lattice
 # --------------------------------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True, eq=False)
+@dataclasses.dataclass(frozen=True)
 class DemoSet:
-    """D demonstrations stacked: states (N, 3), actions (N,) heading indices, feats (N, 6)
-    network inputs, w (N,) = gamma^t / D, d0 (S,) the starts spread bilinearly, sum 1.
+    """A data set D of demonstrations, in both of the forms the oracle needs.
+
+    w (S, A): discounted lattice visits (1/D) sum_j demo_occupancy(zeta_j), for Phi / G;
+    g (N,): gamma^t / D at the continuous demonstrated states, for the exact NLL;
+    states (N, 3), actions (N,) heading indices (all demonstrations stacked);
+    d0 (S,): the starts spread bilinearly over the lattice, averaged (sum 1);
+    steps: total number of demonstrated steps N; n: number of demonstrations D.
     """
 
+    w: torch.Tensor
+    g: torch.Tensor
     states: np.ndarray
     actions: np.ndarray
-    feats: torch.Tensor
-    w: torch.Tensor
     d0: np.ndarray
-    n_demos: int
+    steps: int
+    n: int
 
     @classmethod
     def build(cls, lat: Lattice, demos, gamma: float, dtype=torch.float32) -> 'DemoSet':
-        """demos: iterable of (states (T, 3), action indices (T,)), or objects with
-        ``.states`` and ``.action_indices(n)`` (drone_sim.episode.Demonstration).
+        """demos: objects with ``.states`` (T, 3) and ``.action_indices(n)``
+        (drone_sim.episode.Demonstration), or pairs (states (T, 3), action indices (T,)).
         """
         pairs = []
         for d in demos:
@@ -89,34 +109,97 @@ class DemoSet:
                 s, a = d
                 pairs.append((np.asarray(s, float), np.asarray(a, np.int64)))
         if not pairs:
-            raise ValueError('DemoSet needs at least one demonstration')
+            raise ValueError('a data set needs at least one demonstration')
         D = len(pairs)
-        feats, ws = [], []
+        w = torch.zeros((lat.n_states, lat.n_actions), dtype=torch.float64)
+        gs = []
         for s, a in pairs:
-            f, g = demo_features(s, a, lat.n_headings, gamma, dtype)
-            feats.append(f)
-            ws.append(g / D)
+            w += sv.demo_occupancy(lat, s, a, gamma) / D
+            gs.append(sv.discounts(len(s), gamma, dtype) / D)
         starts = np.stack([s[0] for s, _ in pairs])
-        return cls(states=np.concatenate([s for s, _ in pairs]),
+        return cls(w=w.to(dtype), g=torch.cat(gs), states=np.concatenate([s for s, _ in pairs]),
                    actions=np.concatenate([a for _, a in pairs]),
-                   feats=torch.cat(feats), w=torch.cat(ws),
-                   d0=start_distribution(lat, starts), n_demos=D)
+                   d0=sv.start_distribution(lat, starts),
+                   steps=int(sum(len(s) for s, _ in pairs)), n=D)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LatticeNets:
+    """Reward and cost networks f_r(theta, F), f_c(eta, F) (features (..., 6) -> (...)),
+    the lattice's feature table feats (S, A, 6) and its blocked moves (S, A) bool."""
+
+    f_r: object
+    f_c: object
+    feats: torch.Tensor
+    blocked: torch.Tensor
+
+    @classmethod
+    def build(cls, f_r, f_c, lat: Lattice, feats: torch.Tensor) -> 'LatticeNets':
+        return cls(f_r, f_c, feats, torch.as_tensor(lat.blocked))
+
+    def maps(self, theta, eta) -> tuple[torch.Tensor, torch.Tensor]:
+        """r (S, A), c (S, A) on the lattice."""
+        return self.f_r(theta, self.feats), self.f_c(eta, self.feats)
+
+    def x(self, theta, eta) -> torch.Tensor:
+        """x = r - c (S, A), 0 on blocked moves."""
+        r, c = self.maps(theta, eta)
+        return (r - c).masked_fill(self.blocked, 0.0)
 
 
 # --------------------------------------------------------------------------------------------
-# Small pytree helpers (dicts of tensors)
+# Small pytree helpers (a tensor or a dict of tensors)
 # --------------------------------------------------------------------------------------------
-def tree_add(a: dict, b: dict, alpha: float = 1.0) -> dict:
+def _leaves(p) -> list:
+    return list(p.values()) if isinstance(p, dict) else [p]
+
+
+def _like(p, leaves):
+    return dict(zip(p, leaves, strict=True)) if isinstance(p, dict) else leaves[0]
+
+
+def _map(fn, p):
+    return _like(p, [fn(t) for t in _leaves(p)])
+
+
+def _detach(p):
+    return _map(lambda t: t.detach(), p)
+
+
+def _requires_grad(p):
+    return _map(lambda t: t.detach().requires_grad_(True), p)
+
+
+def _grads(out: torch.Tensor, trees, **kw) -> list:
+    """autograd.grad of out w.r.t. each pytree in trees; unused leaves give zeros."""
+    leaves = [_leaves(t) for t in trees]
+    flat = torch.autograd.grad(out, [x for ls in leaves for x in ls], allow_unused=True, **kw)
+    res, i = [], 0
+    for t, ls in zip(trees, leaves, strict=True):
+        got = [torch.zeros_like(x) if g is None else g.detach()
+               for x, g in zip(ls, flat[i:i + len(ls)], strict=True)]
+        res.append(_like(t, got))
+        i += len(ls)
+    return res
+
+
+def _sum(terms):
+    return functools.reduce(operator.add, terms)
+
+
+def tree_add(a, b, alpha: float = 1.0):
     """a + alpha * b."""
-    return {k: a[k] + alpha * b[k] for k in a}
+    if isinstance(a, dict):
+        return {k: a[k] + alpha * b[k] for k in a}
+    return a + alpha * b
 
 
-def tree_scale(a: dict, s: float) -> dict:
-    return {k: s * v for k, v in a.items()}
+def tree_scale(a, s: float):
+    return _map(lambda t: s * t, a)
 
 
-def tree_dot(a: dict, b: dict) -> torch.Tensor:
-    return sum((a[k] * b[k]).sum() for k in a)
+def tree_dot(a, b) -> torch.Tensor:
+    return _sum((x * y).sum() for x, y in zip(_leaves(a), _leaves(b), strict=True))
 
 
 def _w(weights, like: torch.Tensor) -> torch.Tensor:
@@ -127,30 +210,42 @@ def _w(weights, like: torch.Tensor) -> torch.Tensor:
 # --------------------------------------------------------------------------------------------
 # First order
 # --------------------------------------------------------------------------------------------
-def weighted_grad(f, p: dict, inputs: torch.Tensor, weights) -> dict:
+def weighted_grad(f, p, inputs: torch.Tensor, weights):
     """grad_p sum_i weights[i] f(p, inputs)[i] (one vjp); weights shaped like f's output."""
-    out, pull = vjp(lambda q: f(q, inputs), p)
+    out, pull = vjp(lambda q: f(q, inputs), _detach(p))
     return pull(_w(weights, out))[0]
 
 
-def expected_grad(f, p: dict, feats: torch.Tensor, rho) -> dict:
-    """E_rho[sum_t gamma^t grad f] = sum_{s,a} rho(s, a) grad f(s, a); feats (S, A, 6)."""
-    return weighted_grad(f, p, feats, rho)
+def surrogate(nets: LatticeNets, theta, eta, rho: torch.Tensor, demo: DemoSet):
+    """sum (rho - w_D) x (scalar) with rho (S, A) held fixed: its gradient is grad Phi."""
+    x = nets.x(theta, eta)
+    return ((rho.to(x.dtype) - demo.w) * x).sum()
 
 
-def demo_grad(f, p: dict, demo: DemoSet) -> dict:
-    """(1/D) sum_j sum_t gamma^t grad f(s_t^j, a_t^j)."""
-    return weighted_grad(f, p, demo.feats, demo.w)
+def phi(nets: LatticeNets, sol: SoftSolution, theta, eta, demo: DemoSet) -> float:
+    """Phi(theta, eta; D) = d0 . V - sum w_D x = G(eta; theta, D) - J_r(D) (module docstring);
+    sol must be the solution at (theta, eta)."""
+    with torch.no_grad():
+        x = nets.x(theta, eta)
+        return float(torch.as_tensor(demo.d0, dtype=sol.V.dtype) @ sol.V) \
+            - float((demo.w * x).sum())
 
 
-def grad_theta_L(f_r, theta: dict, feats, rho, demo: DemoSet) -> dict:
-    """A.3: grad_theta L(theta, omega, D) = E_pi[sum gamma^t grad r] - (1/D) sum_j grad J_r."""
-    return tree_add(expected_grad(f_r, theta, feats, rho), demo_grad(f_r, theta, demo), -1.0)
+def grad_theta_L(nets: LatticeNets, theta, eta, rho: torch.Tensor, demo: DemoSet):
+    """A.3: grad_theta Phi = E_rho[sum gamma^t grad r] - sum w_D grad r (theta's form)."""
+    th = _requires_grad(theta)
+    with torch.enable_grad():
+        (g,) = _grads(surrogate(nets, th, _detach(eta), rho, demo), [th])
+    return g
 
 
-def grad_eta_G(f_c, eta: dict, feats, rho, demo: DemoSet) -> dict:
-    """A.3: grad_eta G(eta; theta, D) = (1/D) sum_j grad J_c(zeta_j) - E_pi[sum gamma^t grad c]."""
-    return tree_add(demo_grad(f_c, eta, demo), expected_grad(f_c, eta, feats, rho), -1.0)
+def grad_eta_G(nets: LatticeNets, theta, eta, rho: torch.Tensor, demo: DemoSet):
+    """A.3: grad_eta G(eta; theta, D) = sum w_D grad c - E_rho[sum gamma^t grad c] (eta's
+    form); rho (S, A) the occupancy at (theta, eta) from demo.d0."""
+    et = _requires_grad(eta)
+    with torch.enable_grad():
+        (g,) = _grads(surrogate(nets, _detach(theta), et, rho, demo), [et])
+    return g
 
 
 #: A.3: grad_omega L equals grad_omega G (the same expression).
@@ -160,58 +255,53 @@ grad_omega_L = grad_eta_G
 # --------------------------------------------------------------------------------------------
 # Second order
 # --------------------------------------------------------------------------------------------
-def _jvp_map(f, p: dict, feats, v: dict) -> torch.Tensor:
-    """J v: directional derivative of the (S, A) map f(p, feats) along v."""
-    return jvp(lambda q: f(q, feats), (p,), (v,))[1]
+def occupancy_tangent(f, p, direction, feats, blocked, lin: Linearisation, d0,
+                      sign: float) -> torch.Tensor:
+    """drho (S, A) along dx = sign * J_f direction (0 on blocked moves), in f's dtype."""
+    _, df = jvp(lambda q: f(q, feats), (_detach(p),), (_detach(direction),))
+    dx = (df if sign > 0 else -df).masked_fill(blocked, 0.0)
+    return torch.as_tensor(lin.tangent(d0, dx.detach()), dtype=df.dtype)
 
 
-def _to_out(a: np.ndarray, like: torch.Tensor) -> torch.Tensor:
-    return torch.from_numpy(a).to(dtype=like.dtype, device=like.device)
+def hvp_eta_eta(nets: LatticeNets, theta, eta, lin: Linearisation, rho: torch.Tensor,
+                demo: DemoSet, v):
+    """hess_eta_eta G(eta; theta, D) . v (eta's form), the exact derivative of grad_eta_G.
 
-
-def hvp_eta_eta(f_c, eta: dict, feats, lin: Linearisation, rho, demo: DemoSet,
-                v: dict, d0=None) -> dict:
-    """hess_eta_eta G(eta; theta, D) . v (eta-space), exact derivative of ``grad_eta_G``.
-
-    lin: ``sol.linearisation()`` of the solution rho came from; d0 defaults to demo.d0 (it
-    must be the d0 rho was computed from). One forward, one backward with graph and two
-    double-backward passes of the network over the S x A inputs (J_c v comes from the
-    double-vjp identity J v = d/dW (J^T W . v)), plus the two tangent solves.
+    lin: ``sol.linearisation()`` of the solution rho came from (rho from demo.d0).
+    grad_eta sum drho x (drho = H_Phi (-J_c v)) plus grad_eta (grad_eta surrogate . v) with
+    rho fixed (the networks' second derivatives, double backward).
     """
-    d0 = demo.d0 if d0 is None else d0
+    drho = occupancy_tangent(nets.f_c, eta, v, nets.feats, nets.blocked, lin, demo.d0, -1.0)
+    et = _requires_grad(eta)
+    th = _detach(theta)
     with torch.enable_grad():
-        p = {k: t.detach().requires_grad_(True) for k, t in eta.items()}
-        out = f_c(p, feats)                                  # (S, A)
-        out_d = f_c(p, demo.feats)                           # (T,)
-        W = (-_w(rho, out)).requires_grad_(True)
-        g = torch.autograd.grad([out, out_d], list(p.values()),
-                                grad_outputs=[W, _w(demo.w, out_d)], create_graph=True)
-        gv = sum((gi * v[k].to(gi)).sum() for gi, k in zip(g, p, strict=True))
-        (dc,) = torch.autograd.grad(gv, W, retain_graph=True)   # J_c v (S, A)
-        drho = lin.tangent(d0, -dc.detach().to(torch.float64).cpu().numpy())
-        h = torch.autograd.grad(gv - (_to_out(drho, out) * out).sum(), list(p.values()))
-    return {k: hk.detach() for k, hk in zip(p, h, strict=True)}
+        s = surrogate(nets, th, et, rho, demo)
+        g = torch.autograd.grad(s, _leaves(et), create_graph=True)
+        inner = _sum((gi * vi.detach()).sum() for gi, vi in zip(g, _leaves(v), strict=True))
+        t1 = (drho * nets.x(th, et)).sum()
+        h = torch.autograd.grad(inner + t1, _leaves(et))
+    return _like(eta, [hi.detach() for hi in h])
 
 
-def hvp_theta_eta(f_r, theta: dict, f_c, eta: dict, feats, lin: Linearisation,
-                  v_eta: dict, d0) -> dict:
-    """hess_theta_eta G . v_eta = -J_r^T H_Phi (J_c v_eta) (theta-space).
+def hvp_theta_eta(nets: LatticeNets, theta, eta, lin: Linearisation, d0, v):
+    """hess_theta_eta G . v (theta's form) = grad_theta sum drho r, drho = H_Phi (-J_c v)
+    (r depends on theta only, c on eta only); Algorithm 3, line 5 uses it with v = x(K)."""
+    drho = occupancy_tangent(nets.f_c, eta, v, nets.feats, nets.blocked, lin, d0, -1.0)
+    th = _requires_grad(theta)
+    with torch.enable_grad():
+        r = nets.f_r(th, nets.feats).masked_fill(nets.blocked, 0.0)
+        (h,) = _grads((drho * r).sum(), [th])
+    return h
 
-    This is d/dtheta of (grad_eta G . v_eta); Algorithm 3, line 5 uses it with v_eta = x(K).
-    """
-    dc = _jvp_map(f_c, eta, feats, v_eta)
-    drho = lin.tangent(d0, dc.detach().to(torch.float64).cpu().numpy())
-    g = weighted_grad(f_r, theta, feats, _to_out(drho, dc))
-    return tree_scale(g, -1.0)
 
-
-def hvp_eta_theta(f_r, theta: dict, f_c, eta: dict, feats, lin: Linearisation,
-                  u_theta: dict, d0) -> dict:
-    """hess_eta_theta G . u_theta = -J_c^T H_Phi (J_r u_theta) (eta-space)."""
-    dr = _jvp_map(f_r, theta, feats, u_theta)
-    drho = lin.tangent(d0, dr.detach().to(torch.float64).cpu().numpy())
-    g = weighted_grad(f_c, eta, feats, _to_out(drho, dr))
-    return tree_scale(g, -1.0)
+def hvp_eta_theta(nets: LatticeNets, theta, eta, lin: Linearisation, d0, u):
+    """hess_eta_theta G . u (eta's form) = -grad_eta sum drho c, drho = H_Phi (J_r u)."""
+    drho = occupancy_tangent(nets.f_r, theta, u, nets.feats, nets.blocked, lin, d0, 1.0)
+    et = _requires_grad(eta)
+    with torch.enable_grad():
+        c = nets.f_c(et, nets.feats).masked_fill(nets.blocked, 0.0)
+        (h,) = _grads(-(drho * c).sum(), [et])
+    return h
 
 
 # --------------------------------------------------------------------------------------------
@@ -231,8 +321,7 @@ def conditional_occupancies(lin: Linearisation, s: int, a: int) -> tuple[np.ndar
     return rho_sa, rho_s
 
 
-def grad_log_pi(f, p: dict, feats, lin: Linearisation, s: int, a: int,
-                of: str = 'reward') -> dict:
+def grad_log_pi(f, p, feats, lin: Linearisation, s: int, a: int, of: str = 'reward'):
     """Lemma 3 at lattice state s, action a.
 
     of='reward': grad_theta log pi(a|s) = E[sum gamma^t grad r | s, a] - E[... | s];
@@ -246,43 +335,29 @@ def grad_log_pi(f, p: dict, feats, lin: Linearisation, s: int, a: int,
     raise ValueError(f"of must be 'reward' or 'cost', got {of!r}")
 
 
-def nll(sol: SoftSolution, r_fn, c_fn, demo: DemoSet) -> torch.Tensor:
-    """Empirical negative log-likelihood L(theta, omega, D) = -(1/D) sum_j sum_t gamma^t
-    log pi(a_t | s_t) with pi at the demonstrated (continuous) states.
+def nll(sol: SoftSolution, r_fn, c_fn, demo: DemoSet, per_step: bool = False) -> torch.Tensor:
+    """Exact NLL at the continuous demonstrated states: -sum_t g_t log pi(a_t | s_t)
+    (discounted, problem (1)'s L) or, per_step, the mean undiscounted -log pi per step."""
+    lp = sv.log_policy_at(sol, r_fn, c_fn, demo.states)
+    lp = lp[torch.arange(lp.shape[0]), torch.as_tensor(demo.actions)]
+    if per_step:
+        return -lp.mean()
+    return -(demo.g * lp).sum()
+
+
+def nll_grad(sol: SoftSolution, nets: LatticeNets, theta, eta, demo: DemoSet):
+    """(L, grad_theta L, grad_eta L): the exact discounted NLL ``nll`` at (theta, eta) and its
+    gradient (module docstring: direct part + envelope sum rho_u grad x, u = dL/dV).
+
+    sol: the (non-dense) solution at (theta, eta); one extra sparse solve with its LU.
     """
-    lp = log_policy_at(sol, r_fn, c_fn, demo.states)
-    picked = lp[np.arange(lp.shape[0]), demo.actions]
-    return -(demo.w.to(lp.dtype) * picked).sum()
-
-
-def nll_grad(sol: SoftSolution, f_r, theta: dict, f_c, eta: dict, demo: DemoSet,
-             feats) -> tuple[dict, dict]:
-    """Exact gradient of ``nll`` w.r.t. (theta, eta) on the discretised model.
-
-    d log pi(a|s) = sum_b (1[a=b] - pi(b|s)) (dx(s, b) + gamma dV(p_{s,b})), and every dV at
-    an interpolated next position is a lattice occupancy: all of them together are one
-    occupancy from a signed d0 (one solve) plus a vjp at the demonstrated states.
-    """
-    task, lat = sol.task, sol.task.lattice
-    lin = sol.linearisation()
-    with torch.no_grad():
-        lp = log_policy_at(sol, lambda f: f_r(theta, f), lambda f: f_c(eta, f), demo.states)
-    pi = lp.exp().to(torch.float64).cpu().numpy()
-    N, A = pi.shape
-    coef = -pi
-    coef[np.arange(N), demo.actions] += 1.0
-    coef *= -demo.w.to(torch.float64).numpy()[:, None]          # d nll = sum coef (...)
-    pos, blocked = lat.next_positions(demo.states)
-    coef[blocked] = 0.0
-    idx, w = lat.interp(pos.reshape(-1, 2))
-    if task.goal_box is not None:
-        w = w * (~lat.in_box(task.goal_box, pos)).reshape(-1, 1)
-        inside = lat.in_box(task.goal_box, demo.states[:, :2])
-        coef[inside] = 0.0
-    d0 = np.zeros(task.n_states)
-    np.add.at(d0, idx.ravel(), (task.gamma * coef.reshape(-1, 1) * w).ravel())
-    rho = lin.occupancy(d0)                                     # signed, linear in d0
-    f_demo = state_features(demo.states, lat.heading, demo.feats.dtype)
-    g_r = tree_add(weighted_grad(f_r, theta, f_demo, coef), weighted_grad(f_r, theta, feats, rho))
-    g_c = tree_add(weighted_grad(f_c, eta, f_demo, coef), weighted_grad(f_c, eta, feats, rho))
-    return g_r, tree_scale(g_c, -1.0)
+    th, et = _requires_grad(theta), _requires_grad(eta)
+    with torch.enable_grad():
+        V = sol.V.detach().clone().requires_grad_(True)
+        sol_v = dataclasses.replace(sol, V=V)
+        loss = nll(sol_v, lambda f: nets.f_r(th, f), lambda f: nets.f_c(et, f), demo)
+        g_t, g_e, u = _grads(loss, [th, et, V])
+        rho_u = sol.linearisation().occupancy(u)
+        x = nets.x(th, et)
+        h_t, h_e = _grads((torch.as_tensor(rho_u, dtype=x.dtype) * x).sum(), [th, et])
+    return float(loss.detach()), tree_add(g_t, h_t), tree_add(g_e, h_e)

@@ -3,29 +3,21 @@
 ``Model``: the lattice, the reward and cost networks of ``networks.py`` as functions of flat
 parameter vectors θ (P_r,) and η (P_c,), and the shared feature table F (S, A, 6).
 
-``Problem``: one task (goal box → ``solver.Task``) with one data set D of demonstrations.
-With x = r_θ − c_η it evaluates (Appendix A.3), per solver call (one soft solve + one
-occupancy), at the demonstrations' start distribution d0 (S,):
+``Problem``: one task (goal box → ``solver.Task``) with one data set D of demonstrations
+(``gradients.DemoSet``: lattice visits w_D for Φ / G, continuous states for the NLL).
+Per solver call (one soft solve + one occupancy, cached) it evaluates the oracle of
+Appendix A.3 by delegating to ``gradients.py``, the one implementation of that mathematics
+(see its docstring for the equations): with x = r_θ − c_η and d0 the demonstrations' start
+distribution (S,),
 
-    Φ(θ, η; D) = d0·V(x) − Σ_{s,a} w_D(s, a) x(s, a)
+    Φ(θ, η; D) = d0·V(x) − Σ_{s,a} w_D(s, a) x(s, a) = G(η; θ, D) − J_r(D)     (``G``)
+    ∇_η G = (1/D) Σ_j ∇_η J_c(ζ_j) − E_ρ[Σ γ^t ∇_η c]          (A.3, ``grad_eta``)
+    ∇²_ηη G·v, ∇²_θη G·v by the occupancy tangent of the cached linearisation plus the
+    networks' own second derivatives (``hvp_eta_eta``, ``hvp_theta_eta``)
 
-with w_D = (1/D) Σ_j Σ_t γ^t [bilinear share of s_t^j at lattice state s, a = a_t^j]
-(``solver.demo_occupancy``): the demonstrations' discounted visits on the lattice the
-values live on. (Evaluating x at the continuous demonstrated states instead lets the networks
-raise x exactly there and lower it at the lattice points, because recorded states do not chain
-exactly under the heading set: Φ then runs off to −∞ while the true NLL rises.)
-
-whose gradients are the paper's
-    ∇_θ L = E_ρ[Σ γ^t ∇_θ r] − (1/D) Σ_j ∇_θ J_r(ζ_j)                    (A.3)
-    ∇_η L = ∇_η G = (1/D) Σ_j ∇_η J_c(ζ_j) − E_ρ[Σ γ^t ∇_η c]             (A.3)
-since ∇ d0·V = Σ_{s,a} ρ(s, a) ∇x(s, a) (ρ the discounted occupancy). Φ is the
-demonstrations' discounted negative log-likelihood L once −log π(a|s) = V(s) − Q(s, a)
-telescopes along them, and G(η; θ, D) = Φ + J_r(D), so L and G share these gradients
-(Appendix A.4). The Hessian–vector products ∇²_ηη G·v and ∇²_θη G·v come from the
-occupancy tangent of the cached linearisation (forward mode through the MDP solve, no new
-factorisation) plus the networks' own second derivatives (double backward).
-The NLL that is *reported* is the exact −(1/D)Σ_j Σ_t γ^t log π(a_t|s_t) at the continuous
-demonstrated states (``solver.log_policy_at``) and, per step undiscounted, ``nll_per_step``.
+and the upper level's L is the exact −(1/D)Σ_j Σ_t γ^t log π(a_t|s_t) at the continuous
+demonstrated states (``solver.log_policy_at``) with its exact gradient, the envelope term
+included (``grads``; reported by ``nll``, per step undiscounted by default).
 
 ``icrl``: problem (1) for one task: upper level Adam on θ with ∇_θ L, lower level K − 1
 gradient steps η ← η − τ[∇_η G + λ(η − ω)] per upper iteration, warm-started solves.
@@ -39,10 +31,11 @@ import dataclasses
 import logging
 import math
 
-import numpy as np
 import torch
 
+from micrl_planner import gradients as gr
 from micrl_planner import solver as sv
+from micrl_planner.gradients import DemoSet
 from micrl_planner.lattice import Lattice
 
 log = logging.getLogger(__name__)
@@ -76,6 +69,7 @@ class Model:
         self._r_shapes = [(n, p.shape) for n, p in self.reward_net.named_parameters()]
         self._c_shapes = [(n, p.shape) for n, p in self.cost_net.named_parameters()]
         self.F = sv.features(lat, dtype)                       # (S, A, 6)
+        self.nets = gr.LatticeNets.build(self.r, self.c, lat, self.F)
 
     @property
     def n_theta(self) -> int:
@@ -108,42 +102,6 @@ class Model:
             return torch.zeros(f.shape[:-1], dtype=f.dtype) + 0.0 * eta.sum()
         p = self._unflat(eta, self._c_shapes)
         return torch.func.functional_call(self.cost_net, p, (f,))
-
-
-@dataclasses.dataclass(frozen=True)
-class DemoSet:
-    """A data set D of demonstrations as the oracle needs them.
-
-    w (S, A) discounted lattice visits (1/D) Σ_j demo_occupancy(ζ_j), g (N,) γ^t / D weights,
-    states (N, 3), actions (N,) heading indices, d0 (S,) empirical start distribution,
-    steps: total number of demonstrated steps, n: number of demonstrations D.
-    """
-
-    w: torch.Tensor
-    g: torch.Tensor
-    states: np.ndarray
-    actions: np.ndarray
-    d0: np.ndarray
-    steps: int
-    n: int
-
-    @classmethod
-    def build(cls, lat: Lattice, demos, gamma: float, dtype=torch.float32) -> 'DemoSet':
-        demos = list(demos)
-        if not demos:
-            raise ValueError('a data set needs at least one demonstration')
-        w = torch.zeros((lat.n_states, lat.n_actions), dtype=torch.float64)
-        gs, ss, aa = [], [], []
-        for d in demos:
-            a = d.action_indices(lat.n_headings)
-            w += sv.demo_occupancy(lat, d.states, a, gamma) / len(demos)
-            gs.append(sv.discounts(len(d), gamma, dtype) / len(demos))
-            ss.append(d.states)
-            aa.append(a)
-        starts = np.stack([d.states[0] for d in demos])
-        return cls(w=w.to(dtype), g=torch.cat(gs), states=np.concatenate(ss),
-                   actions=np.concatenate(aa), d0=sv.start_distribution(lat, starts),
-                   steps=int(sum(len(d) for d in demos)), n=len(demos))
 
 
 class Problem:
@@ -190,12 +148,6 @@ class Problem:
         self._key, self._sol, self._rho, self._V = key, sol, rho, sol.V
         return sol, rho
 
-    def _surrogate(self, theta, eta, rho) -> torch.Tensor:
-        """Σ (ρ − w_D) x(F), with ρ held fixed; its gradient is ∇Φ."""
-        r, c = self.maps(theta, eta)
-        x = (r - c).masked_fill(torch.as_tensor(self.model.lattice.blocked), 0.0)
-        return ((rho.to(x.dtype) - self.data.w) * x).sum()
-
     def grads(self, theta, eta) -> tuple[float, torch.Tensor, torch.Tensor]:
         """(L, ∇_θ L (P_r,), ∇_η L (P_c,)) of the exact discounted NLL at (θ, η).
 
@@ -203,82 +155,35 @@ class Problem:
         (``solver.log_policy_at``). Its gradient: the direct part through x at s_t and the
         interpolated V, plus, for u = ∂L/∂V (S,), Σ ρ_u ∇x with ρ_u = occupancy(u) — the
         envelope term ∂V/∂x = (I − γP_π)^-1 π (Lemma 3 at continuous states). One solver call.
+        (``gradients.nll_grad``.)
         """
         sol, _ = self.solve(theta, eta)
-        th = theta.detach().requires_grad_(True)
-        et = eta.detach().requires_grad_(True)
-        d = self.data
-        with torch.enable_grad():
-            V = sol.V.detach().clone().requires_grad_(True)
-            sv_ = dataclasses.replace(sol, V=V)
-            lp = sv.log_policy_at(sv_, lambda f: self.model.r(th, f),
-                                  lambda f: self.model.c(et, f), d.states)
-            lp = lp[torch.arange(lp.shape[0]), torch.as_tensor(d.actions)]
-            loss = -(d.g * lp).sum()
-            g_t, g_e, u = torch.autograd.grad(loss, (th, et, V), allow_unused=True)
-            rho_u = torch.as_tensor(sol.linearisation().occupancy(u.detach()),
-                                    dtype=self.model.dtype)
-            r, c = self.maps(th, et)
-            x = (r - c).masked_fill(torch.as_tensor(self.model.lattice.blocked), 0.0)
-            h_t, h_e = torch.autograd.grad((rho_u * x).sum(), (th, et), allow_unused=True)
-        g_e = torch.zeros_like(et) if g_e is None else g_e
-        h_e = torch.zeros_like(et) if h_e is None else h_e
-        return float(loss.detach()), (g_t + h_t).detach(), (g_e + h_e).detach()
+        return gr.nll_grad(sol, self.model.nets, theta, eta, self.data)
 
     def grad_eta(self, theta, eta) -> torch.Tensor:
         """∇_η G(η; θ, D) = (1/D)Σ_j ∇_η J_c(ζ_j) − E_ρ[Σ γ^t ∇_η c] (A.3), on the lattice
-        (the demonstrations' visits w_D). One solver call (shared with ``grads``)."""
+        (the demonstrations' visits w_D). One solver call (shared with ``grads``).
+        (``gradients.grad_eta_G``.)"""
         _, rho = self.solve(theta, eta)
-        et = eta.detach().requires_grad_(True)
-        with torch.enable_grad():
-            s = self._surrogate(theta.detach(), et, rho)
-            (g,) = torch.autograd.grad(s, et, allow_unused=True)
-        return torch.zeros_like(et) if g is None else g.detach()
+        return gr.grad_eta_G(self.model.nets, theta, eta, rho, self.data)
 
     def G(self, theta, eta) -> float:
         """G(η; θ, D) − J_r(D) = d0·V − Σ w_D x (the lower level's objective, up to a
-        constant in η)."""
+        constant in η). (``gradients.phi``.)"""
         sol, _ = self.solve(theta, eta)
-        with torch.no_grad():
-            r, c = self.maps(theta, eta)
-            x = (r - c).masked_fill(torch.as_tensor(self.model.lattice.blocked), 0.0)
-            return float(torch.as_tensor(self.data.d0, dtype=sol.V.dtype) @ sol.V) \
-                - float((self.data.w * x).sum())
-
-    def _drho(self, theta, eta, v) -> torch.Tensor:
-        """Occupancy tangent dρ (S, A) along the cost direction v (P_c,): dx = −J_c v."""
-        sol, _ = self.solve(theta, eta)
-        F = self.model.F
-        _, dc = torch.func.jvp(lambda e: self.model.c(e, F), (eta.detach(),), (v.detach(),))
-        dx = (-dc).masked_fill(torch.as_tensor(self.model.lattice.blocked), 0.0)
-        drho = sol.linearisation().tangent(self.data.d0, dx.detach())
-        return torch.as_tensor(drho, dtype=self.model.dtype)
+        return gr.phi(self.model.nets, sol, theta, eta, self.data)
 
     def hvp_eta_eta(self, theta, eta, v) -> torch.Tensor:
-        """∇²_ηη G(η; θ, D)·v (P_c,): ∇_η Σ dρ x  +  ∇_η(∇_η surrogate · v) (ρ fixed)."""
-        _, rho = self.solve(theta, eta)
-        drho = self._drho(theta, eta, v)
-        et = eta.detach().requires_grad_(True)
-        th = theta.detach()
-        with torch.enable_grad():
-            s = self._surrogate(th, et, rho)
-            (g,) = torch.autograd.grad(s, et, create_graph=True)
-            inner = (g * v.detach()).sum()
-            r, c = self.maps(th, et)
-            t1 = (drho * (r - c).masked_fill(torch.as_tensor(self.model.lattice.blocked),
-                                             0.0)).sum()
-            (h,) = torch.autograd.grad(inner + t1, et)
-        return h.detach()
+        """∇²_ηη G(η; θ, D)·v (P_c,) on the cached solve (``gradients.hvp_eta_eta``)."""
+        sol, rho = self.solve(theta, eta)
+        return gr.hvp_eta_eta(self.model.nets, theta, eta, sol.linearisation(), rho,
+                              self.data, v)
 
     def hvp_theta_eta(self, theta, eta, v) -> torch.Tensor:
-        """∇²_θη G(η; θ, D)·v (P_r,) = ∇_θ Σ dρ r_θ (r depends on θ only, c on η only)."""
-        drho = self._drho(theta, eta, v)
-        th = theta.detach().requires_grad_(True)
-        with torch.enable_grad():
-            r = self.model.r(th, self.model.F)
-            r = r.masked_fill(torch.as_tensor(self.model.lattice.blocked), 0.0)
-            (h,) = torch.autograd.grad((drho * r).sum(), th)
-        return h.detach()
+        """∇²_θη G(η; θ, D)·v (P_r,) on the cached solve (``gradients.hvp_theta_eta``)."""
+        sol, _ = self.solve(theta, eta)
+        return gr.hvp_theta_eta(self.model.nets, theta, eta, sol.linearisation(),
+                                self.data.d0, v)
 
     # -- reporting ---------------------------------------------------------------------------
     def nll(self, theta, eta, per_step: bool = True) -> float:
@@ -286,12 +191,8 @@ class Problem:
         (per_step) or −(1/D) Σ_j Σ_t γ^t log π (discounted, problem (1)'s L)."""
         sol, _ = self.solve(theta, eta)
         with torch.no_grad():
-            lp = sv.log_policy_at(sol, lambda f: self.model.r(theta, f),
-                                  lambda f: self.model.c(eta, f), self.data.states)
-            lp = lp[torch.arange(lp.shape[0]), torch.as_tensor(self.data.actions)]
-        if per_step:
-            return float(-lp.mean())
-        return float(-(self.data.g * lp).sum())
+            return float(gr.nll(sol, lambda f: self.model.r(theta, f),
+                                lambda f: self.model.c(eta, f), self.data, per_step))
 
 
 @dataclasses.dataclass(frozen=True)
