@@ -1,5 +1,9 @@
-# micrl on ROS 2 Jazzy (Ubuntu 24.04). Build from the repository root:
+# micrl on ROS 2 Jazzy (Ubuntu 24.04, Python 3.12). Build from the repository root:
 #   docker build -f docker/Dockerfile -t micrl .
+#   docker run --rm micrl                      # make demo's job, headless
+#   docker run --rm -it micrl bash -c 'source ros_ws/install/setup.bash && ros2 run micrl_planner evaluate'
+# ROS (rclpy, common_interfaces, Fast DDS, the ros2 CLI) comes from the image's apt packages;
+# the venv adds the rest of requirements.txt (its ros-jazzy-* PyPI wheels are left out here).
 FROM ros:jazzy-ros-base
 
 SHELL ["/bin/bash", "-o", "pipefail", "-c"]
@@ -8,16 +12,21 @@ SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 # hadolint ignore=DL3008
 RUN apt-get update \
     && apt-get install -y --no-install-recommends python3-venv python3-pip make git \
+       ros-jazzy-rmw-fastrtps-cpp ros-jazzy-nav-msgs ros-jazzy-visualization-msgs \
+       ros-jazzy-std-srvs \
     && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /opt/micrl
 COPY requirements.txt ./
-# The image has ROS from apt; the venv adds the pinned Python stack beside it.
+# torch's CPU build (the default PyPI wheel pulls several GB of CUDA libraries).
 RUN python3 -m venv --system-site-packages .venv \
-    && .venv/bin/pip install --no-cache-dir -r requirements.txt
+    && grep -v '^ros-jazzy-' requirements.txt > /tmp/requirements-docker.txt \
+    && .venv/bin/pip install --no-cache-dir --extra-index-url https://download.pytorch.org/whl/cpu \
+       -r /tmp/requirements-docker.txt \
+    && touch .venv/.installed
 
 COPY . .
 RUN source /opt/ros/jazzy/setup.bash && make build
 
-ENV AMENT_PREFIX_PATH=/opt/micrl/ros_ws/install/drone_sim:/opt/micrl/ros_ws/install/demo_recorder:/opt/micrl/ros_ws/install/micrl_planner:/opt/ros/jazzy
-CMD ["/opt/micrl/.venv/bin/micrl", "demo"]
+ENV RMW_IMPLEMENTATION=rmw_fastrtps_cpp
+CMD ["bash", "-c", "source /opt/ros/jazzy/setup.bash && source ros_ws/install/setup.bash && .venv/bin/micrl demo"]
