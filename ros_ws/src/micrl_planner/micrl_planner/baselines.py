@@ -19,33 +19,18 @@ import dataclasses
 import numpy as np
 import torch
 
-from micrl_planner.meta import MetaConfig, MetaTrainer, _Adam
+from micrl_planner.meta import MetaConfig, MetaTrainer
 
 
-class JointTrainer:
+class JointTrainer(MetaTrainer):
     """ICRL(pre)'s pre-training: Adam on θ with ∇_θ L and on ω with ∇_ω G, averaged over
     a batch of tasks; ``tasks`` are MetaTask with ``tr`` the pooled Problem on D_i and
-    ``eval`` a Problem on D_eval (for the reported NLL only)."""
+    ``eval`` a Problem on D_eval (for the reported NLL only). Batches, optimiser state and
+    resume are MetaTrainer's; only the step differs (no adaptation, no hyper-gradient)."""
 
-    def __init__(self, tasks, theta: torch.Tensor, omega: torch.Tensor, cfg: MetaConfig,
-                 seed: int = 0):
-        self.tasks = list(tasks)
-        self.cfg = cfg
-        self.theta = theta.detach().clone()
-        self.omega = omega.detach().clone()
-        self.seed = int(seed)
-        self.iteration = 0
-        self.opt_t = _Adam(theta.numel(), cfg.lr_theta, theta.dtype)
-        self.opt_w = _Adam(omega.numel(), cfg.lr_omega, omega.dtype)
-
-    def batch(self) -> list[int]:
-        b = min(self.cfg.batch, len(self.tasks))
-        rng = np.random.default_rng([self.seed, self.iteration])
-        return sorted(int(i) for i in rng.choice(len(self.tasks), size=b, replace=False))
-
-    def step(self, heldout: bool = True) -> dict:
+    def step(self, hyper=None, heldout: bool = True) -> dict:
         """One pooled step; 'heldout_nll' is −log π per step of each batch task's D_eval
-        under the current (unadapted) priors, 'nll_eval' the pooled Φ."""
+        under the current (unadapted) priors, 'nll_eval' the pooled Φ; ``hyper`` is unused."""
         g_t = torch.zeros_like(self.theta)
         g_w = torch.zeros_like(self.omega)
         losses, held = [], []
@@ -68,9 +53,6 @@ class JointTrainer:
         return {'nll_eval': float(np.mean(losses)),
                 'heldout_nll': float(np.mean(held)) if held else float('nan'),
                 'grad_theta': float(g_t.norm()), 'grad_omega': float(g_w.norm())}
-
-    state = MetaTrainer.state
-    load_state = MetaTrainer.load_state
 
 
 def meta_irl_config(cfg: MetaConfig) -> MetaConfig:
