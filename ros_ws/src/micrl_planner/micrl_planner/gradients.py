@@ -268,18 +268,22 @@ def hvp_eta_eta(nets: LatticeNets, theta, eta, lin: Linearisation, rho: torch.Te
     """hess_eta_eta G(eta; theta, D) . v (eta's form), the exact derivative of grad_eta_G.
 
     lin: ``sol.linearisation()`` of the solution rho came from (rho from demo.d0).
-    grad_eta sum drho x (drho = H_Phi (-J_c v)) plus grad_eta (grad_eta surrogate . v) with
-    rho fixed (the networks' second derivatives, double backward).
+    With W = (w_D - rho) (0 on blocked moves) and g = J_c^T W (grad_eta_G): one forward, one
+    backward with graph, then J_c v = d/dW (g . v) (the double-vjp identity) gives
+    drho = H_Phi (-J_c v), and grad_eta (g . v - sum drho c) is the product: the networks'
+    second derivatives (double backward) plus J_c^T H_Phi J_c v.
     """
-    drho = occupancy_tangent(nets.f_c, eta, v, nets.feats, nets.blocked, lin, demo.d0, -1.0)
     et = _requires_grad(eta)
-    th = _detach(theta)
     with torch.enable_grad():
-        s = surrogate(nets, th, et, rho, demo)
-        g = torch.autograd.grad(s, _leaves(et), create_graph=True)
-        inner = _sum((gi * vi.detach()).sum() for gi, vi in zip(g, _leaves(v), strict=True))
-        t1 = (drho * nets.x(th, et)).sum()
-        h = torch.autograd.grad(inner + t1, _leaves(et))
+        out = nets.f_c(et, nets.feats)                               # (S, A)
+        W = (demo.w - rho.to(out.dtype)).masked_fill(nets.blocked, 0.0).requires_grad_(True)
+        g = torch.autograd.grad(out, _leaves(et), grad_outputs=W, create_graph=True)
+        gv = _sum((gi * vi.detach()).sum() for gi, vi in zip(g, _leaves(v), strict=True))
+        (dc,) = torch.autograd.grad(gv, W, retain_graph=True)        # J_c v (S, A)
+        dx = (-dc.detach()).masked_fill(nets.blocked, 0.0)
+        drho = torch.as_tensor(lin.tangent(demo.d0, dx), dtype=out.dtype)
+        h = torch.autograd.grad(gv - (drho * out.masked_fill(nets.blocked, 0.0)).sum(),
+                                _leaves(et))
     return _like(eta, [hi.detach() for hi in h])
 
 
