@@ -157,6 +157,16 @@ def adapt_cmd(bag, *extra):
     return [executable('micrl_planner', 'adapt'), bag, *METHOD_ARGS, *extra]
 
 
+def start_sim(demo, rate: float) -> 'Proc':
+    """The installed sim on LAYOUT, its drone at the demonstration's first state."""
+    x0, y0 = (float(v) for v in demo.states[0, :2])
+    return Proc([executable('drone_sim', 'sim'), '--ros-args',
+                 '-p', f'goal_x:={LAYOUT.goal[0]}', '-p', f'goal_y:={LAYOUT.goal[1]}',
+                 '-p', f'obstacle_x:={LAYOUT.obstacle[0]}',
+                 '-p', f'obstacle_y:={LAYOUT.obstacle[1]}',
+                 '-p', f'start_x:={x0!r}', '-p', f'start_y:={y0!r}', '-p', f'rate:={rate}'])
+
+
 def test_latched_plan_reaches_a_late_subscriber(bag):
     """No sim, no pose: the plan starts at the demo start; a subscriber made later gets it."""
     demo = load_demonstration(bag)
@@ -181,12 +191,7 @@ def test_latched_plan_reaches_a_late_subscriber(bag):
 def test_adapt_and_sim_fly_the_plan_to_the_goal(bag):
     """sim (started at the demo's start) + adapt: adapt plans from /drone/pose, sim flies it."""
     demo = load_demonstration(bag)
-    x0, y0 = (float(v) for v in demo.states[0, :2])
-    sim = Proc([executable('drone_sim', 'sim'), '--ros-args',
-                '-p', f'goal_x:={LAYOUT.goal[0]}', '-p', f'goal_y:={LAYOUT.goal[1]}',
-                '-p', f'obstacle_x:={LAYOUT.obstacle[0]}',
-                '-p', f'obstacle_y:={LAYOUT.obstacle[1]}',
-                '-p', f'start_x:={x0!r}', '-p', f'start_y:={y0!r}', '-p', 'rate:=100.0'])
+    sim = start_sim(demo, rate=100.0)
     listener = Listener()
     adapt = None
     try:
@@ -212,12 +217,7 @@ def test_adapt_and_sim_fly_the_plan_to_the_goal(bag):
 def test_replans_when_the_drone_is_far_from_the_plan(bag):
     """A first plan from --start 2 m away from the sim's drone; adapt re-plans from its pose."""
     demo = load_demonstration(bag)
-    x0, y0 = (float(v) for v in demo.states[0, :2])
-    sim = Proc([executable('drone_sim', 'sim'), '--ros-args',
-                '-p', f'goal_x:={LAYOUT.goal[0]}', '-p', f'goal_y:={LAYOUT.goal[1]}',
-                '-p', f'obstacle_x:={LAYOUT.obstacle[0]}',
-                '-p', f'obstacle_y:={LAYOUT.obstacle[1]}',
-                '-p', f'start_x:={x0!r}', '-p', f'start_y:={y0!r}', '-p', 'rate:=20.0'])
+    sim = start_sim(demo, rate=20.0)
     listener = Listener()
     adapt = None
     try:
