@@ -248,3 +248,27 @@ def test_generate_killed_mid_run_then_resumed(tmp_path):
     assert not list(out.glob('*/*.partial'))
     assert next(first.glob('*.mcap')).stat().st_ino == inode     # kept, not rewritten
     assert not (out / 'progress.jsonl').exists()
+
+
+def test_eval_starts_generalize_spreads_only_the_evaluation_demonstrations(tmp_path):
+    from drone_sim.arena import ARENA, GENERALIZE_START_BOX
+
+    out = tmp_path / 'wide'
+    cfg = dict(train_tasks=1, eval_demos=3, test_tasks=1, seed=5)
+    m = generate(GenerateConfig(out=str(out), eval_starts='generalize', **cfg), progress=False)
+    assert m['eval_starts'] == 'generalize' and m['complete']
+    x0, x1, y0, y1 = GENERALIZE_START_BOX
+    starts = {}
+    for b in m['bags']:
+        s = load_demonstration(out / b['path']).states[0]
+        starts.setdefault(b['role'], []).append(s[:2])
+        if b['role'] == 'eval':
+            assert x0 - 0.05 <= s[0] <= x1 + 0.05 and y0 - 0.05 <= s[1] <= y1 + 0.05
+        else:                                        # D_tr and test keep the usual start
+            assert np.abs(s[:2] - np.array(ARENA.start)).max() <= ARENA.start_jitter + 0.05
+    spread = np.ptp(np.array(starts['eval']), axis=0)
+    assert spread.max() > 2 * ARENA.start_jitter
+    with pytest.raises(ManifestError, match='eval_starts'):
+        generate(GenerateConfig(out=str(out), **cfg), progress=False)
+    with pytest.raises(ValueError, match='eval-starts'):
+        GenerateConfig(out=str(out), eval_starts='everywhere')

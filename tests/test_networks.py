@@ -86,3 +86,46 @@ def test_seeded_and_functional():
     assert g.shape == pa.shape and torch.isfinite(g).all()
     cfg = CostNet().cfg
     assert NetConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_fourier_encoding_widens_the_input_and_keeps_the_bounds():
+    from micrl_planner.networks import encode
+
+    x = torch.rand(7, 8, 6) * 2 - 1
+    assert torch.equal(encode(x, 0), x)
+    e = encode(x, 4)
+    assert e.shape == (7, 8, 6 + 16)
+    assert torch.equal(e[..., :6], x)
+    # order: sin(2^k π x), cos(2^k π x), sin(2^k π y), cos(2^k π y), k = 0..3 within each
+    assert torch.allclose(e[..., 6 + 2], torch.sin(4 * torch.pi * x[..., 0]))
+    assert torch.allclose(e[..., 6 + 4 + 1], torch.cos(2 * torch.pi * x[..., 0]))
+    assert torch.allclose(e[..., 6 + 8 + 3], torch.sin(8 * torch.pi * x[..., 1]))
+    assert torch.allclose(e[..., 6 + 12], torch.cos(torch.pi * x[..., 1]))
+    net = CostNet(NetConfig(bound=50.0, init_bias=-4.0, seed=1, fourier=4))
+    lin = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    assert lin[0].in_features == 22
+    with torch.no_grad():
+        c = net(x)
+    assert c.shape == (7, 8) and float(c.min()) > 0 and float(c.max()) < 50
+    assert NetConfig.from_dict(net.cfg.to_dict()) == net.cfg
+    assert NetConfig.from_dict({'bound': 50.0}).fourier == 0      # older checkpoints
+    with pytest.raises(ValueError, match='fourier'):
+        NetConfig(bound=1.0, fourier=9)
+
+
+def test_fourier_encoding_makes_a_gradient_step_local():
+    """One gradient step that lowers the cost at one point changes the cost far away less
+    with the encoding than without (the reason it exists)."""
+    lat = Lattice.build(0.5)
+    f = features(lat)[:, 0]                                      # (S, 6), heading 0
+    here = int(((lat.centres[:, 0] - 3.5) ** 2 + (lat.centres[:, 1] - 6.0) ** 2).argmin())
+    far = ((lat.centres[:, 0] - 3.5) ** 2 + (lat.centres[:, 1] - 6.0) ** 2) > 3.0 ** 2
+    ratio = {}
+    for octaves in (0, 4):
+        net = CostNet(NetConfig(bound=50.0, init_bias=0.0, seed=1, fourier=octaves))
+        fn, p = functional(net), flatten(params(net))
+        g = torch.autograd.functional.jacobian(lambda v: fn(v, f[here:here + 1])[0], p)
+        with torch.no_grad():
+            delta = fn(p - 1e-3 * g / g.norm(), f) - fn(p, f)
+        ratio[octaves] = float(delta[torch.as_tensor(far)].abs().mean() / delta[here].abs())
+    assert ratio[4] < 0.5 * ratio[0]

@@ -2,10 +2,16 @@
 
     generate --out DIR [--train-tasks 50] [--eval-demos 50] [--test-tasks 10] [--seed 0]
              [--mode kinematic|dynamic] [--n-headings 8] [--jobs 1]
+             [--eval-starts demo|generalize]
 
 The paper's protocol (Appendix B.1): each training layout has one training demonstration
 (role ``tr``, D_tr) and ``--eval-demos`` evaluation demonstrations (role ``eval``,
-D_eval = D_h); each test layout has exactly one (role ``test``). Bags are written by
+D_eval = D_h); each test layout has exactly one (role ``test``). Every demonstration
+starts from the demonstration start distribution (design.md) unless ``--eval-starts
+generalize``: then the evaluation demonstrations start uniformly over
+``drone_sim.arena.GENERALIZE_START_BOX`` (below the obstacle; the start is drawn from the
+flight seed), so that a meta-objective on D_eval asks for the whole task, not only the
+demonstrated corridor. D_tr and the test demonstrations keep the usual start. Bags are written by
 ``demo_recorder.bag.write_episode_bag``: the same rosbag2/MCAP format as ``record``, with
 sim-time stamps (pose k of a flight at k · 0.1 s, the latched markers at 0).
 
@@ -29,7 +35,7 @@ Manifest ``DIR/manifest.json`` (format version 1)::
     {
       "format_version": 1,
       "seed": 0, "mode": "kinematic", "n_headings": 8,
-      "train_tasks": 50, "eval_demos": 50, "test_tasks": 10,
+      "train_tasks": 50, "eval_demos": 50, "test_tasks": 10, "eval_starts": "demo",
       "complete": true,
       "layouts": [{"id": "train_000", "split": "train" | "test",
                    "goal": [x, y], "obstacle": [x, y]}, ...],
@@ -58,7 +64,7 @@ import time
 import numpy as np
 
 from demo_recorder.bag import bag_sha256, write_episode_bag
-from drone_sim.arena import ARENA, Layout, LayoutError, sample_layout
+from drone_sim.arena import ARENA, Layout, LayoutError, sample_generalize_start, sample_layout
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +77,7 @@ ROLES = {'tr': 'train', 'eval': 'train', 'test': 'test'}
 MIN_LAYOUT_SEPARATION = 0.05
 #: Flights tried per demonstration before giving up.
 MAX_ATTEMPTS = 10
+EVAL_STARTS = ('demo', 'generalize')
 _MANIFEST_PERIOD_S = 5.0
 
 
@@ -94,8 +101,11 @@ class GenerateConfig:
     mode: str = 'kinematic'
     n_headings: int = 8
     jobs: int = 1
+    eval_starts: str = 'demo'
 
     def __post_init__(self):
+        if self.eval_starts not in EVAL_STARTS:
+            raise ValueError(f'--eval-starts must be one of {EVAL_STARTS}')
         for name in ('train_tasks', 'eval_demos', 'test_tasks'):
             if getattr(self, name) < 0:
                 raise ValueError(f'--{name.replace("_", "-")} must be ≥ 0')
@@ -108,7 +118,7 @@ class GenerateConfig:
         """The manifest fields that must match for a rerun to resume."""
         return {'seed': self.seed, 'mode': self.mode, 'n_headings': self.n_headings,
                 'train_tasks': self.train_tasks, 'eval_demos': self.eval_demos,
-                'test_tasks': self.test_tasks}
+                'test_tasks': self.test_tasks, 'eval_starts': self.eval_starts}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,6 +130,7 @@ class BagJob:
     role: str
     layout: Layout
     seeds: tuple[int, ...]
+    start: str = 'demo'
 
 
 def _separated(a: Layout, b: Layout) -> bool:
@@ -157,8 +168,9 @@ def plan_bags(cfg: GenerateConfig, layouts) -> list[BagJob]:
         else:
             demos = [('test', f'{lid}_test')]
         for di, (role, name) in enumerate(demos):
+            start = cfg.eval_starts if role == 'eval' else 'demo'
             jobs.append(BagJob(path=f'{lid}/{name}', layout_id=lid, role=role, layout=layout,
-                               seeds=flight_seeds(cfg.seed, li, di)))
+                               seeds=flight_seeds(cfg.seed, li, di), start=start))
     return jobs
 
 
@@ -179,7 +191,9 @@ def _run_job(args) -> dict:
     ep = seed = None
     for seed in job.seeds:
         try:
-            ep = demonstrate(_ENV, job.layout, seed=seed)
+            start = (sample_generalize_start(np.random.default_rng(seed))
+                     if job.start == 'generalize' else None)
+            ep = demonstrate(_ENV, job.layout, seed=seed, start=start)
             break
         except ExpertFailure as err:
             log.warning('%s: %s; retrying', job.path, err)
@@ -220,6 +234,8 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
     known = {}
     if mpath.exists():
         old = read_manifest(mpath, allow_incomplete=True)
+        # manifests written before --eval-starts existed hold 'demo' starts
+        old.setdefault('eval_starts', 'demo')
         mismatch = {k: (old.get(k), v) for k, v in cfg.identity().items() if old.get(k) != v}
         if mismatch:
             k, (was, now) = next(iter(mismatch.items()))
@@ -381,6 +397,8 @@ def parse_args(argv):
     p.add_argument('--mode', choices=('kinematic', 'dynamic'), default='kinematic')
     p.add_argument('--n-headings', type=int, choices=(8, 16), default=8)
     p.add_argument('--jobs', type=int, default=1, help='worker processes')
+    p.add_argument('--eval-starts', choices=EVAL_STARTS, default='demo',
+                   help='where the evaluation demonstrations (D_eval) start')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     return p.parse_args(argv)
 
@@ -391,7 +409,8 @@ def main(argv=None) -> int:
     try:
         cfg = GenerateConfig(out=ns.out, train_tasks=ns.train_tasks, eval_demos=ns.eval_demos,
                              test_tasks=ns.test_tasks, seed=ns.seed, mode=ns.mode,
-                             n_headings=ns.n_headings, jobs=ns.jobs)
+                             n_headings=ns.n_headings, jobs=ns.jobs,
+                             eval_starts=ns.eval_starts)
         t0 = time.monotonic()
         m = generate(cfg, progress=not ns.quiet)
     except (ValueError, RuntimeError, OSError) as err:

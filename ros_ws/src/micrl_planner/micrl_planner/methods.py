@@ -78,9 +78,10 @@ class Prior:
 
 def default_config(resolution: float = 0.2, gamma: float = 0.99,
                    n_headings: int = DEFAULT_N_HEADINGS, seed: int = 0,
-                   meta: MetaConfig | None = None, icrl_cfg: IcrlConfig | None = None) -> dict:
-    return {'reward_net': reward_config(seed=seed).to_dict(),
-            'cost_net': cost_config(seed=seed + 1).to_dict(),
+                   meta: MetaConfig | None = None, icrl_cfg: IcrlConfig | None = None,
+                   fourier: int = 0) -> dict:
+    return {'reward_net': reward_config(seed=seed, fourier=fourier).to_dict(),
+            'cost_net': cost_config(seed=seed + 1, fourier=fourier).to_dict(),
             'resolution': float(resolution), 'gamma': float(gamma),
             'n_headings': int(n_headings),
             'meta': dataclasses.asdict(meta or MetaConfig()),

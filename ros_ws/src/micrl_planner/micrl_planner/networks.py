@@ -30,7 +30,7 @@ import torch
 from torch import nn
 from torch.func import functional_call
 
-__all__ = ['NetConfig', 'RewardNet', 'CostNet', 'params', 'flatten', 'unflatten',
+__all__ = ['NetConfig', 'RewardNet', 'CostNet', 'encode', 'params', 'flatten', 'unflatten',
            'functional', 'n_params']
 
 #: network input width: (x, y, z, dx, dy, dz)
@@ -42,7 +42,9 @@ class NetConfig:
     """Architecture and output bound of one network.
 
     bound: C_r (reward) or C_c (cost); floor: r_floor (reward only); init_bias: the output
-    layer's initial bias; hidden: widths of the ReLU hidden layers; seed: initial weights.
+    layer's initial bias; hidden: widths of the ReLU hidden layers; seed: initial weights;
+    fourier: octaves of the positional encoding of (x, y) appended to the six inputs
+    (``encode``; 0 = B.1's plain inputs).
     """
 
     bound: float
@@ -50,11 +52,14 @@ class NetConfig:
     init_bias: float = 0.0
     hidden: tuple[int, ...] = (64, 64)
     seed: int = 0
+    fourier: int = 0
 
     def __post_init__(self):
         if not (self.bound > self.floor >= 0.0):
             raise ValueError(f'need bound > floor >= 0, got bound={self.bound}, '
                              f'floor={self.floor}')
+        if not 0 <= int(self.fourier) <= 8:
+            raise ValueError(f'fourier octaves must lie in [0, 8], got {self.fourier}')
         if not self.hidden or any(int(h) < 1 for h in self.hidden):
             raise ValueError(f'hidden widths must be positive, got {self.hidden}')
         object.__setattr__(self, 'hidden', tuple(int(h) for h in self.hidden))
@@ -77,6 +82,25 @@ def cost_config(C_c: float = 50.0, init_bias: float = -4.0, seed: int = 1, **kw)
     return NetConfig(bound=C_c, init_bias=init_bias, seed=seed, **kw)
 
 
+def encode(inputs: torch.Tensor, octaves: int) -> torch.Tensor:
+    """(..., 6) -> (..., 6 + 4·octaves): the inputs, then sin(2^k·π·x), cos(2^k·π·x),
+    sin(2^k·π·y), cos(2^k·π·y) (k = 0 .. octaves − 1 within each group) of the normalised
+    position.
+
+    A ReLU MLP of six raw inputs is a smooth, global function of position: one gradient step
+    on one demonstration moves its cost over the whole arena at once. The encoding (Tancik et
+    al. 2020) lets a step change the cost near the states where demonstration and policy
+    differ, at the obstacle's scale (4 octaves: the finest wavelength is 7/8 m in x, 12/8 m
+    in y).
+    """
+    if octaves == 0:
+        return inputs
+    k = torch.pi * 2.0 ** torch.arange(octaves, dtype=inputs.dtype, device=inputs.device)
+    xy = inputs[..., :2, None] * k                                   # (..., 2, octaves)
+    enc = torch.cat([torch.sin(xy), torch.cos(xy)], dim=-1).flatten(-2)
+    return torch.cat([inputs, enc], dim=-1)
+
+
 class _BoundedMLP(nn.Module):
     """MLP (..., 6) -> (...) with a sigmoid-bounded output; see the module docstring."""
 
@@ -88,7 +112,7 @@ class _BoundedMLP(nn.Module):
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(cfg.seed)
             layers: list[nn.Module] = []
-            width = N_INPUTS
+            width = N_INPUTS + 4 * int(cfg.fourier)
             for h in cfg.hidden:
                 layers += [nn.Linear(width, h, dtype=dtype), nn.ReLU()]
                 width = h
@@ -100,7 +124,7 @@ class _BoundedMLP(nn.Module):
 
     def logits(self, inputs: torch.Tensor) -> torch.Tensor:
         """f (...) before the bound."""
-        return self.body(inputs).squeeze(-1)
+        return self.body(encode(inputs, self.cfg.fourier)).squeeze(-1)
 
     def forward(self, inputs: torch.Tensor) -> torch.Tensor:
         """Bounded output (...) for inputs (..., 6)."""

@@ -111,6 +111,8 @@ def parse(argv):
                                   'θ(0), ω(0)), e.g. an icrl-pre prior')
     p.add_argument('--resolution', type=float, default=0.2, help='training lattice (m)')
     p.add_argument('--gamma', type=float, default=0.99)
+    p.add_argument('--fourier', type=int, default=0,
+                   help='octaves of the networks\' positional encoding of (x, y) (0 = none)')
     p.add_argument('--max-eval', type=int, default=None, help='D_eval demos kept per task')
     p.add_argument('--max-tasks', type=int, default=None, help='training tasks kept')
     for name in ('alpha', 'lam', 'tau', 'beta', 'delta', 'lr_theta', 'lr_omega', 'clip'):
@@ -151,9 +153,13 @@ def main(argv=None) -> int:
         return _fail(str(exc))
     if not dataset.train_tasks:
         return _fail(f'{args.data}: no training tasks')
-    config = default_config(resolution=args.resolution, gamma=args.gamma, seed=args.seed,
-                            meta=mcfg, icrl_cfg=IcrlConfig(lr_theta=args.icrl_lr,
-                                                           tau=args.icrl_lr))
+    try:
+        config = default_config(resolution=args.resolution, gamma=args.gamma, seed=args.seed,
+                                meta=mcfg, icrl_cfg=IcrlConfig(lr_theta=args.icrl_lr,
+                                                               tau=args.icrl_lr),
+                                fourier=args.fourier)
+    except ValueError as exc:
+        return _fail(str(exc))
     config['train'] = {'method': args.method, 'seed': args.seed, 'data': str(args.data),
                        'max_eval': args.max_eval, 'max_tasks': args.max_tasks}
     counter = CallCounter()
