@@ -124,7 +124,8 @@ def test_fourier_encoding_makes_a_gradient_step_local():
     for octaves in (0, 4):
         net = CostNet(NetConfig(bound=50.0, init_bias=0.0, seed=1, fourier=octaves))
         fn, p = functional(net), flatten(params(net))
-        g = torch.autograd.functional.jacobian(lambda v: fn(v, f[here:here + 1])[0], p)
+        g = torch.autograd.functional.jacobian(
+            lambda v, fn=fn: fn(v, f[here:here + 1])[0], p)
         with torch.no_grad():
             delta = fn(p - 1e-3 * g / g.norm(), f) - fn(p, f)
         ratio[octaves] = float(delta[torch.as_tensor(far)].abs().mean() / delta[here].abs())

@@ -112,7 +112,7 @@ def parse(argv):
     p.add_argument('--resolution', type=float, default=0.2, help='training lattice (m)')
     p.add_argument('--gamma', type=float, default=0.99)
     p.add_argument('--fourier', type=int, default=0,
-                   help='octaves of the networks\' positional encoding of (x, y) (0 = none)')
+                   help="octaves of the networks' positional encoding of (x, y) (0 = none)")
     p.add_argument('--max-eval', type=int, default=None, help='D_eval demos kept per task')
     p.add_argument('--max-tasks', type=int, default=None, help='training tasks kept')
     for name in ('alpha', 'lam', 'tau', 'beta', 'delta', 'lr_theta', 'lr_omega', 'clip'):
