@@ -1,6 +1,7 @@
 """`evaluate`: headless episodes → SR / CVR for M-ICRL, ICRL, ICRL(pre), Meta-IRL and the expert.
 
-For each test layout: its one demonstration bag, each method adapted from it, R stochastic
+For each test layout: its one demonstration bag (``--demos N``: plus N − 1 more flown by the
+expert from the demonstration start distribution), each method adapted from it, R stochastic
 rollouts of the adapted soft policy plus the greedy plan, all flown in the PyBullet simulator
 (drone_sim), events counted. Prints the paper's Table 1 drone row in Markdown beside ours.
 
@@ -24,12 +25,19 @@ results.json (format_version 1)::
 
 SR and CVR of a method are the mean ± std over test layouts of each layout's rate over its R
 stochastic rollouts (greedy episodes are reported on their own as greedy_sr / greedy_cvr).
+
+``--cache DIR`` keeps every adapted model (θ', η', solver calls, adaptation time) in DIR as a
+safe checkpoint keyed by method, demonstrations, prior, budget and seed; a later run of
+another protocol or mode on the same layouts flies the stored models instead of adapting
+again (adaptation does not depend on either). ``--prior METHOD=PATH`` replaces a shipped
+prior (e.g. one trained on fewer tasks).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import logging
 import pathlib
@@ -83,6 +91,7 @@ class EvalConfig:
     seed: int = 0
     n_headings: int = DEFAULT_N_HEADINGS
     converged: bool = True  # budget protocol: also report ICRL at its full default length
+    demos: int = 1          # demonstrations each method adapts from (1 = the paper's)
 
     def __post_init__(self):
         if self.protocol not in PROTOCOLS:
@@ -90,8 +99,8 @@ class EvalConfig:
         bad = [m for m in self.methods if m not in ALL_METHODS]
         if bad or not self.methods:
             raise EvaluateError(f'unknown method(s) {bad}; choose from {ALL_METHODS}')
-        if self.tasks < 1 or self.rollouts < 1:
-            raise EvaluateError('--tasks and --rollouts must be at least 1')
+        if self.tasks < 1 or self.rollouts < 1 or self.demos < 1:
+            raise EvaluateError('--tasks, --rollouts and --demos must be at least 1')
         if self.mode not in ('kinematic', 'dynamic'):
             raise EvaluateError(f'unknown mode {self.mode!r}')
         if not 0.0 <= self.gust_prob <= 1.0:
@@ -105,6 +114,11 @@ class TestTask:
     task_id: str
     layout: Layout
     demo: object  # drone_sim.episode.Demonstration
+    extra: tuple = ()  # more demonstrations of the task (``--demos``)
+
+    @property
+    def demos(self) -> list:
+        return [self.demo, *self.extra]
 
 
 def starts(cfg: EvalConfig, task_index: int) -> list[tuple[float, float, float]]:
@@ -156,6 +170,88 @@ def tasks_from_seed(cfg: EvalConfig, workdir: pathlib.Path) -> list[TestTask]:
     return out
 
 
+def _expert_bag(env, layout, seed, start, bag):
+    from demo_recorder.bag import write_episode_bag
+    from demo_recorder.loader import load_demonstration
+    from drone_sim.expert import demonstrate
+
+    write_episode_bag(bag, demonstrate(env, layout, seed=seed, start=start))
+    return load_demonstration(bag, n_headings=env.config.n_headings)
+
+
+def with_extra_demos(cfg: EvalConfig, tasks: list[TestTask],
+                     workdir: pathlib.Path) -> list[TestTask]:
+    """Each task with cfg.demos − 1 more expert demonstrations (bags, read back), seeded by
+    (seed, task, k) and started from the demonstration start distribution."""
+    if cfg.demos == 1:
+        return tasks
+    from drone_sim.env import DroneEnv, SimConfig
+
+    out = []
+    with DroneEnv(SimConfig(mode='kinematic', n_headings=cfg.n_headings)) as env:
+        for ti, task in enumerate(tasks):
+            extra = []
+            for k in range(1, cfg.demos):
+                rng = np.random.default_rng([cfg.seed, ti, k, 11])
+                seed = int(rng.integers(2 ** 31))
+                extra.append(_expert_bag(env, task.layout, seed, sample_start(rng),
+                                         workdir / f'{task.task_id}_extra_{k:02d}'))
+            out.append(dataclasses.replace(task, extra=tuple(extra)))
+    return out
+
+
+# ----------------------------------------------------------------------------- adaptation
+def _digest(*parts) -> str:
+    h = hashlib.sha256()
+    for p in parts:
+        if isinstance(p, np.ndarray):
+            h.update(np.ascontiguousarray(p, dtype=np.float64).tobytes())
+        elif hasattr(p, 'detach'):
+            h.update(p.detach().double().numpy().tobytes())
+        else:
+            h.update(json.dumps(p, sort_keys=True, default=str).encode())
+    return h.hexdigest()
+
+
+def adapt_cached(method: str, task: TestTask, prior, budget, seed: int,
+                 cache: pathlib.Path | None):
+    """``methods.adapt`` on the task's demonstrations, or its stored result from ``cache``.
+
+    Returns (AdaptedModel, adaptation seconds as measured when it was adapted)."""
+    from micrl_planner import checkpoint as ck
+    from micrl_planner.methods import AdaptedModel, adapt
+
+    key = None
+    if cache is not None:
+        demo_parts = [np.concatenate([d.states.ravel(), d.actions.ravel()])
+                      for d in task.demos]
+        prior_parts = ([] if prior is None
+                       else [prior.theta, prior.omega, prior.config])
+        key = _digest(method, budget, seed, *demo_parts, *prior_parts)
+        path = cache / f'{method}-{task.task_id}-{key[:16]}.pt'
+        try:
+            tensors, meta = ck.load_checkpoint(path) if path.is_file() else ({}, {})
+        except ck.CheckpointError as exc:     # unreadable: adapt again and overwrite it
+            log.warning('%s', exc)
+            meta = {}
+        if meta.get('key') == key:
+            model = AdaptedModel.from_params(method, meta['config'], tensors['theta'],
+                                             tensors['eta'], meta['goal_box'],
+                                             meta['solver_calls'] - 1)
+            return model, float(meta['adapt_s'])
+    t0 = time.perf_counter()
+    model = adapt(method, task.demos, prior, budget=budget, seed=seed)
+    secs = time.perf_counter() - t0
+    if key is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        ck.save_checkpoint(path, {'theta': model.theta, 'eta': model.eta},
+                           {'key': key, 'method': method, 'config': model.config,
+                            'goal_box': list(model.goal_box),
+                            'solver_calls': model.solver_calls, 'adapt_s': secs},
+                           model.config['n_headings'])
+    return model, secs
+
+
 # ----------------------------------------------------------------------------- episodes
 def fly_policy(env, layout, policy, start, seed, greedy: bool):
     """Fly an adapted soft policy (sampled, or its argmax) closed-loop from ``start``."""
@@ -200,13 +296,16 @@ def summarise(episodes: list[dict], method: str, n_tasks_ids: list[str]) -> dict
 
 
 def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
-             keep_models: bool = False, progress: bool = True):
-    """Run every method on every task; returns (results dict, {(method, task_id): model})."""
+             keep_models: bool = False, progress: bool = True, cache=None):
+    """Run every method on every task; returns (results dict, {(method, task_id): model}).
+
+    ``cache``: folder of stored adaptations (``adapt_cached``), or None."""
     from tqdm import tqdm
 
     from drone_sim.env import DroneEnv, SimConfig
-    from micrl_planner.methods import adapt, load_default_prior
+    from micrl_planner.methods import load_default_prior
 
+    cache = pathlib.Path(cache) if cache else None
     priors = dict(priors or {})
     learned = [m for m in cfg.methods if m != 'expert']
     for m in learned:
@@ -225,7 +324,8 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
             budget = None
             if cfg.protocol == 'budget':
                 # M-ICRL's adaptation calls; the final 0.1 m policy solve (+1) is common to all.
-                ref = adapt('micrl', task.demo, priors.get('micrl'), seed=cfg.seed)
+                ref, _ = adapt_cached('micrl', task, priors.get('micrl'), None, cfg.seed,
+                                      cache)
                 budget = ref.solver_calls - 1
             for method in run_methods:
                 bar.set_postfix_str(f'{task.task_id} {method}')
@@ -237,10 +337,10 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
                     bar.update()
                     continue
                 base = 'icrl' if method == 'icrl-full' else method
-                t0 = time.perf_counter()
-                model = adapt(base, task.demo, priors.get(base),
-                              budget=budget if method != 'icrl-full' else None, seed=cfg.seed)
-                stats[method]['adapt_s'].append(time.perf_counter() - t0)
+                model, secs = adapt_cached(base, task, priors.get(base),
+                                           budget if method != 'icrl-full' else None,
+                                           cfg.seed, cache)
+                stats[method]['adapt_s'].append(secs)
                 stats[method]['solver_calls'].append(model.solver_calls)
                 if keep_models:
                     models[(method, task.task_id)] = model
@@ -261,7 +361,7 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
         methods[m]['adapt_s'] = float(np.mean(secs)) if secs else 0.0
     results = {'format_version': FORMAT_VERSION, 'protocol': cfg.protocol, 'mode': cfg.mode,
                'gust_prob': cfg.gust_prob, 'seed': cfg.seed, 'rollouts': cfg.rollouts,
-               'tasks': len(tasks), 'methods': methods,
+               'tasks': len(tasks), 'demos': cfg.demos, 'methods': methods,
                'published': {m: {'sr': list(v['sr']), 'cvr': list(v['cvr'])}
                              for m, v in PUBLISHED.items()},
                'episodes': episodes}
@@ -391,8 +491,31 @@ def parse_args(argv):
                    help='budget protocol: skip the converged ICRL column (icrl-full)')
     p.add_argument('--check', action='store_true',
                    help='exit 1 unless M-ICRL SR >= ICRL SR and M-ICRL CVR <= ICRL CVR')
+    p.add_argument('--demos', type=int, default=1,
+                   help='demonstrations per test layout the methods adapt from (default 1)')
+    p.add_argument('--prior', action='append', default=[], metavar='METHOD=PATH',
+                   help='use this prior checkpoint instead of the shipped one (repeatable)')
+    p.add_argument('--cache', help='folder that stores adapted models for later runs')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     return p.parse_args(argv)
+
+
+def load_priors(specs) -> dict:
+    """{method: Prior} from ``METHOD=PATH`` strings (``--prior``)."""
+    from micrl_planner.checkpoint import CheckpointError
+    from micrl_planner.methods import Prior
+
+    out = {}
+    for spec in specs:
+        method, sep, path = spec.partition('=')
+        if not sep or method not in ALL_METHODS or method in ('icrl', 'expert'):
+            raise EvaluateError(f'--prior {spec!r}: expected METHOD=PATH with METHOD one of '
+                                'micrl, icrl-pre, meta-irl')
+        try:
+            out[method] = Prior.load(path)
+        except (CheckpointError, OSError) as exc:
+            raise EvaluateError(str(exc).splitlines()[0]) from None
+    return out
 
 
 def main(argv=None) -> int:
@@ -407,14 +530,17 @@ def main(argv=None) -> int:
         cfg = EvalConfig(protocol=args.protocol,
                          methods=tuple(m.strip() for m in args.methods.split(',') if m.strip()),
                          tasks=args.tasks, rollouts=args.rollouts, mode=args.mode,
-                         gust_prob=gusts, seed=args.seed, converged=not args.no_converged)
+                         gust_prob=gusts, seed=args.seed, converged=not args.no_converged,
+                         demos=args.demos)
+        priors = load_priors(args.prior)
         with tempfile.TemporaryDirectory(prefix='micrl-eval-') as tmp:
             if args.data:
                 tasks = tasks_from_manifest(args.data, cfg.tasks, cfg.n_headings)
             else:
                 tasks = tasks_from_seed(cfg, pathlib.Path(tmp))
-            results, models = evaluate(cfg, tasks, keep_models=bool(args.plots),
-                                       progress=not args.quiet)
+            tasks = with_extra_demos(cfg, tasks, pathlib.Path(tmp))
+            results, models = evaluate(cfg, tasks, priors, keep_models=bool(args.plots),
+                                       progress=not args.quiet, cache=args.cache)
     except (EvaluateError, BagError, OSError, ValueError) as exc:
         print(f'evaluate: {exc}', file=sys.stderr)
         return 2

@@ -1,6 +1,6 @@
 """One interface to every learner: adapt a prior to one demonstration (issue 5 calls this).
 
-    model = adapt(method, demo, prior=None, budget=None, seed=0)
+    model = adapt(method, demo, prior=None, budget=None, seed=0)    # demo: one or a list
     model.policy(states (N, 3)) -> (N, A) probabilities      model.solution  (SoftSolution)
     model.reward_map() / model.cost_map() -> (ny, nx)        model.solver_calls
     model.adapt_seconds  (the inner loop alone, without the final 0.1 m solve)
@@ -126,6 +126,18 @@ class AdaptedModel:
         self.solution = sv.soft_solve(r, c, self.task)
         self.solver_calls = int(solver_calls) + 1
 
+    @classmethod
+    def from_params(cls, method: str, config: dict, theta: torch.Tensor, eta: torch.Tensor,
+                    goal_box, solver_calls: int) -> 'AdaptedModel':
+        """Rebuild an adapted model from its parameters (``solver_calls`` as ``adapt``
+        counted them, the final 0.1 m solve excluded)."""
+        fine = build_model(config, resolution=POLICY_RESOLUTION,
+                           use_cost=method != 'meta-irl')
+        out = cls(method, fine, theta.to(fine.dtype), eta.to(fine.dtype), goal_box,
+                  config['gamma'], solver_calls)
+        out.config = config
+        return out
+
     def _maps(self):
         F = self.model.F
         return self.model.r(self.theta, F), self.model.c(self.eta, F)
@@ -180,7 +192,11 @@ def load_default_prior(method: str) -> Prior | None:
 
 def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = None,
           seed: int = 0, config: dict | None = None) -> AdaptedModel:
-    """Adapt ``method`` to one demonstration (module docstring); returns an AdaptedModel."""
+    """Adapt ``method`` to one demonstration, or to a list of demonstrations of one task
+    (module docstring); returns an AdaptedModel."""
+    demos = list(demo) if isinstance(demo, (list, tuple)) else [demo]
+    if not demos:
+        raise ValueError('adapt needs at least one demonstration')
     if method not in METHODS:
         raise ValueError(f'unknown method {method!r}; choose one of {METHODS}')
     torch.manual_seed(seed)
@@ -191,8 +207,8 @@ def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = No
     use_cost = method != 'meta-irl'
     model = build_model(cfg, use_cost=use_cost)
     counter = CallCounter()
-    goal = goal_box_of(demo)
-    problem = Problem(model, goal, [demo], gamma=cfg['gamma'], counter=counter)
+    goal = goal_box_of(demos[0])
+    problem = Problem(model, goal, demos, gamma=cfg['gamma'], counter=counter)
     if method in ('micrl', 'meta-irl'):
         mcfg = meta_config(cfg)
         if method == 'meta-irl':
@@ -206,7 +222,6 @@ def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = No
             theta0, omega0 = prior.theta.to(model.dtype), prior.omega.to(model.dtype)
         theta, eta = icrl(problem, theta0, omega0, icrl_config(cfg), budget=budget)
     inner = time.perf_counter() - t0
-    fine = build_model(cfg, resolution=POLICY_RESOLUTION, use_cost=use_cost)
-    out = AdaptedModel(method, fine, theta, eta, goal, cfg['gamma'], counter.calls)
+    out = AdaptedModel.from_params(method, cfg, theta, eta, goal, counter.calls)
     out.adapt_seconds = inner
     return out
