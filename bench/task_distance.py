@@ -1,0 +1,120 @@
+"""Test loss of the adapted parameters against the task distance d(μ) (section 4.2).
+
+    python bench/task_distance.py --data DIR/manifest.json [--tasks 100] [--seed 1]
+                                  [--methods micrl,meta-irl] [--heldout 10]
+                                  [--max-train 50] [--plot docs/results/task-distance.png]
+
+Theorems 2–3 bound the loss of the parameters adapted to a new task by ε plus
+O((1/m) Σ_i d(μ^{π_i}, μ^{π_new}) + d((1/m) Σ_i μ^{π_i}, μ^{π_new})), where d is the L1
+distance between the experts' state-action visitation distributions. Here:
+
+- μ of a training task: the discounted lattice visits of its D_eval demonstrations (0.2 m
+  lattice, bilinear, ``gradients.DemoSet``), normalised to sum 1 (the goal is absorbing, so
+  this is the visitation until the goal is reached); ``--max-train`` tasks of ``--data``.
+- a test task: ``--tasks`` layouts drawn as ``evaluate`` draws them from ``--seed``; its one
+  demonstration (the usual start) is what each method adapts from, and ``--heldout`` fresh
+  expert demonstrations (same start distribution) give both its μ and the test loss, the
+  NLL per step of those demonstrations under the adapted policy.
+
+Prints the Spearman and Pearson correlations of the loss with each distance, per method, and
+saves a scatter plot.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+import tempfile
+
+import numpy as np
+import torch
+from adapt import nll  # bench/adapt.py: NLL per step of demonstrations under a model
+from scipy import stats
+
+from drone_sim.env import DroneEnv, SimConfig
+from drone_sim.expert import demonstrate
+from micrl_planner import evaluate as ev
+from micrl_planner import methods as M
+from micrl_planner.data import load_dataset
+from micrl_planner.gradients import DemoSet
+
+
+def visitation(lat, demos, gamma) -> np.ndarray:
+    w = DemoSet.build(lat, demos, gamma, dtype=torch.float64).w.numpy().ravel()
+    return w / w.sum()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--data', required=True, help='training dataset (its D_eval give μ_i)')
+    ap.add_argument('--tasks', type=int, default=100)
+    ap.add_argument('--seed', type=int, default=1)
+    ap.add_argument('--methods', default='micrl,meta-irl')
+    ap.add_argument('--heldout', type=int, default=10)
+    ap.add_argument('--max-train', type=int, default=50)
+    ap.add_argument('--max-eval', type=int, default=10)
+    ap.add_argument('--cache', help="evaluate's --cache folder (reuses adaptations)")
+    ap.add_argument('--plot', default='docs/results/task-distance.png')
+    args = ap.parse_args(argv)
+    torch.set_num_threads(2)
+    methods = [m for m in args.methods.split(',') if m]
+    priors = {m: M.load_default_prior(m) for m in methods}
+    config = next(p.config for p in priors.values() if p is not None)
+    lat = M.lattice(config['resolution'], config['n_headings'])
+    gamma = config['gamma']
+
+    ds = load_dataset(args.data, max_eval=args.max_eval, max_train_tasks=args.max_train)
+    mus = np.stack([visitation(lat, t.eval, gamma) for t in ds.train_tasks])
+    mu_bar = mus.mean(axis=0)
+    cfg = ev.EvalConfig(tasks=args.tasks, seed=args.seed, methods=tuple(methods))
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tasks = ev.tasks_from_seed(cfg, pathlib.Path(tmp))
+        with DroneEnv(SimConfig()) as env:
+            for ti, task in enumerate(tasks):
+                held = [demonstrate(env, task.layout, seed=20_000 + 100 * ti + k)
+                        .demonstration() for k in range(args.heldout)]
+                mu = visitation(lat, held, gamma)
+                row = {'task': task.task_id,
+                       'd_mean': float(np.abs(mus - mu).sum(axis=1).mean()),
+                       'd_avg': float(np.abs(mu_bar - mu).sum())}
+                for m in methods:
+                    model, _ = ev.adapt_cached(m, task, priors[m], None, cfg.seed,
+                                               pathlib.Path(args.cache) if args.cache else None)
+                    row[m] = nll(model, held)
+                rows.append(row)
+                print(f"{task.task_id}: d_mean {row['d_mean']:.3f} d_avg {row['d_avg']:.3f} "
+                      + ' '.join(f'{m} {row[m]:.3f}' for m in methods), flush=True)
+
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    print('\n| method | distance | Spearman ρ | Pearson r | loss mean ± std |')
+    print('| --- | --- | --- | --- | --- |')
+    for ax, key, label in ((axes[0], 'd_mean', '(1/m) Σ_i d(μ_i, μ_new)'),
+                           (axes[1], 'd_avg', 'd((1/m) Σ_i μ_i, μ_new)')):
+        x = np.array([r[key] for r in rows])
+        for m in methods:
+            y = np.array([r[m] for r in rows])
+            rho, r = stats.spearmanr(x, y)[0], stats.pearsonr(x, y)[0]
+            ax.scatter(x, y, s=10, alpha=0.7, label=f'{ev.LABELS[m]} (ρ = {rho:.2f})')
+            print(f'| {ev.LABELS[m]} | {key} | {rho:.2f} | {r:.2f} | '
+                  f'{y.mean():.3f} ± {y.std():.3f} |')
+        ax.set_xlabel(label)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel('test loss: held-out NLL per step')
+    fig.suptitle(f'{len(rows)} new tasks (seed {args.seed}), μ_i from {len(ds.train_tasks)} '
+                 'training tasks', fontsize=9)
+    fig.tight_layout()
+    out = pathlib.Path(args.plot)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    print(f'\nplot: {out}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
