@@ -83,3 +83,30 @@ def test_trainer_seeded_and_resumable(tasks):
     calls = counter.calls
     a.step()
     assert counter.calls > calls
+
+
+def test_adam_lower_level(tasks):
+    """lower='adam': the gradients of (3) taken by Adam with step τ (its first step moves
+    every parameter by τ against the gradient's sign); both kinds of step lower
+    G(η) + λ/2‖η − ω‖² from ω, and plain 'gd' is eq. (3) exactly."""
+    model, ts, _ = tasks
+    theta, omega = model.initial()
+    tr = ts[1].tr
+
+    def objective(eta, lam):
+        return tr.G(theta, eta) + 0.5 * lam * float((eta - omega).pow(2).sum())
+
+    tr.reset()
+    g = tr.grad_eta(theta, omega)
+    one = meta.lower_level(tr, theta, omega, K=2, tau=1e-3, lam=1.0, method='adam')
+    moved = g.abs() > 1e-4                     # (Adam divides by |g| + 1e-8)
+    assert torch.allclose((omega - one)[moved], 1e-3 * torch.sign(g[moved]), atol=1e-6)
+    assert torch.equal(meta.lower_level(tr, theta, omega, K=2, tau=1e-3, lam=1.0),
+                       omega - 1e-3 * g)
+    for lam in (0.0, 1.0):
+        for method in ('gd', 'adam'):
+            tr.reset()
+            eta = meta.lower_level(tr, theta, omega, K=6, tau=2e-3, lam=lam, method=method)
+            assert objective(eta, lam) < objective(omega, lam)
+    with pytest.raises(ValueError, match='lower'):
+        meta.MetaConfig(lower='newton')

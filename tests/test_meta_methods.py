@@ -87,3 +87,13 @@ def test_shipped_priors_load_safely(method):
 def test_missing_prior_message(tmp_path):
     with pytest.raises(CheckpointError, match='no such'):
         M.Prior.load(tmp_path / 'none.pt')
+
+
+def test_effective_budget(prior):
+    """A budget that does not cut an ICRL run short is no budget (one cache key)."""
+    full = M.icrl_config(prior.config).iterations
+    assert M.effective_budget('icrl', None, full, 0) is None
+    assert M.effective_budget('icrl-pre', prior, full + 5, 0) is None
+    assert M.effective_budget('icrl', None, 3, 0) == 3
+    assert M.effective_budget('micrl', prior, 3, 0) is None
+    assert M.effective_budget('icrl', None, None, 0) is None

@@ -86,3 +86,25 @@ def test_bad_option_one_line(capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith('train:') and '\n' not in err
+
+
+def test_adapt_settings_are_stored_in_the_prior(dataset, tmp_path, capsys):
+    """--adapt-*: Algorithm 1 line 4's constants on a new task, kept in the prior and used by
+    methods.adapt (K = 4: three lower-level calls, one for the reward step, one final)."""
+    from micrl_planner import methods as M
+    from micrl_planner.data import load_dataset
+
+    out = tmp_path / 'p.pt'
+    assert main(['--data', str(dataset), '--iterations', '1', '--out', str(out),
+                 '--adapt-K', '4', '--adapt-lower', 'adam', '--adapt-tau', '5e-3',
+                 '--adapt-lam', '0'] + FAST) == 0
+    prior = Prior.load(out)
+    assert prior.config['adapt'] == {'K': 4, 'lower': 'adam', 'tau': 5e-3, 'lam': 0.0}
+    mcfg = M.adapt_config(prior.config)
+    assert (mcfg.K, mcfg.lower, mcfg.tau, mcfg.lam) == (4, 'adam', 5e-3, 0.0)
+    assert M.meta_config(prior.config).K == 2                 # meta-training's own K
+    demo = load_dataset(dataset).test_tasks[0].train[0]
+    assert M.adapt('micrl', demo, prior).solver_calls == 4 + 1
+    assert main(['--data', str(dataset), '--iterations', '1', '--out', str(out),
+                 '--method', 'icrl-pre', '--adapt-K', '4'] + FAST) == 2
+    assert 'micrl only' in capsys.readouterr().err

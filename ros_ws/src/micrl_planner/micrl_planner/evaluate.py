@@ -219,8 +219,9 @@ def adapt_cached(method: str, task: TestTask, prior, budget, seed: int,
 
     Returns (AdaptedModel, adaptation seconds as measured when it was adapted)."""
     from micrl_planner import checkpoint as ck
-    from micrl_planner.methods import AdaptedModel, adapt
+    from micrl_planner.methods import AdaptedModel, adapt, effective_budget
 
+    budget = effective_budget(method, prior, budget, seed)
     key = None
     if cache is not None:
         demo_parts = [np.concatenate([d.states.ravel(), d.actions.ravel()])

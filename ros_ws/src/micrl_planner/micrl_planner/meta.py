@@ -7,7 +7,10 @@ one task with one data set, exposing the gradients of Appendix A.3 and the two H
 products. No ROS, no arena: the lattice, solver and networks live behind ``Problem``.
 
 - ``lower_level``: (K−1)-step gradient descent on G(η; θ, D) + λ/2‖η − ω‖², eq. (3),
-  η(k+1) = η(k) − τ[∇_η G(η(k); θ, D) + λ(η(k) − ω)], started at η(0) = ω.
+  η(k+1) = η(k) − τ[∇_η G(η(k); θ, D) + λ(η(k) − ω)], started at η(0) = ω; or (``lower =
+  'adam'``) the same gradients taken by Adam with step τ, which solves (3) in far fewer steps
+  (plain steps above τ ≈ 10⁻³ diverge on this arena; see the README). Algorithm 3's implicit
+  gradient only needs η̂ near the solution of (3), not how it was reached.
 - ``partial_gradient``: Algorithm 3 — (K−1) steps of gradient descent on problem (10),
   x(k+1) = x(k) − β([λI + ∇²_ηη G] x(k) − ∇_η L), then
   Δ_θ = ∇_θ L − ∇²_θη G x(K) and Δ_ω = λ x(K) (eqs. 8–9).
@@ -40,6 +43,7 @@ class MetaConfig:
     batch: tasks per meta-iteration B.  lr_theta, lr_omega: meta step sizes (line 8).
     optimizer: 'sgd' (line 8 exactly) or 'adam' (same direction, adaptive scale).
     clip: largest norm of a task's hyper-gradient (0 = no clipping).
+    lower: how the lower level steps: 'gd' (eq. 3 as written) or 'adam'.
     """
 
     alpha: float = 0.02
@@ -54,6 +58,7 @@ class MetaConfig:
     optimizer: str = 'adam'
     clip: float = 0.0
     first_order_only: bool = False
+    lower: str = 'gd'
 
     def __post_init__(self):
         if self.K < 1:
@@ -62,6 +67,8 @@ class MetaConfig:
             raise ValueError(f'batch must be ≥ 1, got {self.batch}')
         if self.optimizer not in ('sgd', 'adam'):
             raise ValueError(f'optimizer must be sgd or adam, got {self.optimizer!r}')
+        if self.lower not in ('gd', 'adam'):
+            raise ValueError(f'lower must be gd or adam, got {self.lower!r}')
         for name in ('alpha', 'lam', 'tau', 'beta', 'lr_theta', 'lr_omega'):
             if getattr(self, name) < 0:
                 raise ValueError(f'{name} must be ≥ 0')
@@ -70,15 +77,17 @@ class MetaConfig:
 
 
 def lower_level(problem, theta: torch.Tensor, omega: torch.Tensor, K: int, tau: float,
-                lam: float) -> torch.Tensor:
-    """η̂(θ, ω, D, K): K − 1 gradient steps on G(η; θ, D) + λ/2‖η − ω‖², from η(0) = ω.
+                lam: float, method: str = 'gd') -> torch.Tensor:
+    """η̂(θ, ω, D, K): K − 1 steps on G(η; θ, D) + λ/2‖η − ω‖², from η(0) = ω; plain
+    gradient steps of size τ (``method='gd'``) or Adam steps of size τ (``'adam'``).
 
     Returns η (P_c,). Each step costs one solver call (counted by ``problem``).
     """
     eta = omega.clone()
+    opt = _Adam(eta.numel(), tau, eta.dtype) if method == 'adam' else None
     for _ in range(K - 1):
-        g = problem.grad_eta(theta, eta)
-        eta = eta - tau * (g + lam * (eta - omega))
+        g = problem.grad_eta(theta, eta) + lam * (eta - omega)
+        eta = opt.step(eta, g) if opt is not None else eta - tau * g
     return eta
 
 
@@ -101,7 +110,7 @@ def partial_gradient(problem_1, problem_2, theta: torch.Tensor, omega: torch.Ten
     Δ_θ = ∇_θ L(θ, η̂, D2) − ∇²_θη G(η̂; θ, D1) x(K)  (line 5, eq. 8),
     Δ_ω = λ x(K)                                      (line 6, eq. 9).
     """
-    eta = lower_level(problem_1, theta, omega, cfg.K, cfg.tau, cfg.lam)
+    eta = lower_level(problem_1, theta, omega, cfg.K, cfg.tau, cfg.lam, cfg.lower)
     nll, g_theta, g_eta = problem_2.grads(theta, eta)
     x = torch.zeros_like(eta)
     for _ in range(cfg.K - 1):

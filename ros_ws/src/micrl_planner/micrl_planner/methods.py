@@ -8,8 +8,11 @@
 
 Methods (Appendix B):
 - 'micrl':    Algorithm 1 line 4 on the new task: η̂ = (K−1)-step lower level from ω on the
-              demonstration, φ = θ − α ∂L(θ, η̂)/∂θ (Algorithm 3's total derivative).
-              Its solver calls set the ``budget`` protocol's budget; ``budget`` is ignored.
+              demonstration, φ = θ − α ∂L(θ, η̂)/∂θ (Algorithm 3's total derivative), with
+              the meta-training constants, except those the prior's config['adapt'] sets for
+              the new task (``adapt_config``: the shipped prior solves the lower level with
+              100 Adam steps). Its solver calls set the ``budget`` protocol's budget;
+              ``budget`` is ignored.
 - 'icrl':     problem (1) from the networks' seeded initialisation (no prior).
 - 'icrl-pre': problem (1) from the jointly pre-trained prior (θ, ω).
 - 'meta-irl': MaxEnt IRL with a MAML reward prior (Xu et al. 2019), no cost: φ = θ − α∇_θL.
@@ -106,6 +109,12 @@ def meta_config(config: dict) -> MetaConfig:
     return MetaConfig(**config['meta'])
 
 
+def adapt_config(config: dict) -> MetaConfig:
+    """Algorithm 1 line 4's constants on a new task: the meta-training MetaConfig with the
+    prior's config['adapt'] overrides (e.g. {'K': 101, 'lower': 'adam', 'tau': 5e-3})."""
+    return dataclasses.replace(meta_config(config), **config.get('adapt', {}))
+
+
 def icrl_config(config: dict) -> IcrlConfig:
     return IcrlConfig(**config['icrl'])
 
@@ -190,6 +199,17 @@ def load_default_prior(method: str) -> Prior | None:
     return Prior.load(path)
 
 
+def effective_budget(method: str, prior: Prior | None, budget: int | None,
+                     seed: int = 0) -> int | None:
+    """``budget``, or None when it does not cut the method short (ICRL variants that finish
+    their ``IcrlConfig.iterations`` within it; the others ignore a budget): the same
+    adaptation, so one key for it."""
+    if budget is None or method not in ('icrl', 'icrl-pre'):
+        return None
+    cfg = icrl_config(prior.config if prior is not None else default_config(seed=seed))
+    return None if budget >= cfg.iterations * (cfg.K - 1) else budget
+
+
 def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = None,
           seed: int = 0, config: dict | None = None) -> AdaptedModel:
     """Adapt ``method`` to one demonstration, or to a list of demonstrations of one task
@@ -210,7 +230,7 @@ def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = No
     goal = goal_box_of(demos[0])
     problem = Problem(model, goal, demos, gamma=cfg['gamma'], counter=counter)
     if method in ('micrl', 'meta-irl'):
-        mcfg = meta_config(cfg)
+        mcfg = adapt_config(cfg)
         if method == 'meta-irl':
             mcfg = dataclasses.replace(mcfg, K=1)
         theta, eta, _ = adapt_reward(problem, prior.theta.to(model.dtype),

@@ -22,6 +22,7 @@ Bad input: one line on stderr, exit 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import pathlib
 import sys
@@ -118,6 +119,13 @@ def parse(argv):
     for name in ('alpha', 'lam', 'tau', 'beta', 'delta', 'lr_theta', 'lr_omega', 'clip'):
         p.add_argument('--' + name.replace('_', '-'), type=float, default=getattr(d, name))
     p.add_argument('--K', type=int, default=d.K)
+    p.add_argument('--lower', choices=('gd', 'adam'), default=d.lower,
+                   help='lower-level steps during meta-training (default gd, eq. 3)')
+    p.add_argument('--adapt-K', type=int, help='M-ICRL on a new task: K (default --K)')
+    p.add_argument('--adapt-tau', type=float, help='... its lower-level step (default --tau)')
+    p.add_argument('--adapt-lam', type=float, help='... its proximal weight (default --lam)')
+    p.add_argument('--adapt-lower', choices=('gd', 'adam'),
+                   help='... its lower-level steps (default --lower)')
     p.add_argument('--batch', type=int, default=d.batch)
     p.add_argument('--icrl-lr', type=float, default=IcrlConfig().lr_theta,
                    help='step size (θ and η) of the ICRL fine-tuning a prior gets on a new '
@@ -139,7 +147,14 @@ def main(argv=None) -> int:
     try:
         mcfg = MetaConfig(alpha=args.alpha, lam=args.lam, K=args.K, tau=args.tau,
                           beta=args.beta, delta=args.delta, batch=args.batch,
-                          lr_theta=args.lr_theta, lr_omega=args.lr_omega, clip=args.clip)
+                          lr_theta=args.lr_theta, lr_omega=args.lr_omega, clip=args.clip,
+                          lower=args.lower)
+        adapt = {k: v for k, v in (('K', args.adapt_K), ('tau', args.adapt_tau),
+                                   ('lam', args.adapt_lam), ('lower', args.adapt_lower))
+                 if v is not None}
+        if adapt and args.method != 'micrl':
+            raise ValueError('--adapt-* apply to --method micrl only')
+        dataclasses.replace(mcfg, **adapt)          # validates them
         if args.iterations < 0 or not (0.05 <= args.resolution <= 1.0):
             raise ValueError('need --iterations ≥ 0 and 0.05 ≤ --resolution ≤ 1')
     except ValueError as exc:
@@ -160,6 +175,8 @@ def main(argv=None) -> int:
                                 fourier=args.fourier)
     except ValueError as exc:
         return _fail(str(exc))
+    if adapt:
+        config['adapt'] = adapt
     config['train'] = {'method': args.method, 'seed': args.seed, 'data': str(args.data),
                        'max_eval': args.max_eval, 'max_tasks': args.max_tasks}
     counter = CallCounter()
