@@ -95,5 +95,13 @@ def test_effective_budget(prior):
     assert M.effective_budget('icrl', None, full, 0) is None
     assert M.effective_budget('icrl-pre', prior, full + 5, 0) is None
     assert M.effective_budget('icrl', None, 3, 0) == 3
-    assert M.effective_budget('micrl', prior, 3, 0) is None
+    assert M.effective_budget('micrl', prior, M.adapt_config(prior.config).K, 0) is None
+    assert M.effective_budget('micrl', prior, 1, 0) == 1
+    assert M.effective_budget('meta-irl', prior, 1, 0) is None
     assert M.effective_budget('icrl', None, None, 0) is None
+
+
+def test_budget_caps_micrl(demo, prior):
+    """budget b: at most b solver calls for M-ICRL's adaptation (plus the final solve)."""
+    assert M.adapt('micrl', demo, prior, budget=1).solver_calls == 1 + 1
+    assert M.adapt('micrl', demo, prior, budget=50).solver_calls == 2 + 1    # its K is 2

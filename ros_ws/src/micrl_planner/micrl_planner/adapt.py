@@ -291,7 +291,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--once', action='store_true', help='publish one plan and exit')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--budget', type=int, default=0,
-                   help='adaptation solver calls (default: the method default)')
+                   help='adaptation solver calls (default: the method default; M-ICRL: '
+                        '101 with the shipped prior, about 6 s; e.g. 3 for under a second)')
     return p
 
 

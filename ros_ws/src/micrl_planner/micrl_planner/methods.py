@@ -11,11 +11,12 @@ Methods (Appendix B):
               demonstration, φ = θ − α ∂L(θ, η̂)/∂θ (Algorithm 3's total derivative), with
               the meta-training constants, except those the prior's config['adapt'] sets for
               the new task (``adapt_config``: the shipped prior solves the lower level with
-              100 Adam steps). Its solver calls set the ``budget`` protocol's budget;
-              ``budget`` is ignored.
+              100 Adam steps). Its solver calls set the ``budget`` protocol's budget; a
+              ``budget`` b caps K at b (b − 1 lower-level calls, one for the reward step).
 - 'icrl':     problem (1) from the networks' seeded initialisation (no prior).
 - 'icrl-pre': problem (1) from the jointly pre-trained prior (θ, ω).
-- 'meta-irl': MaxEnt IRL with a MAML reward prior (Xu et al. 2019), no cost: φ = θ − α∇_θL.
+- 'meta-irl': MaxEnt IRL with a MAML reward prior (Xu et al. 2019), no cost: φ = θ − α∇_θL
+              (2 solver calls; ``budget`` is ignored).
 ICRL variants run ``IcrlConfig.iterations`` upper iterations, or until ``budget`` solver calls.
 
 The adaptation runs on the prior's training lattice (``resolution``, default 0.2 m: the steps
@@ -202,11 +203,14 @@ def load_default_prior(method: str) -> Prior | None:
 def effective_budget(method: str, prior: Prior | None, budget: int | None,
                      seed: int = 0) -> int | None:
     """``budget``, or None when it does not cut the method short (ICRL variants that finish
-    their ``IcrlConfig.iterations`` within it; the others ignore a budget): the same
-    adaptation, so one key for it."""
-    if budget is None or method not in ('icrl', 'icrl-pre'):
+    their ``IcrlConfig.iterations`` within it, M-ICRL when its K fits; Meta-IRL ignores a
+    budget): the same adaptation, so one key for it."""
+    if budget is None or method == 'meta-irl':
         return None
-    cfg = icrl_config(prior.config if prior is not None else default_config(seed=seed))
+    config = prior.config if prior is not None else default_config(seed=seed)
+    if method == 'micrl':
+        return None if budget >= adapt_config(config).K else budget
+    cfg = icrl_config(config)
     return None if budget >= cfg.iterations * (cfg.K - 1) else budget
 
 
@@ -233,6 +237,8 @@ def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = No
         mcfg = adapt_config(cfg)
         if method == 'meta-irl':
             mcfg = dataclasses.replace(mcfg, K=1)
+        elif budget is not None:
+            mcfg = dataclasses.replace(mcfg, K=max(1, min(mcfg.K, int(budget))))
         theta, eta, _ = adapt_reward(problem, prior.theta.to(model.dtype),
                                      prior.omega.to(model.dtype), mcfg)
     else:
