@@ -10,7 +10,9 @@ Protocols (issue 5):
 - ``generalize`` (default): starts uniform over drone_sim.arena.GENERALIZE_START_BOX (below
   the obstacle); with ``--mode dynamic`` lateral gusts push the flights off their plan.
 - ``budget``: every method gets M-ICRL's adaptation compute (solver calls); ICRL run to its
-  default length is reported beside it as ``icrl-full``. Starts as ``generalize``.
+  default length is reported beside it as ``icrl-full``. Starts as ``generalize``. (With the
+  shipped prior M-ICRL spends 101 calls, as many as ICRL's full run, so both ICRL columns
+  coincide; priors adapted in fewer calls, e.g. meta-training's own K, separate them.)
 
 results.json (format_version 1)::
 
