@@ -442,10 +442,12 @@ def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: path
         for ax, method in zip(axes[0], panels, strict=True):
             model = models.get((method, task.task_id))
             if model is not None:
-                # Meta-IRL learns no cost: show its reward instead.
-                grid, what = np.asarray(model.cost_map()), 'max_a c(s, a)'
+                # The mean over headings: a learned cost is often saturated (c ≈ C_c) for
+                # some heading everywhere, so its max shows nothing. Meta-IRL learns no
+                # cost: show its reward instead.
+                grid, what = np.asarray(model.cost_map('mean')), 'mean_a c(s, a)'
                 if method == 'meta-irl':
-                    grid, what = np.asarray(model.reward_map()), 'max_a r(s, a)'
+                    grid, what = np.asarray(model.reward_map('mean')), 'mean_a r(s, a)'
                 im = ax.imshow(grid, origin='lower', extent=model.map_extent(), cmap='magma')
                 bar = fig.colorbar(im, ax=ax, fraction=0.08, pad=0.02, format='%.3g')
                 bar.ax.tick_params(labelsize=6)
