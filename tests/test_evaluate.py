@@ -91,3 +91,16 @@ def test_ci_gate_micrl_no_worse_than_icrl(tmp_path):
     res = json.loads((tmp_path / 'results.json').read_text())
     assert res['protocol'] == 'generalize'
     assert res['methods']['icrl']['solver_calls'] == 101
+
+
+def test_extra_demonstrations_twice_in_one_folder(tmp_path):
+    """with_extra_demos: seeded (the same demonstrations twice), any number of calls."""
+    from micrl_planner.evaluate import tasks_from_seed, with_extra_demos
+
+    cfg = EvalConfig(tasks=1, demos=3, seed=2)
+    tasks = tasks_from_seed(cfg, tmp_path)
+    a = with_extra_demos(cfg, tasks, tmp_path)[0]
+    b = with_extra_demos(cfg, tasks, tmp_path)[0]
+    assert len(a.demos) == 3 and a.demo is tasks[0].demo
+    assert all((x.states == y.states).all() for x, y in zip(a.extra, b.extra, strict=True))
+    assert not (a.extra[0].states[:5] == a.extra[1].states[:5]).all()

@@ -190,6 +190,7 @@ def with_extra_demos(cfg: EvalConfig, tasks: list[TestTask],
     from drone_sim.env import DroneEnv, SimConfig
 
     out = []
+    workdir = pathlib.Path(tempfile.mkdtemp(prefix=f'demos{cfg.demos}-', dir=workdir))
     with DroneEnv(SimConfig(mode='kinematic', n_headings=cfg.n_headings)) as env:
         for ti, task in enumerate(tasks):
             extra = []
