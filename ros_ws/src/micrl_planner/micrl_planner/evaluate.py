@@ -222,14 +222,15 @@ def adapt_cached(method: str, task: TestTask, prior, budget, seed: int,
 
     Returns (AdaptedModel, adaptation seconds as measured when it was adapted)."""
     from micrl_planner import checkpoint as ck
-    from micrl_planner.methods import AdaptedModel, adapt, effective_budget
+    from micrl_planner.methods import AdaptedModel, adapt, default_config, effective_budget
 
     budget = effective_budget(method, prior, budget, seed)
     key = None
     if cache is not None:
         demo_parts = [np.concatenate([d.states.ravel(), d.actions.ravel()])
                       for d in task.demos]
-        prior_parts = ([] if prior is None
+        # no prior (ICRL): the networks' initialisation and settings are default_config's
+        prior_parts = ([default_config(seed=seed)] if prior is None
                        else [prior.theta, prior.omega, prior.config])
         key = _digest(method, budget, seed, *demo_parts, *prior_parts)
         path = cache / f'{method}-{task.task_id}-{key[:16]}.pt'
