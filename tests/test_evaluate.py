@@ -104,3 +104,45 @@ def test_extra_demonstrations_twice_in_one_folder(tmp_path):
     assert len(a.demos) == 3 and a.demo is tasks[0].demo
     assert all((x.states == y.states).all() for x, y in zip(a.extra, b.extra, strict=True))
     assert not (a.extra[0].states[:5] == a.extra[1].states[:5]).all()
+
+
+def test_cache_reuses_adaptations_across_protocols(tmp_path):
+    """--cache: the second run (another protocol) flies the stored models; a damaged cache
+    file is adapted again, never fatal; --demos 2 adapts from two demonstrations."""
+    cache = tmp_path / 'cache'
+    common = ['--methods', 'micrl', '--tasks', '1', '--rollouts', '2', '--plots', '',
+              '--cache', str(cache)]
+    first = run_evaluate(tmp_path, *common, '--protocol', 'paper')
+    assert first.returncode == 0, first.stderr
+    stored = sorted(cache.glob('micrl-test_000-*.pt'))
+    assert len(stored) == 1
+    r1 = json.loads((tmp_path / 'results.json').read_text())
+    second = run_evaluate(tmp_path, *common, '--protocol', 'generalize')
+    assert second.returncode == 0, second.stderr
+    r2 = json.loads((tmp_path / 'results.json').read_text())
+    # the same adapted model (its adaptation time is the stored one), flown from other starts
+    assert r2['methods']['micrl']['adapt_s'] == r1['methods']['micrl']['adapt_s']
+    assert r2['protocol'] == 'generalize' and r1['protocol'] == 'paper'
+    assert sorted(cache.glob('*.pt')) == stored
+    stored[0].write_bytes(b'not a checkpoint')
+    third = run_evaluate(tmp_path, *common, '--protocol', 'paper')
+    assert third.returncode == 0, third.stderr
+    r3 = json.loads((tmp_path / 'results.json').read_text())
+    assert [e['path'] for e in r3['episodes']] == [e['path'] for e in r1['episodes']]
+    two = run_evaluate(tmp_path, *common, '--protocol', 'paper', '--demos', '2')
+    assert two.returncode == 0, two.stderr
+    assert json.loads((tmp_path / 'results.json').read_text())['demos'] == 2
+    assert len(list(cache.glob('micrl-test_000-*.pt'))) == 2   # another key: other demos
+
+
+def test_prior_option(tmp_path):
+    from micrl_planner.methods import DATA_DIR
+
+    ok = run_evaluate(tmp_path, '--methods', 'micrl', '--tasks', '1', '--rollouts', '2',
+                      '--plots', '', '--prior', f'micrl={DATA_DIR / "micrl.pt"}')
+    assert ok.returncode == 0, ok.stderr
+    for spec, words in (('micrl', 'METHOD=PATH'), ('icrl=x.pt', 'METHOD=PATH'),
+                        (f'micrl={tmp_path / "none.pt"}', 'none.pt')):
+        bad = run_evaluate(tmp_path, '--methods', 'micrl', '--prior', spec)
+        assert bad.returncode == 2 and words in bad.stderr
+        assert len(bad.stderr.strip().splitlines()) == 1
