@@ -42,8 +42,7 @@ def main(argv=None) -> int:
     ap.add_argument('--plot', default='docs/results/sr-vs-data.png')
     args = ap.parse_args(argv)
     methods = tuple(m for m in args.methods.split(',') if m)
-    base = ev.EvalConfig(protocol=args.protocol, tasks=args.tasks, rollouts=args.rollouts,
-                         converged=False)
+    base = ev.EvalConfig(protocol=args.protocol, tasks=args.tasks, rollouts=args.rollouts)
     tasks = ev.tasks_from_manifest(args.data, args.tasks, base.n_headings)
 
     by_tasks = {}

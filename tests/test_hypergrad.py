@@ -143,3 +143,48 @@ def test_first_order_only_is_worse(setup, exact, best):
     hg = meta.hyper_gradient(p_tr, p_ev, p_tr, theta, omega, phi, cfg)
     fo = torch.cat([hg.g_theta, hg.g_omega])
     assert _err(fo, exact) > 10 * _err(best, exact)
+
+
+# ---------------------------------------------------------------------- unrolled (lower msgd)
+def _unrolled_exact(model, p_tr, p_ev, theta, omega, log_step, steps):
+    """F = L(θ, η(steps); D_eval) with η(k+1) = η(k) − e^ℓ ⊙ g/rms(g), by autograd through
+    the exact dense solves (second derivatives of G through the soft Bellman solve)."""
+    a = log_step.exp()
+    eta = omega
+    for _ in range(steps):
+        (g,) = torch.autograd.grad(_phi(model, p_tr, theta, eta), eta, create_graph=True)
+        eta = eta - a * g / g.pow(2).mean().sqrt()
+    return _nll(model, p_ev, theta, eta)
+
+
+@pytest.mark.parametrize('activation', ['relu', 'tanh'])
+def test_unrolled_hypergradient_matches_autograd(activation):
+    """The shipped procedure's settings: ReLU networks of the shipped width, λ = α = 0,
+    K − 1 = 5 steps, the shipped initial step size with a spread of step sizes."""
+    torch.set_num_threads(1)
+    layout = sample_layouts(1, 3)[0]
+    with DroneEnv(SimConfig()) as env:
+        demos = [demonstrate(env, layout, seed=s).demonstration() for s in range(3)]
+    dt = torch.float64
+    rn, cn = RewardNet(reward_config(), dtype=dt), CostNet(cost_config(), dtype=dt)
+    if activation == 'tanh':
+        rn, cn = _smooth(rn), _smooth(cn)
+    model = Model(Lattice.build(0.5), rn, cn, dtype=dt)
+    p_tr = Problem(model, layout.goal_box(), demos[:1], gamma=0.99, tol=1e-12)
+    p_ev = Problem(model, layout.goal_box(), demos[1:], gamma=0.99, task=p_tr.task, tol=1e-12)
+    theta, omega = model.initial()
+    gen = torch.Generator().manual_seed(0)
+    log_step = (torch.log(torch.tensor(0.03, dtype=dt))
+                + 0.5 * torch.randn(omega.shape, generator=gen, dtype=dt))
+    steps = 5
+    ug = meta.unrolled_hyper_gradient(p_tr, p_ev, theta, omega, log_step, steps)
+
+    th, om, ls = (t.clone().requires_grad_(True) for t in (theta, omega, log_step))
+    F = _unrolled_exact(model, p_tr, p_ev, th, om, ls, steps)
+    g_th, g_om, g_ls = torch.autograd.grad(F, (th, om, ls))
+    assert abs(float(F.detach()) - ug.nll_eval) < 1e-8 * max(1.0, abs(float(F)))
+    for ours, ref in ((ug.g_theta, g_th), (ug.g_omega, g_om), (ug.g_log_step, g_ls)):
+        assert _cos(ours, ref) > 0.9999
+        assert _err(ours, ref) < 1e-5
+    # the procedure moved the cost (the check is not of a no-op)
+    assert float((ug.eta - omega).norm() / omega.norm()) > 1e-3

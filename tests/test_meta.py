@@ -110,3 +110,72 @@ def test_adam_lower_level(tasks):
             assert objective(eta, lam) < objective(omega, lam)
     with pytest.raises(ValueError, match='lower'):
         meta.MetaConfig(lower='newton')
+
+
+# ---------------------------------------------------------------------------- lower 'msgd'
+MSGD = dict(lower='msgd', K=6, tau=2e-2, alpha=0.0, lam=0.0, lr_theta=1e-3, lr_omega=1e-3,
+            lr_steps=2e-2, batch=3)
+
+
+@pytest.fixture(scope='module')
+def split():
+    """Twenty layouts: fourteen to meta-train on, six held out (one D_tr demo, three D_eval)."""
+    torch.set_num_threads(1)
+    model = Model(Lattice.build(0.5), RewardNet(reward_config(hidden=(16, 16))),
+                  CostNet(cost_config(hidden=(16, 16))))
+    out = []
+    with DroneEnv(SimConfig()) as env:
+        for layout in sample_layouts(20, 11):
+            demos = [demonstrate(env, layout, seed=s).demonstration() for s in range(4)]
+            tr = Problem(model, layout.goal_box(), demos[:1])
+            ev = Problem(model, layout.goal_box(), demos[1:], task=tr.task)
+            out.append(meta.MetaTask(tr=tr, eval=ev, h=ev))
+    return model, out[:14], out[14:]
+
+
+def _heldout_objective(tasks, theta, omega, log_step, steps):
+    """Mean F = L(θ, η(steps); D_eval) over tasks, η adapted on D_tr by the procedure."""
+    total = 0.0
+    for t in tasks:
+        t.tr.reset()
+        t.eval.reset()
+        eta, _, _ = meta.msgd_lower(t.tr, theta, omega, log_step, steps)
+        total += t.eval.nll(theta, eta, per_step=False)
+    return total / len(tasks)
+
+
+def test_msgd_meta_training_lowers_heldout_objective(split):
+    """Meta-training through the procedure it is used with lowers the meta-objective on
+    layouts it never saw, against its own initialisation (the shipped K, τ and meta steps)."""
+    model, train, held = split
+    theta, omega = model.initial()
+    cfg = meta.MetaConfig(**MSGD)
+    tr = meta.MetaTrainer(train, theta, omega, cfg, seed=0)
+    before = _heldout_objective(held, theta, omega, tr.log_step, cfg.K - 1)
+    for _ in range(60):
+        tr.step(heldout=False)
+    after = _heldout_objective(held, tr.theta, tr.omega, tr.log_step, cfg.K - 1)
+    assert after < 0.95 * before, (before, after)     # measured: 56.2 -> 51.4
+    assert not torch.equal(tr.log_step, torch.full_like(omega, float(torch.log(
+        torch.tensor(cfg.tau)))))                       # the step sizes were learned too
+
+
+def test_msgd_trainer_resumes_exactly(split):
+    model, train, _ = split
+    theta, omega = model.initial()
+    cfg = meta.MetaConfig(**MSGD)
+    a = meta.MetaTrainer(train, theta, omega, cfg, seed=2)
+    a.step()
+    b = meta.MetaTrainer(train, theta, omega, cfg, seed=2)
+    b.load_state(a.state())
+    a.step()
+    b.step()
+    for x, y in ((a.theta, b.theta), (a.omega, b.omega), (a.log_step, b.log_step)):
+        assert torch.equal(x, y)
+
+
+def test_msgd_config_checks():
+    with pytest.raises(ValueError, match='alpha = lam = 0'):
+        meta.MetaConfig(lower='msgd', alpha=1e-3, lam=0.0)
+    with pytest.raises(ValueError, match='alpha = lam = 0'):
+        meta.MetaConfig(lower='msgd', alpha=0.0, lam=1.0)

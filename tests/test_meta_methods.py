@@ -105,3 +105,49 @@ def test_budget_caps_micrl(demo, prior):
     """budget b: at most b solver calls for M-ICRL's adaptation (plus the final solve)."""
     assert M.adapt('micrl', demo, prior, budget=1).solver_calls == 1 + 1
     assert M.adapt('micrl', demo, prior, budget=50).solver_calls == 2 + 1    # its K is 2
+
+
+@pytest.fixture(scope='module')
+def msgd_prior():
+    """A prior of the shipped kind (lower 'msgd': 5 learned-step cost steps) on 0.5 m."""
+    from micrl_planner.meta import MetaConfig
+
+    cfg = M.default_config(resolution=0.5, meta=MetaConfig(lower='msgd', K=6, tau=2e-2,
+                                                           alpha=0.0, lam=0.0))
+    theta, omega = M.build_model(cfg).initial()
+    gen = torch.Generator().manual_seed(3)
+    log_step = float(np.log(2e-2)) + 0.3 * torch.randn(omega.shape, generator=gen)
+    return M.Prior('micrl', theta, omega, cfg, log_step=log_step)
+
+
+def test_msgd_adapts_as_trained_within_budget(demo, msgd_prior, tmp_path):
+    """The stored procedure runs unchanged: its K − 1 steps with its learned step sizes (the
+    reward kept at θ); a budget b < K − 1 takes the first b of them; saved and loaded, the
+    prior adapts to the same model."""
+    from micrl_planner import meta
+    from micrl_planner.icrl import Problem
+
+    full = M.adapt('micrl', demo, msgd_prior)
+    assert full.solver_calls == 5 + 1
+    assert torch.equal(full.theta, msgd_prior.theta)
+    model = M.build_model(msgd_prior.config)
+    ref, _, _ = meta.msgd_lower(Problem(model, goal_box_of(demo), [demo]), msgd_prior.theta,
+                                msgd_prior.omega, msgd_prior.log_step, 5)
+    assert torch.allclose(full.eta, ref)
+    assert not torch.allclose(full.eta, msgd_prior.omega)
+    assert M.adapt('micrl', demo, msgd_prior, budget=3).solver_calls == 3 + 1
+    assert M.effective_budget('micrl', msgd_prior, 5, 0) is None
+    assert M.effective_budget('micrl', msgd_prior, 100, 0) is None
+    assert M.effective_budget('micrl', msgd_prior, 3, 0) == 3
+    msgd_prior.save(tmp_path / 'p.pt')
+    back = M.Prior.load(tmp_path / 'p.pt')
+    assert torch.equal(back.log_step, msgd_prior.log_step)
+    assert torch.equal(M.adapt('micrl', demo, back).eta, full.eta)
+
+
+def test_msgd_prior_needs_its_step_sizes(msgd_prior):
+    with pytest.raises(CheckpointError, match='log_step'):
+        M.Prior('micrl', msgd_prior.theta, msgd_prior.omega, msgd_prior.config)
+    with pytest.raises(CheckpointError, match='does not match'):
+        M.Prior('micrl', msgd_prior.theta, msgd_prior.omega, msgd_prior.config,
+                log_step=msgd_prior.log_step[:-1])

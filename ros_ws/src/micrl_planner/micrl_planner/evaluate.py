@@ -9,15 +9,17 @@ Protocols (issue 5):
 - ``paper``: starts from the demonstration start distribution (design.md), as Table 1.
 - ``generalize`` (default): starts uniform over drone_sim.arena.GENERALIZE_START_BOX (below
   the obstacle); with ``--mode dynamic`` lateral gusts push the flights off their plan.
-- ``budget``: every method gets M-ICRL's adaptation compute (solver calls); ICRL run to its
-  default length is reported beside it as ``icrl-full``. Starts as ``generalize``. (With the
-  shipped prior M-ICRL spends 101 calls, as many as ICRL's full run, so both ICRL columns
-  coincide; priors adapted in fewer calls, e.g. meta-training's own K, separate them.)
+
+``--budget B`` (either protocol): every method adapts within B solver calls (a soft solve with
+its occupancy, or a Hessian–vector product, each count; the final 0.1 m policy solve, common
+to all, does not): ICRL and ICRL(pre) stop after B iterations, M-ICRL takes at most B of its
+learned steps, Meta-IRL's one step fits any B ≥ 1. ``bench/anytime.py`` runs the curve
+B ∈ {1, 3, 10, 30, 100}.
 
 results.json (format_version 1)::
 
     {"format_version": 1, "protocol": str, "mode": str, "gust_prob": float, "seed": int,
-     "rollouts": int, "tasks": int,
+     "rollouts": int, "tasks": int, "budget": int | null,
      "methods": {name: {"sr_mean", "sr_std", "cvr_mean", "cvr_std",
                         "greedy_sr", "greedy_cvr", "solver_calls", "adapt_s"}},
      "published": {name: {"sr": [mean, std], "cvr": [mean, std]}},
@@ -61,10 +63,10 @@ from drone_sim.arena import (
 log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
-PROTOCOLS = ('paper', 'generalize', 'budget')
+PROTOCOLS = ('paper', 'generalize')
 ALL_METHODS = ('micrl', 'icrl', 'icrl-pre', 'meta-irl', 'expert')
 LABELS = {'micrl': 'M-ICRL', 'icrl': 'ICRL', 'icrl-pre': 'ICRL(pre)', 'meta-irl': 'Meta-IRL',
-          'expert': 'Expert', 'icrl-full': 'ICRL (converged)'}
+          'expert': 'Expert'}
 #: Table 1, drone row (design.md): (mean, std).
 PUBLISHED = {
     'micrl': {'sr': (0.96, 0.02), 'cvr': (0.02, 0.02)},
@@ -92,8 +94,8 @@ class EvalConfig:
     gust_prob: float = 0.0
     seed: int = 0
     n_headings: int = DEFAULT_N_HEADINGS
-    converged: bool = True  # budget protocol: also report ICRL at its full default length
     demos: int = 1          # demonstrations each method adapts from (1 = the paper's)
+    budget: int | None = None  # solver calls each method may spend adapting (None: its own)
 
     def __post_init__(self):
         if self.protocol not in PROTOCOLS:
@@ -107,6 +109,8 @@ class EvalConfig:
             raise EvaluateError(f'unknown mode {self.mode!r}')
         if not 0.0 <= self.gust_prob <= 1.0:
             raise EvaluateError('--gusts must lie in [0, 1]')
+        if self.budget is not None and self.budget < 1:
+            raise EvaluateError('--budget must be at least 1 solver call')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -317,8 +321,6 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
         if m not in priors and m != 'icrl':
             priors[m] = load_default_prior(m)
     run_methods = list(cfg.methods)
-    if cfg.protocol == 'budget' and 'icrl' in cfg.methods and cfg.converged:
-        run_methods.append('icrl-full')
     episodes, models, stats = [], {}, {m: {'solver_calls': [], 'adapt_s': []} for m in run_methods}
     sim = SimConfig(mode=cfg.mode, n_headings=cfg.n_headings, gust_prob=cfg.gust_prob)
     bar = tqdm(total=len(tasks) * len(run_methods), desc='evaluate', disable=not progress,
@@ -326,12 +328,6 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
     with DroneEnv(sim) as env:
         for ti, task in enumerate(tasks):
             task_starts = starts(cfg, ti)
-            budget = None
-            if cfg.protocol == 'budget':
-                # M-ICRL's adaptation calls; the final 0.1 m policy solve (+1) is common to all.
-                ref, _ = adapt_cached('micrl', task, priors.get('micrl'), None, cfg.seed,
-                                      cache)
-                budget = ref.solver_calls - 1
             for method in run_methods:
                 bar.set_postfix_str(f'{task.task_id} {method}')
                 seeds = [int(cfg.seed * 100_003 + ti * 1009 + k) for k in range(cfg.rollouts + 1)]
@@ -341,9 +337,7 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
                         episodes.append(episode_record(method, task, ep, 'rollout', s))
                     bar.update()
                     continue
-                base = 'icrl' if method == 'icrl-full' else method
-                model, secs = adapt_cached(base, task, priors.get(base),
-                                           budget if method != 'icrl-full' else None,
+                model, secs = adapt_cached(method, task, priors.get(method), cfg.budget,
                                            cfg.seed, cache)
                 stats[method]['adapt_s'].append(secs)
                 stats[method]['solver_calls'].append(model.solver_calls)
@@ -366,7 +360,8 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
         methods[m]['adapt_s'] = float(np.mean(secs)) if secs else 0.0
     results = {'format_version': FORMAT_VERSION, 'protocol': cfg.protocol, 'mode': cfg.mode,
                'gust_prob': cfg.gust_prob, 'seed': cfg.seed, 'rollouts': cfg.rollouts,
-               'tasks': len(tasks), 'demos': cfg.demos, 'methods': methods,
+               'tasks': len(tasks), 'demos': cfg.demos, 'budget': cfg.budget,
+               'methods': methods,
                'published': {m: {'sr': list(v['sr']), 'cvr': list(v['cvr'])}
                              for m, v in PUBLISHED.items()},
                'episodes': episodes}
@@ -401,7 +396,8 @@ def table_markdown(results: dict) -> str:
         f"{results['methods'][m]['solver_calls']:.0f}" for m in names) + ' |')
     title = (f"protocol `{results['protocol']}`, mode `{results['mode']}`, gusts "
              f"{results['gust_prob']}, {results['tasks']} test layouts × "
-             f"{results['rollouts']} rollouts, seed {results['seed']}")
+             f"{results['rollouts']} rollouts, seed {results['seed']}"
+             + (f", budget {results['budget']} solver calls" if results.get('budget') else ''))
     return title + '\n\n' + '\n'.join(rows)
 
 
@@ -494,8 +490,8 @@ def parse_args(argv):
                         'dynamic mode, else 0)')
     p.add_argument('--out', default='results.json')
     p.add_argument('--plots', default='plots', help='folder for the PNG plots ("" for none)')
-    p.add_argument('--no-converged', action='store_true',
-                   help='budget protocol: skip the converged ICRL column (icrl-full)')
+    p.add_argument('--budget', type=int, default=None,
+                   help='solver calls every method may spend adapting (default: its own)')
     p.add_argument('--check', action='store_true',
                    help='exit 1 unless M-ICRL SR >= ICRL SR and M-ICRL CVR <= ICRL CVR')
     p.add_argument('--demos', type=int, default=1,
@@ -537,8 +533,8 @@ def main(argv=None) -> int:
         cfg = EvalConfig(protocol=args.protocol,
                          methods=tuple(m.strip() for m in args.methods.split(',') if m.strip()),
                          tasks=args.tasks, rollouts=args.rollouts, mode=args.mode,
-                         gust_prob=gusts, seed=args.seed, converged=not args.no_converged,
-                         demos=args.demos)
+                         gust_prob=gusts, seed=args.seed, demos=args.demos,
+                         budget=args.budget)
         priors = load_priors(args.prior)
         with tempfile.TemporaryDirectory(prefix='micrl-eval-') as tmp:
             if args.data:

@@ -273,6 +273,19 @@ def hvp_eta_eta(nets: LatticeNets, theta, eta, lin: Linearisation, rho: torch.Te
     drho = H_Phi (-J_c v), and grad_eta (g . v - sum drho c) is the product: the networks'
     second derivatives (double backward) plus J_c^T H_Phi J_c v.
     """
+    return _hvp_eta(nets, theta, eta, lin, rho, demo, v, with_theta=False)[0]
+
+
+def hvp_eta_pair(nets: LatticeNets, theta, eta, lin: Linearisation, rho: torch.Tensor,
+                 demo: DemoSet, v):
+    """(hess_eta_eta G . v (eta's form), hess_theta_eta G . v (theta's form)) from one
+    occupancy tangent drho = H_Phi (-J_c v): ``hvp_eta_eta`` and ``hvp_theta_eta`` together,
+    what the backward pass through an unrolled lower level needs per step
+    (``meta.unrolled_hyper_gradient``)."""
+    return _hvp_eta(nets, theta, eta, lin, rho, demo, v, with_theta=True)
+
+
+def _hvp_eta(nets, theta, eta, lin, rho, demo, v, with_theta: bool):
     et = _requires_grad(eta)
     with torch.enable_grad():
         out = nets.f_c(et, nets.feats)                               # (S, A)
@@ -284,7 +297,12 @@ def hvp_eta_eta(nets: LatticeNets, theta, eta, lin: Linearisation, rho: torch.Te
         drho = torch.as_tensor(lin.tangent(demo.d0, dx), dtype=out.dtype)
         h = torch.autograd.grad(gv - (drho * out.masked_fill(nets.blocked, 0.0)).sum(),
                                 _leaves(et))
-    return _like(eta, [hi.detach() for hi in h])
+        ht = None
+        if with_theta:
+            th = _requires_grad(theta)
+            r = nets.f_r(th, nets.feats).masked_fill(nets.blocked, 0.0)
+            (ht,) = _grads((drho * r).sum(), [th])
+    return _like(eta, [hi.detach() for hi in h]), ht
 
 
 def hvp_theta_eta(nets: LatticeNets, theta, eta, lin: Linearisation, d0, v):

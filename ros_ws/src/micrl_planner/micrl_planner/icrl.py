@@ -107,9 +107,11 @@ class Model:
 class Problem:
     """One task with one data set: gradients and HVPs of Φ(θ, η; D) (module docstring).
 
-    The last solution is cached (keyed on θ, η) and its V warm-starts the next solve; tol is
-    the solver's relative residual (finite-difference checks want ~1e-12).
+    The last ``KEEP`` solutions are cached (keyed on θ, η) and the newest V warm-starts the
+    next solve; tol is the solver's relative residual (finite-difference checks want ~1e-12).
     """
+
+    KEEP = 32
 
     def __init__(self, model: Model, goal_box, demos, gamma: float = 0.99,
                  counter: CallCounter | None = None, task=None, tol: float = 1e-6):
@@ -118,16 +120,15 @@ class Problem:
         self.data = DemoSet.build(model.lattice, demos, self.task.gamma, model.dtype)
         self.counter = counter or CallCounter()
         self.tol = tol
-        self._key = None
-        self._sol = None
-        self._rho = None
+        self._solved: list = []    # [(θ, η, SoftSolution, ρ)], newest last
         self._V = None
 
     # -- solving -----------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget the cached solution and warm start: what follows depends on its inputs only
         (trainers call this per task step, so a resumed run repeats an uninterrupted one)."""
-        self._key = self._sol = self._rho = self._V = None
+        self._solved = []
+        self._V = None
 
     def maps(self, theta, eta) -> tuple[torch.Tensor, torch.Tensor]:
         """r (S, A), c (S, A) on the lattice."""
@@ -135,17 +136,20 @@ class Problem:
         return self.model.r(theta, F), self.model.c(eta, F)
 
     def solve(self, theta: torch.Tensor, eta: torch.Tensor):
-        """(SoftSolution, ρ (S, A)) at (θ, η); one solver call unless cached."""
-        key = (theta.detach().clone(), eta.detach().clone())
-        if self._key is not None and torch.equal(key[0], self._key[0]) \
-                and torch.equal(key[1], self._key[1]):
-            return self._sol, self._rho
+        """(SoftSolution, ρ (S, A)) at (θ, η); one solver call unless one of the last
+        ``KEEP`` solutions is at exactly (θ, η) (the unrolled lower level's backward pass
+        revisits its iterates)."""
+        for th, et, sol, rho in reversed(self._solved):
+            if torch.equal(th, theta.detach()) and torch.equal(et, eta.detach()):
+                return sol, rho
         with torch.no_grad():
             r, c = self.maps(theta, eta)
         sol = sv.soft_solve(r, c, self.task, V0=self._V, tol=self.tol)
         rho = sv.occupancy(sol, self.task, self.data.d0)
         self.counter.calls += 1
-        self._key, self._sol, self._rho, self._V = key, sol, rho, sol.V
+        self._solved = [*self._solved[1 - self.KEEP:],
+                        (theta.detach().clone(), eta.detach().clone(), sol, rho)]
+        self._V = sol.V
         return sol, rho
 
     def grads(self, theta, eta) -> tuple[float, torch.Tensor, torch.Tensor]:
@@ -178,6 +182,13 @@ class Problem:
         sol, rho = self.solve(theta, eta)
         return gr.hvp_eta_eta(self.model.nets, theta, eta, sol.linearisation(), rho,
                               self.data, v)
+
+    def hvp_eta_pair(self, theta, eta, v) -> tuple[torch.Tensor, torch.Tensor]:
+        """(∇²_ηη G·v (P_c,), ∇²_θη G·v (P_r,)) on the cached solve, one shared occupancy
+        tangent (``gradients.hvp_eta_pair``)."""
+        sol, rho = self.solve(theta, eta)
+        return gr.hvp_eta_pair(self.model.nets, theta, eta, sol.linearisation(), rho,
+                               self.data, v)
 
     def hvp_theta_eta(self, theta, eta, v) -> torch.Tensor:
         """∇²_θη G(η; θ, D)·v (P_r,) on the cached solve (``gradients.hvp_theta_eta``)."""

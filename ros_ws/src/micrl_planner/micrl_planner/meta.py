@@ -16,6 +16,17 @@ products. No ROS, no arena: the lattice, solver and networks live behind ``Probl
   Δ_θ = ∇_θ L − ∇²_θη G x(K) and Δ_ω = λ x(K) (eqs. 8–9).
 - ``hyper_gradient``: Algorithm 2 — first-order approximation (eqs. 6–7) of the
   hyper-gradients (4)–(5) with perturbation δ.
+- ``msgd_lower`` / ``unrolled_hyper_gradient`` (``lower = 'msgd'``): the fast procedure the
+  shipped prior is meta-trained through and adapted with. K − 1 steps on G(η; θ, D_tr) from
+  η(0) = ω (λ = 0) with learned per-parameter step sizes a = exp(ℓ) (P_c,) (Meta-SGD, Li et
+  al. 2017) on the RMS-normalised gradient,
+      η(k+1) = η(k) − a ⊙ g_k / rms(g_k),   g_k = ∇_η G(η(k); θ, D_tr),
+  the reward kept at θ (φ = θ, α = 0), and the exact gradient of the outer loss
+  F(θ, ω, ℓ) = L(θ, η(K−1); D_eval) by reverse mode through the K − 1 steps: with
+  v = ∂F/∂η(k+1), u = a ⊙ v and w = (u − ĝ ĝ·u)/rms(g_k) (ĝ = g_k/‖g_k‖),
+      ∂F/∂ℓ += −u ⊙ g_k/rms(g_k),  ∂F/∂θ += −∇²_θη G(η(k))·w,  v ← v − ∇²_ηη G(η(k))·w,
+  and ∂F/∂ω = v at k = 0. One solve per step on D_tr (K − 1 calls at test time), one on
+  D_eval, and K − 1 Hessian–vector products that share each step's cached solve.
 - ``MetaTrainer``: Algorithm 1, task batches of size B, step sizes exposed in ``MetaConfig``.
 """
 
@@ -43,7 +54,9 @@ class MetaConfig:
     batch: tasks per meta-iteration B.  lr_theta, lr_omega: meta step sizes (line 8).
     optimizer: 'sgd' (line 8 exactly) or 'adam' (same direction, adaptive scale).
     clip: largest norm of a task's hyper-gradient (0 = no clipping).
-    lower: how the lower level steps: 'gd' (eq. 3 as written) or 'adam'.
+    lower: how the lower level steps: 'gd' (eq. 3 as written), 'adam', or 'msgd' (learned
+    per-parameter steps, exact unrolled hyper-gradient; module docstring): then τ is the
+    initial step size, λ and α must be 0, and lr_steps is the meta step size of ℓ = log a.
     """
 
     alpha: float = 0.02
@@ -59,6 +72,7 @@ class MetaConfig:
     clip: float = 0.0
     first_order_only: bool = False
     lower: str = 'gd'
+    lr_steps: float = 0.0
 
     def __post_init__(self):
         if self.K < 1:
@@ -67,9 +81,11 @@ class MetaConfig:
             raise ValueError(f'batch must be ≥ 1, got {self.batch}')
         if self.optimizer not in ('sgd', 'adam'):
             raise ValueError(f'optimizer must be sgd or adam, got {self.optimizer!r}')
-        if self.lower not in ('gd', 'adam'):
-            raise ValueError(f'lower must be gd or adam, got {self.lower!r}')
-        for name in ('alpha', 'lam', 'tau', 'beta', 'lr_theta', 'lr_omega'):
+        if self.lower not in ('gd', 'adam', 'msgd'):
+            raise ValueError(f'lower must be gd, adam or msgd, got {self.lower!r}')
+        if self.lower == 'msgd' and (self.alpha != 0 or self.lam != 0):
+            raise ValueError('lower msgd adapts the cost only, from ω: needs alpha = lam = 0')
+        for name in ('alpha', 'lam', 'tau', 'beta', 'lr_theta', 'lr_omega', 'lr_steps'):
             if getattr(self, name) < 0:
                 raise ValueError(f'{name} must be ≥ 0')
         if self.delta <= 0:
@@ -89,6 +105,60 @@ def lower_level(problem, theta: torch.Tensor, omega: torch.Tensor, K: int, tau: 
         g = problem.grad_eta(theta, eta) + lam * (eta - omega)
         eta = opt.step(eta, g) if opt is not None else eta - tau * g
     return eta
+
+
+def _rms(g: torch.Tensor) -> torch.Tensor:
+    return g.pow(2).mean().sqrt().clamp_min(1e-30)
+
+
+def msgd_lower(problem, theta: torch.Tensor, omega: torch.Tensor, log_step: torch.Tensor,
+               steps: int) -> tuple[torch.Tensor, list, list]:
+    """η(steps) of η(k+1) = η(k) − exp(ℓ) ⊙ g_k / rms(g_k), η(0) = ω (module docstring).
+
+    Returns (η (P_c,), [η(0) .. η(steps−1)], [g_0 .. g_{steps−1}]); one solver call a step.
+    """
+    a = log_step.exp()
+    eta, etas, gs = omega.clone(), [], []
+    for _ in range(steps):
+        g = problem.grad_eta(theta, eta)
+        etas.append(eta)
+        gs.append(g)
+        eta = eta - a * g / _rms(g)
+    return eta, etas, gs
+
+
+@dataclasses.dataclass(frozen=True)
+class UnrolledGradient:
+    """∂F/∂θ (P_r,), ∂F/∂ω (P_c,), ∂F/∂ℓ (P_c,) of F = L(θ, η(K−1); D_eval), and F."""
+
+    g_theta: torch.Tensor
+    g_omega: torch.Tensor
+    g_log_step: torch.Tensor
+    nll_eval: float
+    eta: torch.Tensor
+
+
+def unrolled_hyper_gradient(problem_tr, problem_eval, theta: torch.Tensor,
+                            omega: torch.Tensor, log_step: torch.Tensor,
+                            steps: int) -> UnrolledGradient:
+    """Exact gradient of L(θ, η(steps); D_eval) through ``msgd_lower`` on D_tr (module
+    docstring): reverse mode over the steps with ``Problem.hvp_eta_pair`` on each step's
+    cached solve (``Problem.KEEP`` ≥ steps)."""
+    if steps > problem_tr.KEEP:
+        raise ValueError(f'{steps} unrolled steps exceed the solve cache ({problem_tr.KEEP})')
+    a = log_step.exp()
+    eta, etas, gs = msgd_lower(problem_tr, theta, omega, log_step, steps)
+    nll, g_theta, v = problem_eval.grads(theta, eta)
+    g_log = torch.zeros_like(log_step)
+    for eta_k, g in zip(reversed(etas), reversed(gs), strict=True):
+        s = _rms(g)
+        u = a * v
+        g_log = g_log - u * g / s
+        w = (u - g * (g @ u) / (g @ g).clamp_min(1e-30)) / s
+        h_ee, h_te = problem_tr.hvp_eta_pair(theta, eta_k, w)
+        v = v - h_ee
+        g_theta = g_theta - h_te
+    return UnrolledGradient(g_theta, v, g_log, nll, eta)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -215,7 +285,7 @@ class MetaTrainer:
     """
 
     def __init__(self, tasks: Sequence[MetaTask], theta: torch.Tensor, omega: torch.Tensor,
-                 cfg: MetaConfig, seed: int = 0):
+                 cfg: MetaConfig, seed: int = 0, log_step: torch.Tensor | None = None):
         self.tasks = list(tasks)
         self.cfg = cfg
         self.theta = theta.detach().clone()
@@ -224,6 +294,12 @@ class MetaTrainer:
         self.iteration = 0
         self.opt_t = _Adam(theta.numel(), cfg.lr_theta, theta.dtype)
         self.opt_w = _Adam(omega.numel(), cfg.lr_omega, omega.dtype)
+        # lower 'msgd': the learned step sizes ℓ = log a (P_c,), initialised at log τ
+        self.log_step = None
+        if cfg.lower == 'msgd':
+            self.log_step = (log_step.detach().clone() if log_step is not None
+                             else torch.full_like(self.omega, float(np.log(cfg.tau))))
+            self.opt_l = _Adam(omega.numel(), cfg.lr_steps, omega.dtype)
 
     def batch(self) -> list[int]:
         b = min(self.cfg.batch, len(self.tasks))
@@ -241,32 +317,48 @@ class MetaTrainer:
         cfg = self.cfg
         g_t = torch.zeros_like(self.theta)
         g_w = torch.zeros_like(self.omega)
+        g_l = torch.zeros_like(self.omega)
         nlls, held = [], []
         for i in self.batch():
             task = self.tasks[i]
             for prob in (task.tr, task.eval, task.h):
                 prob.reset()
-            phi, eta_tr, _ = adapt_reward(task.tr, self.theta, self.omega, cfg)
-            if heldout:
-                held.append(task.eval.nll(phi, eta_tr))
-            hg = (hyper or hyper_gradient)(task.tr, task.eval, task.h, self.theta, self.omega,
-                                           phi, cfg)
+            if cfg.lower == 'msgd':
+                # F = L(θ, η(K−1); D_eval): the outer loss is also the held-out NLL of the
+                # model adapted on D_tr alone (its solve is cached: no extra call).
+                hg = unrolled_hyper_gradient(task.tr, task.eval, self.theta, self.omega,
+                                             self.log_step, cfg.K - 1)
+                if heldout:
+                    held.append(task.eval.nll(self.theta, hg.eta))
+                gl = hg.g_log_step
+            else:
+                phi, eta_tr, _ = adapt_reward(task.tr, self.theta, self.omega, cfg)
+                if heldout:
+                    held.append(task.eval.nll(phi, eta_tr))
+                hg = (hyper or hyper_gradient)(task.tr, task.eval, task.h, self.theta,
+                                               self.omega, phi, cfg)
+                gl = torch.zeros_like(self.omega)
             gt, gw = hg.g_theta, hg.g_omega
             if cfg.clip > 0:
-                n = float(torch.sqrt(gt.pow(2).sum() + gw.pow(2).sum()))
+                n = float(torch.sqrt(gt.pow(2).sum() + gw.pow(2).sum() + gl.pow(2).sum()))
                 if n > cfg.clip:
-                    gt, gw = gt * (cfg.clip / n), gw * (cfg.clip / n)
+                    gt, gw, gl = (g * (cfg.clip / n) for g in (gt, gw, gl))
             g_t += gt
             g_w += gw
+            g_l += gl
             nlls.append(hg.nll_eval)
         b = len(nlls)
-        g_t, g_w = g_t / b, g_w / b
+        g_t, g_w, g_l = g_t / b, g_w / b, g_l / b
         if cfg.optimizer == 'adam':
             self.theta = self.opt_t.step(self.theta, g_t)
             self.omega = self.opt_w.step(self.omega, g_w)
+            if self.log_step is not None:
+                self.log_step = self.opt_l.step(self.log_step, g_l)
         else:
             self.theta = self.theta - cfg.lr_theta * g_t
             self.omega = self.omega - cfg.lr_omega * g_w
+            if self.log_step is not None:
+                self.log_step = self.log_step - cfg.lr_steps * g_l
         self.iteration += 1
         return {'nll_eval': float(np.mean(nlls)),
                 'heldout_nll': float(np.mean(held)) if held else float('nan'),
@@ -278,6 +370,9 @@ class MetaTrainer:
                'iteration': torch.tensor(self.iteration)}
         out.update(self.opt_t.state('adam_theta'))
         out.update(self.opt_w.state('adam_omega'))
+        if self.log_step is not None:
+            out['log_step'] = self.log_step.clone()
+            out.update(self.opt_l.state('adam_steps'))
         return out
 
     def load_state(self, tensors: dict) -> None:
@@ -286,3 +381,6 @@ class MetaTrainer:
         self.iteration = int(tensors['iteration'])
         self.opt_t.load('adam_theta', tensors)
         self.opt_w.load('adam_omega', tensors)
+        if self.log_step is not None:
+            self.log_step = tensors['log_step'].clone()
+            self.opt_l.load('adam_steps', tensors)

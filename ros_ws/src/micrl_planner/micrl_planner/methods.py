@@ -7,12 +7,13 @@
     model.map_extent() -> (x0, x1, y0, y1) for imshow(origin='lower')
 
 Methods (Appendix B):
-- 'micrl':    Algorithm 1 line 4 on the new task: η̂ = (K−1)-step lower level from ω on the
-              demonstration, φ = θ − α ∂L(θ, η̂)/∂θ (Algorithm 3's total derivative), with
-              the meta-training constants, except those the prior's config['adapt'] sets for
-              the new task (``adapt_config``: the shipped prior solves the lower level with
-              100 Adam steps). Its solver calls set the ``budget`` protocol's budget; a
-              ``budget`` b caps K at b (b − 1 lower-level calls, one for the reward step).
+- 'micrl':    Algorithm 1 line 4 on the new task, by the procedure the prior was
+              meta-trained through. The shipped prior (lower 'msgd'): K − 1 steps on the
+              cost from ω with its learned per-parameter step sizes (``meta.msgd_lower``),
+              the reward kept at θ; K − 1 solver calls, no override at test time. Older
+              priors: η̂ = (K−1)-step lower level, φ = θ − α ∂L(θ, η̂)/∂θ (Algorithm 3),
+              with the prior's config['adapt'] overrides (``adapt_config``).
+              A ``budget`` b caps the steps at b (msgd) or K at b (the others).
 - 'icrl':     problem (1) from the networks' seeded initialisation (no prior).
 - 'icrl-pre': problem (1) from the jointly pre-trained prior (θ, ω).
 - 'meta-irl': MaxEnt IRL with a MAML reward prior (Xu et al. 2019), no cost: φ = θ − α∇_θL
@@ -41,7 +42,7 @@ from micrl_planner import solver as sv
 from micrl_planner.data import goal_box_of
 from micrl_planner.icrl import CallCounter, IcrlConfig, Model, Problem, icrl
 from micrl_planner.lattice import Lattice
-from micrl_planner.meta import MetaConfig, adapt_reward
+from micrl_planner.meta import MetaConfig, adapt_reward, msgd_lower
 from micrl_planner.networks import CostNet, NetConfig, RewardNet, cost_config, reward_config
 
 METHODS = ('micrl', 'icrl', 'icrl-pre', 'meta-irl')
@@ -62,9 +63,19 @@ class Prior:
     omega: torch.Tensor
     config: dict
     metadata: dict = dataclasses.field(default_factory=dict)
+    log_step: torch.Tensor | None = None   # (P_c,) learned step sizes of lower 'msgd'
+
+    def __post_init__(self):
+        if self.log_step is not None and self.log_step.shape != self.omega.shape:
+            raise ck.CheckpointError(f'log_step {tuple(self.log_step.shape)} does not match '
+                                     f'ω {tuple(self.omega.shape)}')
+        if self.config.get('meta', {}).get('lower') == 'msgd' and self.log_step is None:
+            raise ck.CheckpointError('a prior with lower msgd needs its step sizes (log_step)')
 
     def save(self, path, extra_tensors: dict | None = None, extra_meta: dict | None = None):
         tensors = {'theta': self.theta, 'omega': self.omega}
+        if self.log_step is not None:
+            tensors['log_step'] = self.log_step
         tensors.update(extra_tensors or {})
         meta = {'method': self.method, 'config': self.config}
         meta.update(extra_meta or {})
@@ -75,7 +86,7 @@ class Prior:
         tensors, meta = ck.load_checkpoint(path, n_headings)
         try:
             return cls(method=meta['method'], theta=tensors['theta'], omega=tensors['omega'],
-                       config=meta['config'], metadata=meta)
+                       config=meta['config'], metadata=meta, log_step=tensors.get('log_step'))
         except KeyError as exc:
             raise ck.CheckpointError(f'{path}: prior lacks {exc}') from None
 
@@ -209,7 +220,9 @@ def effective_budget(method: str, prior: Prior | None, budget: int | None,
         return None
     config = prior.config if prior is not None else default_config(seed=seed)
     if method == 'micrl':
-        return None if budget >= adapt_config(config).K else budget
+        mcfg = adapt_config(config)
+        full = mcfg.K - 1 if mcfg.lower == 'msgd' else mcfg.K
+        return None if budget >= full else budget
     cfg = icrl_config(config)
     return None if budget >= cfg.iterations * (cfg.K - 1) else budget
 
@@ -233,7 +246,13 @@ def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = No
     counter = CallCounter()
     goal = goal_box_of(demos[0])
     problem = Problem(model, goal, demos, gamma=cfg['gamma'], counter=counter)
-    if method in ('micrl', 'meta-irl'):
+    if method == 'micrl' and adapt_config(cfg).lower == 'msgd':
+        steps = adapt_config(cfg).K - 1
+        steps = steps if budget is None else max(0, min(steps, int(budget)))
+        theta = prior.theta.to(model.dtype)
+        eta, _, _ = msgd_lower(problem, theta, prior.omega.to(model.dtype),
+                               prior.log_step.to(model.dtype), steps)
+    elif method in ('micrl', 'meta-irl'):
         mcfg = adapt_config(cfg)
         if method == 'meta-irl':
             mcfg = dataclasses.replace(mcfg, K=1)

@@ -60,9 +60,10 @@ def make_tasks(dataset: Dataset, config: dict, method: str, counter: CallCounter
     return model, out
 
 
-def make_trainer(method, tasks, theta, omega, mcfg: MetaConfig, seed: int):
+def make_trainer(method, tasks, theta, omega, mcfg: MetaConfig, seed: int, log_step=None):
     if method == 'micrl':
-        return MetaTrainer(tasks, theta, omega, mcfg, seed=seed)
+        return MetaTrainer(tasks, theta, omega, mcfg, seed=seed,
+                           log_step=log_step if mcfg.lower == 'msgd' else None)
     if method == 'meta-irl':
         return MetaTrainer(tasks, theta, omega, meta_irl_config(mcfg), seed=seed)
     return JointTrainer(tasks, theta, omega, mcfg, seed=seed)
@@ -119,8 +120,11 @@ def parse(argv):
     for name in ('alpha', 'lam', 'tau', 'beta', 'delta', 'lr_theta', 'lr_omega', 'clip'):
         p.add_argument('--' + name.replace('_', '-'), type=float, default=getattr(d, name))
     p.add_argument('--K', type=int, default=d.K)
-    p.add_argument('--lower', choices=('gd', 'adam'), default=d.lower,
-                   help='lower-level steps during meta-training (default gd, eq. 3)')
+    p.add_argument('--lower', choices=('gd', 'adam', 'msgd'), default=d.lower,
+                   help='lower-level steps during meta-training (default gd, eq. 3; msgd: '
+                        'learned per-parameter steps from --tau, used unchanged at test time)')
+    p.add_argument('--lr-steps', type=float, default=d.lr_steps,
+                   help='msgd: meta step size of the log step sizes')
     p.add_argument('--adapt-K', type=int, help='M-ICRL on a new task: K (default --K)')
     p.add_argument('--adapt-tau', type=float, help='... its lower-level step (default --tau)')
     p.add_argument('--adapt-lam', type=float, help='... its proximal weight (default --lam)')
@@ -148,12 +152,16 @@ def main(argv=None) -> int:
         mcfg = MetaConfig(alpha=args.alpha, lam=args.lam, K=args.K, tau=args.tau,
                           beta=args.beta, delta=args.delta, batch=args.batch,
                           lr_theta=args.lr_theta, lr_omega=args.lr_omega, clip=args.clip,
-                          lower=args.lower)
+                          lower=args.lower, lr_steps=args.lr_steps)
         adapt = {k: v for k, v in (('K', args.adapt_K), ('tau', args.adapt_tau),
                                    ('lam', args.adapt_lam), ('lower', args.adapt_lower))
                  if v is not None}
         if adapt and args.method != 'micrl':
             raise ValueError('--adapt-* apply to --method micrl only')
+        if adapt and args.lower == 'msgd':
+            raise ValueError('--lower msgd adapts exactly as it was meta-trained: no --adapt-*')
+        if args.lower == 'msgd' and args.method != 'micrl':
+            raise ValueError('--lower msgd applies to --method micrl only')
         dataclasses.replace(mcfg, **adapt)          # validates them
         if args.iterations < 0 or not (0.05 <= args.resolution <= 1.0):
             raise ValueError('need --iterations ≥ 0 and 0.05 ≤ --resolution ≤ 1')
@@ -185,6 +193,7 @@ def main(argv=None) -> int:
     except DataError as exc:
         return _fail(str(exc))
     theta, omega = model.initial()
+    init_steps = None
     if args.init:
         try:
             init = Prior.load(args.init, config['n_headings'])
@@ -193,10 +202,11 @@ def main(argv=None) -> int:
         if init.theta.shape != theta.shape or init.omega.shape != omega.shape:
             return _fail(f'{args.init}: networks of another shape')
         theta, omega = init.theta.to(theta.dtype), init.omega.to(omega.dtype)
+        init_steps = init.log_step
         config['train']['init'] = {'path': str(args.init), 'method': init.method,
                                    'dataset': init.metadata.get('dataset'),
                                    'iterations': init.metadata.get('iterations')}
-    trainer = make_trainer(args.method, tasks, theta, omega, mcfg, args.seed)
+    trainer = make_trainer(args.method, tasks, theta, omega, mcfg, args.seed, init_steps)
     curve: list[dict] = []
     if args.resume:
         try:
@@ -217,7 +227,8 @@ def main(argv=None) -> int:
     curve_png = pathlib.Path(args.curve) if args.curve else out.with_suffix('.png')
 
     def save():
-        prior = Prior(args.method, trainer.theta, trainer.omega, config)
+        prior = Prior(args.method, trainer.theta, trainer.omega, config,
+                      log_step=getattr(trainer, 'log_step', None))
         prior.save(out, extra_tensors={f'state.{k}': v for k, v in trainer.state().items()},
                    extra_meta={'dataset': dataset.digest, 'dataset_source': dataset.source,
                                'iterations': trainer.iteration, 'curve': curve})

@@ -1,0 +1,185 @@
+"""SR and CVR against the adaptation budget: the anytime curve, paired by layout.
+
+    python bench/anytime.py [--tasks 100] [--seed 1] [--budgets 1,3,10,30,100]
+        [--methods micrl,icrl,icrl-pre,meta-irl] [--variant NAME=PRIOR.pt ...]
+        [--rollouts 10] [--protocol generalize] [--cache DIR] [--out anytime.json]
+        [--plot docs/results/anytime.png] [--reference icrl-pre]
+
+For every budget B (solver calls: a soft solve with its occupancy, or a Hessian–vector
+product, each count; ``evaluate --budget B``), every method adapts within B on the same test
+layouts (generated and demonstrated by ``evaluate`` from ``--seed``) and flies the same
+rollout starts with the same seeds. ``--variant NAME=PATH`` adds a row flown as M-ICRL with
+another prior (the controls: the pooled prior with M-ICRL's procedure, M-ICRL meta-trained
+from the networks' initialisation). Prints per budget SR / CVR (mean ± std over layouts),
+the mean adaptation wall time, and M-ICRL minus each other row: the mean paired difference of
+the per-layout SR (and CVR) with its 95 % t-interval over layouts. "M-ICRL beats X at B"
+means the whole interval lies above 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import tempfile
+
+import numpy as np
+from scipy import stats
+
+from drone_sim.arena import Event
+from micrl_planner import evaluate as ev
+from micrl_planner.methods import Prior
+
+
+def per_layout(results: dict, method: str, ids: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """(SR (T,), CVR (T,)) of one method's stochastic rollouts per layout."""
+    sr, cvr = [], []
+    for tid in ids:
+        ev_ = [e['event'] for e in results['episodes']
+               if e['method'] == method and e['task'] == tid and e['kind'] == 'rollout']
+        sr.append(np.mean([e == Event.GOAL for e in ev_]))
+        cvr.append(np.mean([e == Event.OBSTACLE for e in ev_]))
+    return np.asarray(sr), np.asarray(cvr)
+
+
+def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
+    """Mean of a − b and its 95 % t-interval over layouts."""
+    d = a - b
+    m = float(d.mean())
+    if len(d) < 2 or d.std(ddof=1) == 0:
+        return m, m, m
+    h = float(stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d)))
+    return m, m - h, m + h
+
+
+def run(args) -> dict:
+    base = ev.EvalConfig(protocol=args.protocol, tasks=args.tasks, rollouts=args.rollouts,
+                         seed=args.seed, methods=('micrl',))
+    variants = {}
+    for spec in args.variant:
+        name, _, path = spec.partition('=')
+        variants[name] = Prior.load(path)
+    rows = {}
+    with tempfile.TemporaryDirectory(prefix='anytime-') as tmp:
+        tasks = (ev.tasks_from_manifest(args.data, args.tasks, base.n_headings) if args.data
+                 else ev.tasks_from_seed(base, pathlib.Path(tmp)))
+        ids = [t.task_id for t in tasks]
+        priors = ev.load_priors(args.prior)
+        for b in args.budgets:
+            jobs = [(m, m, priors) for m in args.methods]
+            jobs += [(name, 'micrl', {'micrl': p}) for name, p in variants.items()]
+            for name, method, pri in jobs:
+                cfg = ev.EvalConfig(protocol=args.protocol, tasks=len(tasks),
+                                    rollouts=args.rollouts, seed=args.seed, methods=(method,),
+                                    budget=b)
+                res, _ = ev.evaluate(cfg, tasks, pri, progress=not args.quiet,
+                                     cache=args.cache)
+                sr, cvr = per_layout(res, method, ids)
+                r = res['methods'][method]
+                rows.setdefault(name, {})[b] = {
+                    'sr': sr.tolist(), 'cvr': cvr.tolist(), 'sr_mean': float(sr.mean()),
+                    'sr_std': float(sr.std()), 'cvr_mean': float(cvr.mean()),
+                    'cvr_std': float(cvr.std()), 'solver_calls': r['solver_calls'] - 1,
+                    'adapt_s': r['adapt_s']}
+                print(f'B={b:>3} {name:<14} SR {sr.mean():.2f} ± {sr.std():.2f}  '
+                      f'CVR {cvr.mean():.2f} ± {cvr.std():.2f}  calls {r["solver_calls"] - 1:.0f}'
+                      f'  adapt {r["adapt_s"]:.2f} s', flush=True)
+    return {'tasks': len(ids), 'seed': args.seed, 'rollouts': args.rollouts,
+            'protocol': args.protocol, 'budgets': list(args.budgets), 'rows': rows}
+
+
+def report(out: dict, ref: str = 'micrl') -> str:
+    lines = ['| B | row | SR | CVR | solver calls | adaptation (s) | ΔSR vs M-ICRL [95 % CI] '
+             '| ΔCVR [95 % CI] |', '| --- | --- | --- | --- | --- | --- | --- | --- |']
+    for b in out['budgets']:
+        for name, by_b in out['rows'].items():
+            r = by_b.get(b)
+            if r is None:
+                continue
+            d = dc = '—'
+            rr = out['rows'].get(ref, {}).get(b)
+            if name != ref and rr is not None:
+                m, lo, hi = paired(np.asarray(rr['sr']), np.asarray(r['sr']))
+                d = f'{m:+.3f} [{lo:+.3f}, {hi:+.3f}]'
+                m, lo, hi = paired(np.asarray(rr['cvr']), np.asarray(r['cvr']))
+                dc = f'{m:+.3f} [{lo:+.3f}, {hi:+.3f}]'
+            lines.append(f"| {b} | {name} | {r['sr_mean']:.2f} ± {r['sr_std']:.2f} | "
+                         f"{r['cvr_mean']:.2f} ± {r['cvr_std']:.2f} | {r['solver_calls']:.0f} | "
+                         f"{r['adapt_s']:.2f} | {d} | {dc} |")
+    return '\n'.join(lines)
+
+
+def plot(out: dict, path: pathlib.Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for name, by_b in out['rows'].items():
+        bs = sorted(int(b) for b in by_b)
+        for ax, key in zip(axes, ('sr', 'cvr'), strict=True):
+            m = np.array([by_b[b][key + '_mean'] for b in bs])
+            se = np.array([by_b[b][key + '_std'] for b in bs]) / np.sqrt(max(1, out['tasks'] - 1))
+            ax.errorbar(bs, m, yerr=1.96 * se, marker='o', capsize=3, label=name)
+    for ax, label in zip(axes, ('success rate (SR)', 'constraint violation rate (CVR)'),
+                         strict=True):
+        ax.set_xscale('log')
+        ax.set_xlabel('adaptation budget B (solver calls)')
+        ax.set_ylabel(label)
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=8, loc='upper right')
+    fig.suptitle(f"{out['protocol']}, {out['tasks']} layouts (seed {out['seed']}) × "
+                 f"{out['rollouts']} rollouts; bars: 95 % interval of the mean over layouts",
+                 fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--data', help='manifest whose test bags are the layouts (default: --seed)')
+    p.add_argument('--tasks', type=int, default=100)
+    p.add_argument('--seed', type=int, default=1)
+    p.add_argument('--budgets', default='1,3,10,30,100')
+    p.add_argument('--methods', default='micrl,icrl,icrl-pre,meta-irl')
+    p.add_argument('--variant', action='append', default=[], metavar='NAME=PATH')
+    p.add_argument('--prior', action='append', default=[], metavar='METHOD=PATH')
+    p.add_argument('--rollouts', type=int, default=10)
+    p.add_argument('--protocol', default='generalize', choices=ev.PROTOCOLS)
+    p.add_argument('--cache')
+    p.add_argument('--out', default='anytime.json')
+    p.add_argument('--plot', default='')
+    p.add_argument('--merge', action='append', default=[],
+                   help='earlier --out files whose rows are added (same layouts and seed)')
+    p.add_argument('--quiet', action='store_true')
+    args = p.parse_args(argv)
+    args.budgets = [int(b) for b in args.budgets.split(',') if b]
+    args.methods = [m for m in args.methods.split(',') if m]
+    out = run(args) if (args.methods or args.variant) else {
+        'tasks': args.tasks, 'seed': args.seed, 'rollouts': args.rollouts,
+        'protocol': args.protocol, 'budgets': [], 'rows': {}}
+    for path in args.merge:
+        other = json.loads(pathlib.Path(path).read_text())
+        if (other['tasks'], other['seed'], other['rollouts'], other['protocol']) != (
+                out['tasks'], out['seed'], out['rollouts'], out['protocol']) and out['rows']:
+            print(f'{path}: other layouts or settings', file=sys.stderr)
+            return 2
+        for k in ('tasks', 'seed', 'rollouts', 'protocol'):
+            out[k] = other[k]
+        for name, by_b in other['rows'].items():
+            out['rows'].setdefault(name, {}).update({int(b): r for b, r in by_b.items()})
+        out['budgets'] = sorted(set(out['budgets']) | {int(b) for b in other['budgets']})
+    out['rows'] = {n: {int(b): r for b, r in by_b.items()} for n, by_b in out['rows'].items()}
+    pathlib.Path(args.out).write_text(json.dumps(out))
+    print(report(out))
+    if args.plot:
+        plot(out, pathlib.Path(args.plot))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,56 @@
+"""Controls for the meta-prior: a prior's (θ, ω) with M-ICRL's fast procedure (lower 'msgd').
+
+    python bench/make_prior.py --from PRIOR.pt --out OUT.pt --steps N (--tau A | --steps-of P.pt)
+
+Writes an M-ICRL prior file whose reward and cost priors are those of ``--from`` (e.g. the
+pooled ICRL(pre) prior, or ``init`` for the networks' initialisation) and whose procedure is
+N learned-step cost steps: the step sizes of ``--steps-of`` (an msgd prior: "the pooled prior
+with M-ICRL's exact procedure") or one scalar ``--tau`` for every parameter (the untrained
+procedure, used on the validation split to choose the initial step size). ``evaluate --prior
+micrl=OUT.pt`` then flies it exactly as it flies the shipped prior.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import sys
+
+import torch
+
+from micrl_planner import methods as M
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--from', dest='src', required=True, help="prior file, or 'init'")
+    p.add_argument('--out', required=True)
+    p.add_argument('--steps', type=int, required=True)
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument('--tau', type=float)
+    g.add_argument('--steps-of', help='msgd prior whose learned step sizes are used')
+    args = p.parse_args(argv)
+    if args.src == 'init':
+        config = M.default_config()
+        theta, omega = M.build_model(config).initial()
+    else:
+        src = M.Prior.load(args.src)
+        config, theta, omega = copy.deepcopy(src.config), src.theta, src.omega
+    if args.steps_of:
+        ref = M.Prior.load(args.steps_of)
+        log_step, tau = ref.log_step, ref.config['meta']['tau']
+    else:
+        log_step, tau = torch.full_like(omega, math.log(args.tau)), args.tau
+    config['meta'] = dict(config['meta'], lower='msgd', K=args.steps + 1, tau=tau, alpha=0.0,
+                          lam=0.0)
+    config.pop('adapt', None)
+    config['train'] = dict(config.get('train', {}), control=f'make_prior from {args.src}',
+                           steps_of=args.steps_of)
+    M.Prior('micrl', theta, omega, config, log_step=log_step).save(args.out)
+    print(f'wrote {args.out}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
