@@ -1,6 +1,7 @@
 """Controls for the meta-prior: a prior's (θ, ω) with M-ICRL's fast procedure (lower 'msgd').
 
     python bench/make_prior.py --from PRIOR.pt --out OUT.pt --steps N (--tau A | --steps-of P.pt)
+    python bench/make_prior.py --from PRIOR.pt --out OUT.pt --icrl-lr A
 
 Writes an M-ICRL prior file whose reward and cost priors are those of ``--from`` (e.g. the
 pooled ICRL(pre) prior, or ``init`` for the networks' initialisation) and whose procedure is
@@ -8,6 +9,10 @@ N learned-step cost steps: the step sizes of ``--steps-of`` (an msgd prior: "the
 with M-ICRL's exact procedure") or one scalar ``--tau`` for every parameter (the untrained
 procedure, used on the validation split to choose the initial step size). ``evaluate --prior
 micrl=OUT.pt`` then flies it exactly as it flies the shipped prior.
+
+``--icrl-lr A`` instead writes an ICRL(pre) prior (``evaluate --prior icrl-pre=OUT.pt``) with
+the same (θ, ω) whose ICRL fine-tuning on a new task takes Adam steps of A (θ and η): the
+baselines' test-time step size, tuned on the validation split like M-ICRL's.
 """
 
 from __future__ import annotations
@@ -26,8 +31,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('--from', dest='src', required=True, help="prior file, or 'init'")
     p.add_argument('--out', required=True)
-    p.add_argument('--steps', type=int, required=True)
+    p.add_argument('--steps', type=int)
     g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument('--icrl-lr', type=float)
     g.add_argument('--tau', type=float)
     g.add_argument('--steps-of', help='msgd prior whose learned step sizes are used')
     args = p.parse_args(argv)
@@ -37,9 +43,20 @@ def main(argv=None) -> int:
     else:
         src = M.Prior.load(args.src)
         config, theta, omega = copy.deepcopy(src.config), src.theta, src.omega
+    if args.icrl_lr is not None:
+        config['icrl'] = dict(config['icrl'], lr_theta=args.icrl_lr, tau=args.icrl_lr)
+        config['train'] = dict(config.get('train', {}), control=f'icrl-lr {args.icrl_lr}')
+        M.Prior('icrl-pre', theta, omega, config).save(args.out)
+        print(f'wrote {args.out}')
+        return 0
+    if args.steps is None:
+        p.error('--steps is required with --tau or --steps-of')
+    config.pop('refine', None)
     if args.steps_of:
         ref = M.Prior.load(args.steps_of)
         log_step, tau = ref.log_step, ref.config['meta']['tau']
+        if ref.config.get('refine'):
+            config['refine'] = dict(ref.config['refine'])
     else:
         log_step, tau = torch.full_like(omega, math.log(args.tau)), args.tau
     config['meta'] = dict(config['meta'], lower='msgd', K=args.steps + 1, tau=tau, alpha=0.0,

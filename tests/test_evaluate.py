@@ -54,6 +54,7 @@ def test_same_seed_same_results(tmp_path):
     (['--data', 'missing/manifest.json'], 'missing/manifest.json'),
     (['--methods', 'micrl,nope'], 'unknown method'),
     (['--tasks', '0'], 'at least 1'),
+    (['--budget', '0'], 'at least 1'),
 ])
 def test_bad_input_one_line(tmp_path, args, words):
     proc = run_evaluate(tmp_path, *args)
@@ -91,6 +92,20 @@ def test_ci_gate_micrl_no_worse_than_icrl(tmp_path):
     res = json.loads((tmp_path / 'results.json').read_text())
     assert res['protocol'] == 'generalize'
     assert res['methods']['icrl']['solver_calls'] == 101
+
+
+def test_anytime_gate_micrl_not_below_pooled_at_b10(tmp_path):
+    """Issue 9's anytime claim on a few layouts: with B = 10 solver calls each, M-ICRL's SR is
+    not below the pooled prior's (ICRL(pre) adapted within the same budget)."""
+    proc = run_evaluate(tmp_path, '--methods', 'micrl,icrl-pre', '--tasks', '5',
+                        '--rollouts', '10', '--budget', '10', '--plots', '', '--seed', '3')
+    print(proc.stdout)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    res = json.loads((tmp_path / 'results.json').read_text())
+    assert res['budget'] == 10
+    m, p = res['methods']['micrl'], res['methods']['icrl-pre']
+    assert m['solver_calls'] - 1 <= 10 and p['solver_calls'] - 1 == 10
+    assert m['sr_mean'] >= p['sr_mean'], (m, p)
 
 
 def test_extra_demonstrations_twice_in_one_folder(tmp_path):

@@ -151,3 +151,16 @@ def test_msgd_prior_needs_its_step_sizes(msgd_prior):
     with pytest.raises(CheckpointError, match='does not match'):
         M.Prior('micrl', msgd_prior.theta, msgd_prior.omega, msgd_prior.config,
                 log_step=msgd_prior.log_step[:-1])
+
+
+def test_msgd_refine_spends_a_larger_budget(demo, msgd_prior):
+    """config['refine']: calls beyond the learned steps go on solving (3) by Adam; the
+    learned steps come first, so a budget within them adapts as without refinement."""
+    cfg = dict(msgd_prior.config, refine={'tau': 5e-3})
+    p = M.Prior('micrl', msgd_prior.theta, msgd_prior.omega, cfg, log_step=msgd_prior.log_step)
+    assert M.adapt('micrl', demo, p, budget=9).solver_calls == 9 + 1
+    assert torch.equal(M.adapt('micrl', demo, p, budget=3).eta,
+                       M.adapt('micrl', demo, msgd_prior, budget=3).eta)
+    assert not torch.equal(M.adapt('micrl', demo, p, budget=9).eta,
+                           M.adapt('micrl', demo, msgd_prior).eta)
+    assert M.effective_budget('micrl', p, 100, 0) == 100

@@ -10,7 +10,9 @@ Methods (Appendix B):
 - 'micrl':    Algorithm 1 line 4 on the new task, by the procedure the prior was
               meta-trained through. The shipped prior (lower 'msgd'): K − 1 steps on the
               cost from ω with its learned per-parameter step sizes (``meta.msgd_lower``),
-              the reward kept at θ; K − 1 solver calls, no override at test time. Older
+              the reward kept at θ; K − 1 solver calls, no override at test time. With
+              config['refine'] = {'tau': τ'} a ``budget`` beyond K − 1 goes on solving the
+              lower level (3) from there by Adam steps of τ' (the anytime curve). Older
               priors: η̂ = (K−1)-step lower level, φ = θ − α ∂L(θ, η̂)/∂θ (Algorithm 3),
               with the prior's config['adapt'] overrides (``adapt_config``).
               A ``budget`` b caps the steps at b (msgd) or K at b (the others).
@@ -42,7 +44,7 @@ from micrl_planner import solver as sv
 from micrl_planner.data import goal_box_of
 from micrl_planner.icrl import CallCounter, IcrlConfig, Model, Problem, icrl
 from micrl_planner.lattice import Lattice
-from micrl_planner.meta import MetaConfig, adapt_reward, msgd_lower
+from micrl_planner.meta import MetaConfig, adapt_reward, lower_level, msgd_lower
 from micrl_planner.networks import CostNet, NetConfig, RewardNet, cost_config, reward_config
 
 METHODS = ('micrl', 'icrl', 'icrl-pre', 'meta-irl')
@@ -221,8 +223,9 @@ def effective_budget(method: str, prior: Prior | None, budget: int | None,
     config = prior.config if prior is not None else default_config(seed=seed)
     if method == 'micrl':
         mcfg = adapt_config(config)
-        full = mcfg.K - 1 if mcfg.lower == 'msgd' else mcfg.K
-        return None if budget >= full else budget
+        if mcfg.lower == 'msgd':
+            return budget if config.get('refine') or budget < mcfg.K - 1 else None
+        return None if budget >= mcfg.K else budget
     cfg = icrl_config(config)
     return None if budget >= cfg.iterations * (cfg.K - 1) else budget
 
@@ -252,6 +255,11 @@ def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = No
         theta = prior.theta.to(model.dtype)
         eta, _, _ = msgd_lower(problem, theta, prior.omega.to(model.dtype),
                                prior.log_step.to(model.dtype), steps)
+        refine = cfg.get('refine')
+        if refine and budget is not None and budget > steps:
+            # anytime: calls beyond the meta-trained steps go on solving (3) from η by Adam
+            eta = lower_level(problem, theta, eta, int(budget) - steps + 1,
+                              float(refine['tau']), 0.0, 'adam')
     elif method in ('micrl', 'meta-irl'):
         mcfg = adapt_config(cfg)
         if method == 'meta-irl':

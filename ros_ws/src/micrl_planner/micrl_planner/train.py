@@ -125,6 +125,9 @@ def parse(argv):
                         'learned per-parameter steps from --tau, used unchanged at test time)')
     p.add_argument('--lr-steps', type=float, default=d.lr_steps,
                    help='msgd: meta step size of the log step sizes')
+    p.add_argument('--refine-tau', type=float,
+                   help='msgd: Adam step with which a budget beyond the K − 1 learned steps '
+                        'goes on solving the lower level (stored in the prior)')
     p.add_argument('--adapt-K', type=int, help='M-ICRL on a new task: K (default --K)')
     p.add_argument('--adapt-tau', type=float, help='... its lower-level step (default --tau)')
     p.add_argument('--adapt-lam', type=float, help='... its proximal weight (default --lam)')
@@ -185,6 +188,10 @@ def main(argv=None) -> int:
         return _fail(str(exc))
     if adapt:
         config['adapt'] = adapt
+    if args.refine_tau is not None:
+        if args.lower != 'msgd' or not args.refine_tau > 0:
+            return _fail('--refine-tau needs --lower msgd and a positive step')
+        config['refine'] = {'tau': float(args.refine_tau)}
     config['train'] = {'method': args.method, 'seed': args.seed, 'data': str(args.data),
                        'max_eval': args.max_eval, 'max_tasks': args.max_tasks}
     counter = CallCounter()
