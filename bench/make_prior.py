@@ -45,8 +45,9 @@ def main(argv=None) -> int:
         config, theta, omega = copy.deepcopy(src.config), src.theta, src.omega
     if args.icrl_lr is not None:
         config['icrl'] = dict(config['icrl'], lr_theta=args.icrl_lr, tau=args.icrl_lr)
-        config['train'] = dict(config.get('train', {}), control=f'icrl-lr {args.icrl_lr}')
-        M.Prior('icrl-pre', theta, omega, config).save(args.out)
+        kept = {} if args.src == 'init' else {
+            k: v for k, v in src.metadata.items() if k not in ('method', 'config')}
+        M.Prior('icrl-pre', theta, omega, config).save(args.out, extra_meta=kept)
         print(f'wrote {args.out}')
         return 0
     if args.steps is None:

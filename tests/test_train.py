@@ -108,3 +108,29 @@ def test_adapt_settings_are_stored_in_the_prior(dataset, tmp_path, capsys):
     assert main(['--data', str(dataset), '--iterations', '1', '--out', str(out),
                  '--method', 'icrl-pre', '--adapt-K', '4'] + FAST) == 2
     assert 'micrl only' in capsys.readouterr().err
+
+
+def test_msgd_prior_trained_as_it_adapts(dataset, tmp_path, capsys):
+    """--lower msgd (the shipped kind): the learned step sizes are trained, stored and resumed
+    with θ, ω; --refine-tau is stored; adapt then runs exactly the trained procedure."""
+    from micrl_planner import methods as M
+    from micrl_planner.data import load_dataset
+
+    msgd = ['--lower', 'msgd', '--K', '3', '--tau', '5e-3', '--alpha', '0', '--lam', '0',
+            '--lr-steps', '0.05', '--fourier', '2']
+    full, part = tmp_path / 'full.pt', tmp_path / 'part.pt'
+    base = ['--data', str(dataset), '--method', 'micrl'] + msgd + FAST
+    assert main(base + ['--iterations', '3', '--refine-tau', '5e-3', '--out', str(full)]) == 0
+    assert main(base + ['--iterations', '1', '--out', str(part)]) == 0
+    assert main(base + ['--iterations', '3', '--resume', str(part), '--out', str(part)]) == 0
+    a, b = Prior.load(full), Prior.load(part)
+    assert torch.equal(a.log_step, b.log_step) and torch.equal(a.omega, b.omega)
+    assert not torch.equal(a.log_step, torch.full_like(a.log_step, a.log_step[0]))
+    assert a.config['refine'] == {'tau': 5e-3} and 'refine' not in b.config
+    demo = load_dataset(dataset).test_tasks[0].train[0]
+    model = M.adapt('micrl', demo, a)
+    assert model.solver_calls == 2 + 1 and torch.equal(model.theta, a.theta)
+    for bad, words in ((['--alpha', '1e-3'], 'alpha = lam = 0'),
+                       (['--adapt-K', '4'], 'no --adapt-*')):
+        assert main(base + bad + ['--iterations', '1', '--out', str(full)]) == 2
+        assert words in capsys.readouterr().err

@@ -4,8 +4,12 @@
           [--seed 0] [--iterations N] [--resume CKPT] [--resolution 0.2] [--max-eval N]
           [--batch B] [--alpha A] [--lam L] [--K K] [--tau T] [--beta B] [--delta D]
           [--lr-theta LR] [--lr-omega LR] [--threads 2] [--curve PNG] [--save-every N]
+          [--lower gd|adam|msgd] [--lr-steps LR] [--refine-tau T] [--fourier N]
 
-- micrl: Algorithm 1 with Algorithms 2–3 (``meta.MetaTrainer``), D_h = D_eval.
+- micrl: Algorithm 1 with Algorithms 2–3 (``meta.MetaTrainer``), D_h = D_eval; with
+  ``--lower msgd`` (the shipped prior) the inner loop is K − 1 learned-step cost steps on D_tr
+  and the hyper-gradient is exact through them (``meta.unrolled_hyper_gradient``); the step
+  sizes are learned with θ and ω, stored in the prior and used unchanged by ``adapt``.
 - icrl-pre: joint pre-training on all demonstrations of all training tasks
   (``baselines.JointTrainer``).
 - meta-irl: Algorithm 1 with no cost and K = 1, i.e. MAML on the MaxEnt-IRL reward.
