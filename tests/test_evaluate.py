@@ -1,7 +1,8 @@
 """`evaluate`: results.json format, the Markdown table, plots, bad input, and the CI gate.
 
-The gate (issue 5, section 2): a small `generalize` evaluation with the shipped priors fails
-when M-ICRL's SR falls below ICRL's or its CVR exceeds ICRL's (ICRL at its full length).
+The gate (issues 5 and 9): a small `generalize` evaluation with the shipped priors, every
+method within the same budget of 10 solver calls, fails when M-ICRL's SR falls below ICRL's
+or the pooled prior's, or its CVR exceeds ICRL's.
 """
 
 import json
@@ -80,31 +81,20 @@ def test_summary_and_gate_logic():
         EvalConfig(protocol='nope')
 
 
-def test_ci_gate_micrl_no_worse_than_icrl(tmp_path):
-    """Issue 5's CI gate on the shipped priors: `generalize` (starts uniform below the
-    obstacle), ICRL at its full default length; fails when M-ICRL's SR falls below ICRL's or
-    its CVR exceeds ICRL's."""
-    proc = run_evaluate(tmp_path, '--methods', 'micrl,icrl', '--protocol', 'generalize',
+def test_ci_gate_micrl_no_worse_at_equal_budget(tmp_path):
+    """The CI gate on the shipped priors (issues 5 and 9): `generalize` (starts uniform below
+    the obstacle), every method adapted within B = 10 solver calls; fails when M-ICRL's SR
+    falls below ICRL's or its CVR exceeds ICRL's (``--check``), or when its SR falls below the
+    pooled prior's (ICRL(pre) within the same budget)."""
+    proc = run_evaluate(tmp_path, '--methods', 'micrl,icrl,icrl-pre', '--budget', '10',
                         '--tasks', '5', '--rollouts', '10', '--check', '--plots', '')
     print(proc.stdout)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert 'check PASS' in proc.stdout
     res = json.loads((tmp_path / 'results.json').read_text())
-    assert res['protocol'] == 'generalize'
-    assert res['methods']['icrl']['solver_calls'] == 101
-
-
-def test_anytime_gate_micrl_not_below_pooled_at_b10(tmp_path):
-    """Issue 9's anytime claim on a few layouts: with B = 10 solver calls each, M-ICRL's SR is
-    not below the pooled prior's (ICRL(pre) adapted within the same budget)."""
-    proc = run_evaluate(tmp_path, '--methods', 'micrl,icrl-pre', '--tasks', '5',
-                        '--rollouts', '10', '--budget', '10', '--plots', '', '--seed', '3')
-    print(proc.stdout)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    res = json.loads((tmp_path / 'results.json').read_text())
-    assert res['budget'] == 10
-    m, p = res['methods']['micrl'], res['methods']['icrl-pre']
-    assert m['solver_calls'] - 1 <= 10 and p['solver_calls'] - 1 == 10
+    assert res['protocol'] == 'generalize' and res['budget'] == 10
+    m, i, p = (res['methods'][k] for k in ('micrl', 'icrl', 'icrl-pre'))
+    assert m['solver_calls'] - 1 == 10 == i['solver_calls'] - 1 == p['solver_calls'] - 1
     assert m['sr_mean'] >= p['sr_mean'], (m, p)
 
 
