@@ -224,11 +224,15 @@ def test_replans_when_the_drone_is_far_from_the_plan(bag):
         sim.wait_for('arena ready', DEADLINE)
         adapt = Proc(adapt_cmd(bag, '--start', '1.0,2.0', '--ros-args',
                                '-p', 'replan_period_s:=0.2', '-p', 'replan_distance:=0.5'))
-        listener.spin_until(lambda: len(listener.paths) >= 2, DEADLINE, 'a second plan',
-                            [adapt, sim])
-        first, second = (path_points(m) for m in listener.paths[:2])
-        assert np.allclose(first[0, :2], [1.0, 2.0])
-        assert np.hypot(*(second[0, :2] - first[0, :2])) > 0.5
+        # The path topic is latched with depth 1: a listener that matches the publisher after
+        # a fast re-plan only sees the newest plan, so the first plan is checked in the log.
+        adapt.wait_for('plan from --start at (1.00, 2.00)', DEADLINE)
+
+        def replanned():
+            return any(np.hypot(*(path_points(m)[0, :2] - [1.0, 2.0])) > 0.5
+                       for m in listener.paths)
+
+        listener.spin_until(replanned, DEADLINE, 'a plan from the pose', [adapt, sim])
         adapt.wait_for('m off the plan', 10.0)
         listener.spin_until(lambda: listener.events and listener.events[-1] != 'none',
                             DEADLINE, 'the end of the flight', [adapt, sim])
