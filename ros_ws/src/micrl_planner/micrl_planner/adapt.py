@@ -467,9 +467,15 @@ def _node_class():
             while self.path_pub.get_subscription_count() == 0 \
                     and time.monotonic() < deadline:
                 rclpy.spin_once(self, timeout_sec=0.05)
-            end = min(deadline, time.monotonic() + 0.5)  # let reliable delivery finish
+            # Let reliable delivery finish, and let subscribers that are still being discovered
+            # (the count changes) take the latched plan too: 1 s after the last change.
+            seen = self.path_pub.get_subscription_count()
+            end = min(deadline, time.monotonic() + 1.0)
             while time.monotonic() < end:
                 rclpy.spin_once(self, timeout_sec=0.05)
+                now = self.path_pub.get_subscription_count()
+                if now != seen:
+                    seen, end = now, min(deadline, time.monotonic() + 1.0)
 
         def destroy_node(self):
             self.stop_stream()
