@@ -249,8 +249,9 @@ def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = No
     counter = CallCounter()
     goal = goal_box_of(demos[0])
     problem = Problem(model, goal, demos, gamma=cfg['gamma'], counter=counter)
-    if method == 'micrl' and adapt_config(cfg).lower == 'msgd':
-        steps = adapt_config(cfg).K - 1
+    mcfg = adapt_config(cfg)
+    if method == 'micrl' and mcfg.lower == 'msgd':
+        steps = mcfg.K - 1
         steps = steps if budget is None else max(0, min(steps, int(budget)))
         theta = prior.theta.to(model.dtype)
         eta, _, _ = msgd_lower(problem, theta, prior.omega.to(model.dtype),
@@ -261,7 +262,6 @@ def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = No
             eta = lower_level(problem, theta, eta, int(budget) - steps + 1,
                               float(refine['tau']), 0.0, 'adam')
     elif method in ('micrl', 'meta-irl'):
-        mcfg = adapt_config(cfg)
         if method == 'meta-irl':
             mcfg = dataclasses.replace(mcfg, K=1)
         elif budget is not None:
