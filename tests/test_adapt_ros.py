@@ -154,7 +154,9 @@ def path_points(msg: Path) -> np.ndarray:
 
 
 def adapt_cmd(bag, *extra):
-    return [executable('micrl_planner', 'adapt'), bag, *METHOD_ARGS, *extra]
+    """The installed adapt; a ``--once`` plan stays latched 5 s (discovery on a loaded CI box)."""
+    return [executable('micrl_planner', 'adapt'), bag, *METHOD_ARGS, *extra,
+            '--ros-args', '-p', 'linger_s:=5.0']
 
 
 def start_sim(demo, rate: float) -> 'Proc':

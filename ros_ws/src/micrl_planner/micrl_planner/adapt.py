@@ -22,8 +22,8 @@ flight) the goal-sized square centred one step past the demonstration's last sta
 Without ``--once`` the node keeps spinning and re-plans from the drone's pose when a
 /drone/pose arrives more than ``replan_distance`` (default 0.5 m) from the planned path,
 at most once per ``replan_period_s`` (default 1 s), unless the drone is in the goal.
-With ``--once`` it publishes one plan, waits up to ``linger_s`` for a subscriber to take
-it, and exits.
+With ``--once`` it publishes one plan, keeps it latched for ``linger_s`` (subscribers still
+being discovered take it then) and until the matched subscribers acknowledged it, and exits.
 
 Parameters: every CLI option under its name (dashes → underscores; ``start`` is the string
 'X,Y'; ``--ros-args -p name:=value`` overrides the option), plus pose_timeout_s (2.0),
@@ -460,22 +460,21 @@ def _node_class():
                 self.replan(start, f'{POSE_TOPIC} ({off:.2f} m off the plan)')
 
         def linger(self) -> None:
-            """Spin until a subscriber has taken the latched plan or ``linger_s`` passes."""
+            """Keep the latched plan up for ``linger_s``, then until matched readers acked it.
+
+            DDS cannot promise delivery to a reader it has not discovered yet, and discovery
+            on a loaded machine can take longer than a fast adaptation: the whole ``linger_s``
+            window (not a guess at when discovery is over) is the subscriber's chance.
+            """
             import rclpy
+            from rclpy.duration import Duration
 
             deadline = time.monotonic() + self.config.linger_s
-            while self.path_pub.get_subscription_count() == 0 \
-                    and time.monotonic() < deadline:
+            while time.monotonic() < deadline:
                 rclpy.spin_once(self, timeout_sec=0.05)
-            # Let reliable delivery finish, and let subscribers that are still being discovered
-            # (the count changes) take the latched plan too: 1 s after the last change.
-            seen = self.path_pub.get_subscription_count()
-            end = min(deadline, time.monotonic() + 1.0)
-            while time.monotonic() < end:
-                rclpy.spin_once(self, timeout_sec=0.05)
-                now = self.path_pub.get_subscription_count()
-                if now != seen:
-                    seen, end = now, min(deadline, time.monotonic() + 1.0)
+            if not self.path_pub.wait_for_all_acked(Duration(seconds=1.0)):
+                self.get_logger().warning('a /planner/path subscriber did not acknowledge '
+                                          'the plan within 1 s of the linger')
 
         def destroy_node(self):
             self.stop_stream()
