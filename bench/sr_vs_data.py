@@ -60,7 +60,7 @@ def main(argv=None) -> int:
             by_demos[k] = run(cfg, ev.with_extra_demos(cfg, tasks, pathlib.Path(tmp)), {},
                               args.cache)
             print(f'demos {k}: ' + ', '.join(
-                f"{ev.LABELS[m]} SR {r['sr_mean']:.2f} CVR {r['cvr_mean']:.2f}"
+                f"{ev.label(m)} SR {r['sr_mean']:.2f} CVR {r['cvr_mean']:.2f}"
                 for m, r in by_demos[k].items()), flush=True)
 
     import matplotlib
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
     for mi, m in enumerate(methods):
         for key, ls in (('sr', '-'), ('cvr', '--')):
             axes[1].plot(k, [by_demos[i][m][key + '_mean'] for i in k], ls, marker='o',
-                         color=f'C{mi}', label=f'{ev.LABELS[m]} {key.upper()}')
+                         color=f'C{mi}', label=f'{ev.label(m)} {key.upper()}')
     axes[1].set_xticks(k)
     axes[1].set_xlabel('demonstrations of the test task')
     axes[1].legend(fontsize=7)

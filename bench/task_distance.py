@@ -100,8 +100,8 @@ def main(argv=None) -> int:
         for m in methods:
             y = np.array([r[m] for r in rows])
             rho, r = stats.spearmanr(x, y)[0], stats.pearsonr(x, y)[0]
-            ax.scatter(x, y, s=10, alpha=0.7, label=f'{ev.LABELS[m]} (ρ = {rho:.2f})')
-            print(f'| {ev.LABELS[m]} | {key} | {rho:.2f} | {r:.2f} | '
+            ax.scatter(x, y, s=10, alpha=0.7, label=f'{ev.label(m)} (ρ = {rho:.2f})')
+            print(f'| {ev.label(m)} | {key} | {rho:.2f} | {r:.2f} | '
                   f'{y.mean():.3f} ± {y.std():.3f} |')
         ax.set_xlabel(label)
         ax.legend(fontsize=7)

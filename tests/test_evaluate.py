@@ -11,7 +11,7 @@ import subprocess
 import pytest
 from conftest import executable, ros_env
 
-from micrl_planner.evaluate import PUBLISHED, EvalConfig, EvaluateError, check, summarise
+from micrl_planner.evaluate import EvalConfig, EvaluateError, check, published, summarise
 
 
 def run_evaluate(tmp_path, *args, timeout=900):
@@ -76,7 +76,7 @@ def test_summary_and_gate_logic():
     bad = {'methods': {'micrl': {'sr_mean': 0.8, 'cvr_mean': 0.0},
                        'icrl': {'sr_mean': 0.9, 'cvr_mean': 0.1}}}
     assert check(good) == 0 and check(bad) == 1
-    assert set(PUBLISHED) == {'micrl', 'icrl', 'icrl-pre', 'meta-irl', 'expert'}
+    assert set(published()) == {'micrl', 'icrl', 'icrl-pre', 'meta-irl', 'expert'}
     with pytest.raises(EvaluateError):
         EvalConfig(protocol='nope')
 

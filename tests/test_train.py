@@ -107,7 +107,7 @@ def test_adapt_settings_are_stored_in_the_prior(dataset, tmp_path, capsys):
     assert M.adapt('micrl', demo, prior).solver_calls == 4 + 1
     assert main(['--data', str(dataset), '--iterations', '1', '--out', str(out),
                  '--method', 'icrl-pre', '--adapt-K', '4'] + FAST) == 2
-    assert 'micrl only' in capsys.readouterr().err
+    assert 'do not apply to --method icrl-pre' in capsys.readouterr().err
 
 
 def test_msgd_prior_trained_as_it_adapts(dataset, tmp_path, capsys):

@@ -7,7 +7,8 @@
   (batches of B tasks; one lower-level step on ω per upper step on θ, as in ``icrl``).
   On a new task it then solves problem (1) from these priors (``methods.adapt``).
 - Meta-IRL (Xu et al. 2019): MaxEnt IRL with a MAML reward prior and no cost:
-  ``meta_irl_trainer`` is Algorithm 1 with c ≡ 0 and K = 1 (no lower level), so
+  ``MetaTrainer`` with ``meta_irl_config`` (``methods.MetaIrl``) is Algorithm 1 with c ≡ 0
+  and K = 1 (no lower level), so
   Algorithm 2 reduces to MAML's φ = θ − α∇_θL(θ; D_tr) with the Hessian–vector product of its
   meta-gradient by central differences.
 """
@@ -58,8 +59,3 @@ class JointTrainer(MetaTrainer):
 def meta_irl_config(cfg: MetaConfig) -> MetaConfig:
     """Meta-IRL's Algorithm-1 settings: no cost, hence no lower level (K = 1)."""
     return dataclasses.replace(cfg, K=1)
-
-
-def meta_irl_trainer(tasks, theta, omega, cfg: MetaConfig, seed: int = 0) -> MetaTrainer:
-    """MAML on the reward alone; ``tasks``' problems must use a cost-free Model."""
-    return MetaTrainer(tasks, theta, omega, meta_irl_config(cfg), seed=seed)

@@ -1,18 +1,23 @@
-"""One interface to every learner: adapt a prior to one demonstration (issue 5 calls this).
+"""The method registry: one record per learner, read by train, adapt, evaluate and the benches.
 
     model = adapt(method, demo, prior=None, budget=None, seed=0)    # demo: one or a list
     model.policy(states (N, 3)) -> (N, A) probabilities      model.solution  (SoftSolution)
     model.reward_map() / model.cost_map() -> (ny, nx)        model.solver_calls
     model.adapt_seconds  (the inner loop alone, without the final 0.1 m solve)
-    model.map_extent() -> (x0, x1, y0, y1) for imshow(origin='lower')
 
-Methods (Appendix B):
+A learner is a ``Method`` subclass: its label and published row (Table 1, drone), whether it
+adapts from a prior, whether it learns a cost, how a solver-call budget cuts it short, how it
+adapts (``run``) and, when it is trainable, how its prior is trained (``trainer``). Adding one
+is a class and a ``register`` line (here, or in your own code before calling ``adapt`` or
+``evaluate``). The registered learners (Appendix B):
+
 - 'micrl':    Algorithm 1 line 4 on the new task, by the procedure the prior was
               meta-trained through. The shipped prior (lower 'msgd'): K − 1 steps on the
               cost from ω with its learned per-parameter step sizes (``meta.msgd_lower``),
               the reward kept at θ; K − 1 solver calls, no override at test time. With
               config['refine'] = {'tau': τ'} a ``budget`` beyond K − 1 goes on solving the
-              lower level (3) from there by Adam steps of τ' (the anytime curve). Older
+              lower level (3) from there by Adam steps of τ' (the anytime curve); with
+              'lr_theta': a > 0 it runs ICRL (problem (1), reward steps of a) from there. Older
               priors: η̂ = (K−1)-step lower level, φ = θ − α ∂L(θ, η̂)/∂θ (Algorithm 3),
               with the prior's config['adapt'] overrides (``adapt_config``).
               A ``budget`` b caps the steps at b (msgd) or K at b (the others).
@@ -22,195 +27,207 @@ Methods (Appendix B):
               (2 solver calls; ``budget`` is ignored).
 ICRL variants run ``IcrlConfig.iterations`` upper iterations, or until ``budget`` solver calls.
 
-The adaptation runs on the prior's training lattice (``resolution``, default 0.2 m: the steps
-the prior was meta-trained for); the adapted networks are then solved once on the 0.1 m
-lattice (``policy_resolution``) that ``policy`` and the maps use (+1 solver call).
 The goal box is the demonstration's layout's when known, else ``data.goal_box_of``'s rule.
+Priors, configurations and the adapted model: ``micrl_planner.prior``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
-import pathlib
 import time
 
-import numpy as np
 import torch
 
-from drone_sim.arena import DEFAULT_N_HEADINGS
-from micrl_planner import checkpoint as ck
-from micrl_planner import solver as sv
 from micrl_planner.data import goal_box_of
-from micrl_planner.icrl import CallCounter, IcrlConfig, Model, Problem, icrl
-from micrl_planner.lattice import Lattice
-from micrl_planner.meta import MetaConfig, adapt_reward, lower_level, msgd_lower
-from micrl_planner.networks import CostNet, NetConfig, RewardNet, cost_config, reward_config
-
-METHODS = ('micrl', 'icrl', 'icrl-pre', 'meta-irl')
-DATA_DIR = pathlib.Path(__file__).resolve().parent / 'data'
-POLICY_RESOLUTION = 0.1
-
-
-@dataclasses.dataclass(frozen=True)
-class Prior:
-    """Learned meta-priors θ (P_r,), ω (P_c,) with everything needed to use them.
-
-    config: {'reward_net', 'cost_net' (NetConfig dicts), 'resolution', 'gamma',
-    'n_headings', 'meta' (MetaConfig dict), 'icrl' (IcrlConfig dict), 'train' (run args)}.
-    """
-
-    method: str
-    theta: torch.Tensor
-    omega: torch.Tensor
-    config: dict
-    metadata: dict = dataclasses.field(default_factory=dict)
-    log_step: torch.Tensor | None = None   # (P_c,) learned step sizes of lower 'msgd'
-
-    def __post_init__(self):
-        if self.log_step is not None and self.log_step.shape != self.omega.shape:
-            raise ck.CheckpointError(f'log_step {tuple(self.log_step.shape)} does not match '
-                                     f'ω {tuple(self.omega.shape)}')
-        if self.config.get('meta', {}).get('lower') == 'msgd' and self.log_step is None:
-            raise ck.CheckpointError('a prior with lower msgd needs its step sizes (log_step)')
-
-    def save(self, path, extra_tensors: dict | None = None, extra_meta: dict | None = None):
-        tensors = {'theta': self.theta, 'omega': self.omega}
-        if self.log_step is not None:
-            tensors['log_step'] = self.log_step
-        tensors.update(extra_tensors or {})
-        meta = {'method': self.method, 'config': self.config}
-        meta.update(extra_meta or {})
-        return ck.save_checkpoint(path, tensors, meta, self.config['n_headings'])
-
-    @classmethod
-    def load(cls, path, n_headings: int | None = None) -> 'Prior':
-        tensors, meta = ck.load_checkpoint(path, n_headings)
-        try:
-            return cls(method=meta['method'], theta=tensors['theta'], omega=tensors['omega'],
-                       config=meta['config'], metadata=meta, log_step=tensors.get('log_step'))
-        except KeyError as exc:
-            raise ck.CheckpointError(f'{path}: prior lacks {exc}') from None
+from micrl_planner.icrl import CallCounter, IcrlConfig, Problem, icrl
+from micrl_planner.meta import MetaConfig, MetaTrainer, adapt_reward, lower_level, msgd_lower
+from micrl_planner.prior import (  # noqa: F401  (re-exported: the one import for callers)
+    DATA_DIR,
+    POLICY_RESOLUTION,
+    AdaptedModel,
+    Prior,
+    adapt_config,
+    build_model,
+    default_config,
+    icrl_config,
+    lattice,
+    load_default_prior,
+    meta_config,
+)
 
 
-def default_config(resolution: float = 0.2, gamma: float = 0.99,
-                   n_headings: int = DEFAULT_N_HEADINGS, seed: int = 0,
-                   meta: MetaConfig | None = None, icrl_cfg: IcrlConfig | None = None,
-                   fourier: int = 0) -> dict:
-    return {'reward_net': reward_config(seed=seed, fourier=fourier).to_dict(),
-            'cost_net': cost_config(seed=seed + 1, fourier=fourier).to_dict(),
-            'resolution': float(resolution), 'gamma': float(gamma),
-            'n_headings': int(n_headings),
-            'meta': dataclasses.asdict(meta or MetaConfig()),
-            'icrl': dataclasses.asdict(icrl_cfg or IcrlConfig())}
+class Method:
+    """One learner. Subclasses set the class attributes and implement ``run``."""
+
+    name: str = ''
+    label: str = ''
+    #: Table 1, drone row: {'sr': (mean, std), 'cvr': (mean, std)}, or None
+    published: dict | None = None
+    uses_prior: bool = True      # adapts from a trained prior (else from the initialisation)
+    learns_cost: bool = True     # a cost network (else c ≡ 0)
+
+    @property
+    def trainable(self) -> bool:
+        return type(self).trainer is not Method.trainer
+
+    def effective_budget(self, prior: Prior | None, budget: int | None,
+                         config: dict) -> int | None:
+        """``budget``, or None when it does not cut the adaptation short (one cache key)."""
+        return budget
+
+    def run(self, problem: Problem, prior: Prior | None, config: dict,
+            budget: int | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Adapt on ``problem`` (the new task's demonstrations); returns (θ', η')."""
+        raise NotImplementedError
+
+    # training (``micrl train``) -----------------------------------------------------------
+    def check_train(self, mcfg: MetaConfig, adapt_overrides: dict) -> None:
+        """ValueError for meta-training options this method does not take."""
+        if adapt_overrides:
+            raise ValueError(f'--adapt-* do not apply to --method {self.name}')
+        if mcfg.lower == 'msgd':
+            raise ValueError(f'--lower msgd does not apply to --method {self.name}')
+
+    def train_demos(self, task) -> list:
+        """The demonstrations of a training task that its lower problem ``tr`` is built on."""
+        return task.train
+
+    def trainer(self, tasks, theta, omega, mcfg: MetaConfig, seed: int, log_step=None):
+        """The trainer (MetaTrainer's interface) of this method's prior."""
+        raise NotImplementedError(f'{self.name} has no trainer')
 
 
-@functools.lru_cache(maxsize=8)
-def lattice(resolution: float, n_headings: int) -> Lattice:
-    return Lattice.build(resolution, n_headings)
+def _icrl_budget(config: dict, budget: int | None) -> int | None:
+    cfg = icrl_config(config)
+    return None if budget is None or budget >= cfg.iterations * (cfg.K - 1) else budget
 
 
-def build_model(config: dict, resolution: float | None = None, use_cost: bool = True,
-                dtype=torch.float32) -> Model:
-    res = config['resolution'] if resolution is None else resolution
-    rn = RewardNet(NetConfig.from_dict(config['reward_net']), dtype=dtype)
-    cn = CostNet(NetConfig.from_dict(config['cost_net']), dtype=dtype)
-    return Model(lattice(float(res), int(config['n_headings'])), rn, cn, dtype=dtype,
-                 use_cost=use_cost)
+class Micrl(Method):
+    name, label = 'micrl', 'M-ICRL'
+    published = {'sr': (0.96, 0.02), 'cvr': (0.02, 0.02)}
+
+    def effective_budget(self, prior, budget, config):
+        if budget is None:
+            return None
+        mcfg = adapt_config(config)
+        if mcfg.lower == 'msgd':
+            return budget if config.get('refine') or budget < mcfg.K - 1 else None
+        return None if budget >= mcfg.K else budget
+
+    def run(self, problem, prior, config, budget):
+        dtype = problem.model.dtype
+        mcfg = adapt_config(config)
+        theta, omega = prior.theta.to(dtype), prior.omega.to(dtype)
+        if mcfg.lower != 'msgd':
+            if budget is not None:
+                mcfg = dataclasses.replace(mcfg, K=max(1, min(mcfg.K, int(budget))))
+            theta, eta, _ = adapt_reward(problem, theta, omega, mcfg)
+            return theta, eta
+        steps = mcfg.K - 1 if budget is None else max(0, min(mcfg.K - 1, int(budget)))
+        eta, _, _ = msgd_lower(problem, theta, omega, prior.log_step.to(dtype), steps)
+        refine = config.get('refine')
+        if refine and budget is not None and budget > steps:
+            # anytime: calls beyond the meta-trained steps go on solving (3) from η by Adam,
+            # and with refine['lr_theta'] > 0 problem (1) (ICRL from the adapted θ, η)
+            rest = int(budget) - steps
+            if refine.get('lr_theta', 0.0) > 0:
+                theta, eta = icrl(problem, theta, eta,
+                                  IcrlConfig(iterations=rest, tau=float(refine['tau']),
+                                             lr_theta=float(refine['lr_theta'])), budget=rest)
+            else:
+                eta = lower_level(problem, theta, eta, rest + 1, float(refine['tau']), 0.0,
+                                  'adam')
+        return theta, eta
+
+    def check_train(self, mcfg, adapt_overrides):
+        if adapt_overrides and mcfg.lower == 'msgd':
+            raise ValueError('--lower msgd adapts exactly as it was meta-trained: no --adapt-*')
+
+    def trainer(self, tasks, theta, omega, mcfg, seed, log_step=None):
+        return MetaTrainer(tasks, theta, omega, mcfg, seed=seed,
+                           log_step=log_step if mcfg.lower == 'msgd' else None)
 
 
-def meta_config(config: dict) -> MetaConfig:
-    return MetaConfig(**config['meta'])
+class Icrl(Method):
+    name, label = 'icrl', 'ICRL'
+    published = {'sr': (0.62, 0.07), 'cvr': (0.16, 0.10)}
+    uses_prior = False
+
+    def effective_budget(self, prior, budget, config):
+        return _icrl_budget(config, budget)
+
+    def run(self, problem, prior, config, budget):
+        theta0, omega0 = problem.model.initial()
+        return icrl(problem, theta0, omega0, icrl_config(config), budget=budget)
 
 
-def adapt_config(config: dict) -> MetaConfig:
-    """Algorithm 1 line 4's constants on a new task: the meta-training MetaConfig with the
-    prior's config['adapt'] overrides (e.g. {'K': 101, 'lower': 'adam', 'tau': 5e-3})."""
-    return dataclasses.replace(meta_config(config), **config.get('adapt', {}))
+class IcrlPre(Method):
+    name, label = 'icrl-pre', 'ICRL(pre)'
+    published = {'sr': (0.71, 0.06), 'cvr': (0.11, 0.08)}
+
+    def effective_budget(self, prior, budget, config):
+        return _icrl_budget(config, budget)
+
+    def run(self, problem, prior, config, budget):
+        dtype = problem.model.dtype
+        return icrl(problem, prior.theta.to(dtype), prior.omega.to(dtype), icrl_config(config),
+                    budget=budget)
+
+    def train_demos(self, task):
+        return task.train + task.eval      # Appendix B's pooled D_i
+
+    def trainer(self, tasks, theta, omega, mcfg, seed, log_step=None):
+        from micrl_planner.baselines import JointTrainer
+
+        return JointTrainer(tasks, theta, omega, mcfg, seed=seed)
 
 
-def icrl_config(config: dict) -> IcrlConfig:
-    return IcrlConfig(**config['icrl'])
+class MetaIrl(Method):
+    name, label = 'meta-irl', 'Meta-IRL'
+    published = {'sr': (0.45, 0.10), 'cvr': (0.33, 0.12)}
+    learns_cost = False
+
+    def effective_budget(self, prior, budget, config):
+        return None                        # one reward step fits any budget
+
+    def run(self, problem, prior, config, budget):
+        dtype = problem.model.dtype
+        theta, eta, _ = adapt_reward(problem, prior.theta.to(dtype), prior.omega.to(dtype),
+                                     dataclasses.replace(adapt_config(config), K=1))
+        return theta, eta
+
+    def trainer(self, tasks, theta, omega, mcfg, seed, log_step=None):
+        from micrl_planner.baselines import meta_irl_config
+
+        return MetaTrainer(tasks, theta, omega, meta_irl_config(mcfg), seed=seed)
 
 
-class AdaptedModel:
-    """Adapted reward θ' and cost η' with their soft policy on the 0.1 m lattice."""
-
-    def __init__(self, method: str, model: Model, theta: torch.Tensor, eta: torch.Tensor,
-                 goal_box, gamma: float, solver_calls: int):
-        self.method = method
-        self.model = model
-        self.theta = theta.detach()
-        self.eta = eta.detach()
-        self.goal_box = tuple(goal_box)
-        self.task = sv.Task.build(model.lattice, goal_box, gamma)
-        with torch.no_grad():
-            r, c = self._maps()
-        self.solution = sv.soft_solve(r, c, self.task)
-        self.solver_calls = int(solver_calls) + 1
-
-    @classmethod
-    def from_params(cls, method: str, config: dict, theta: torch.Tensor, eta: torch.Tensor,
-                    goal_box, solver_calls: int) -> 'AdaptedModel':
-        """Rebuild an adapted model from its parameters (``solver_calls`` as ``adapt``
-        counted them, the final 0.1 m solve excluded)."""
-        fine = build_model(config, resolution=POLICY_RESOLUTION,
-                           use_cost=method != 'meta-irl')
-        out = cls(method, fine, theta.to(fine.dtype), eta.to(fine.dtype), goal_box,
-                  config['gamma'], solver_calls)
-        out.config = config
-        return out
-
-    def _maps(self):
-        F = self.model.F
-        return self.model.r(self.theta, F), self.model.c(self.eta, F)
-
-    def r_fn(self, f):
-        return self.model.r(self.theta, f)
-
-    def c_fn(self, f):
-        return self.model.c(self.eta, f)
-
-    def policy(self, states) -> np.ndarray:
-        """π(a | s) (N, A) at continuous states (N, 3) (rows sum to 1)."""
-        s = np.atleast_2d(np.asarray(states, dtype=float))
-        with torch.no_grad():
-            p = sv.policy_at(self.solution, self.r_fn, self.c_fn, s).double().numpy()
-        return p / p.sum(axis=1, keepdims=True)
-
-    def _grid(self, m: torch.Tensor, reduce: str) -> np.ndarray:
-        m = m.detach().double().masked_fill(torch.as_tensor(self.model.lattice.blocked),
-                                            float('nan'))
-        a = m.numpy()
-        out = np.nanmax(a, axis=1) if reduce == 'max' else np.nanmean(a, axis=1)
-        return out.reshape(self.model.lattice.shape)
-
-    def reward_map(self, reduce: str = 'max') -> np.ndarray:
-        """r(s, ·) over the lattice, max (or mean) over actions, (ny, nx)."""
-        with torch.no_grad():
-            return self._grid(self._maps()[0], reduce)
-
-    def cost_map(self, reduce: str = 'max') -> np.ndarray:
-        """c(s, ·) over the lattice, max (or mean) over actions, (ny, nx)."""
-        with torch.no_grad():
-            return self._grid(self._maps()[1], reduce)
-
-    def map_extent(self) -> tuple[float, float, float, float]:
-        lat = self.model.lattice
-        h = lat.resolution / 2
-        return (lat.xs[0] - h, lat.xs[-1] + h, lat.ys[0] - h, lat.ys[-1] + h)
+REGISTRY: dict[str, Method] = {}
 
 
-@functools.lru_cache(maxsize=8)
-def load_default_prior(method: str) -> Prior | None:
-    """The shipped prior of ``method`` (micrl_planner/data/<method>.pt); None for 'icrl'."""
-    if method == 'icrl':
-        return None
-    path = DATA_DIR / f'{method}.pt'
-    if not path.is_file():
-        raise ck.CheckpointError(f'{path}: no shipped prior for {method!r} '
-                                 f'(train one with `micrl train --method {method}`)')
-    return Prior.load(path)
+def register(method: Method) -> Method:
+    """Add (or replace) a learner under ``method.name``; returns it."""
+    if not method.name or not method.label:
+        raise ValueError('a Method needs a name and a label')
+    REGISTRY[method.name] = method
+    return method
+
+
+def get(name: str) -> Method:
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise ValueError(f'unknown method {name!r}; choose one of {names()}') from None
+
+
+def names(trainable: bool = False) -> tuple[str, ...]:
+    return tuple(n for n, m in REGISTRY.items() if m.trainable or not trainable)
+
+
+for _m in (Micrl(), Icrl(), IcrlPre(), MetaIrl()):
+    register(_m)
+#: the registered names at import (``names()`` sees later registrations too)
+METHODS = names()
 
 
 def effective_budget(method: str, prior: Prior | None, budget: int | None,
@@ -218,16 +235,8 @@ def effective_budget(method: str, prior: Prior | None, budget: int | None,
     """``budget``, or None when it does not cut the method short (ICRL variants that finish
     their ``IcrlConfig.iterations`` within it, M-ICRL when its K fits; Meta-IRL ignores a
     budget): the same adaptation, so one key for it."""
-    if budget is None or method == 'meta-irl':
-        return None
     config = prior.config if prior is not None else default_config(seed=seed)
-    if method == 'micrl':
-        mcfg = adapt_config(config)
-        if mcfg.lower == 'msgd':
-            return budget if config.get('refine') or budget < mcfg.K - 1 else None
-        return None if budget >= mcfg.K else budget
-    cfg = icrl_config(config)
-    return None if budget >= cfg.iterations * (cfg.K - 1) else budget
+    return get(method).effective_budget(prior, budget, config)
 
 
 def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = None,
@@ -237,43 +246,17 @@ def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = No
     demos = list(demo) if isinstance(demo, (list, tuple)) else [demo]
     if not demos:
         raise ValueError('adapt needs at least one demonstration')
-    if method not in METHODS:
-        raise ValueError(f'unknown method {method!r}; choose one of {METHODS}')
+    learner = get(method)
     torch.manual_seed(seed)
     t0 = time.perf_counter()
-    if method != 'icrl' and prior is None:
+    if learner.uses_prior and prior is None:
         prior = load_default_prior(method)
     cfg = prior.config if prior is not None else (config or default_config(seed=seed))
-    use_cost = method != 'meta-irl'
-    model = build_model(cfg, use_cost=use_cost)
+    model = build_model(cfg, use_cost=learner.learns_cost)
     counter = CallCounter()
     goal = goal_box_of(demos[0])
     problem = Problem(model, goal, demos, gamma=cfg['gamma'], counter=counter)
-    mcfg = adapt_config(cfg)
-    if method == 'micrl' and mcfg.lower == 'msgd':
-        steps = mcfg.K - 1
-        steps = steps if budget is None else max(0, min(steps, int(budget)))
-        theta = prior.theta.to(model.dtype)
-        eta, _, _ = msgd_lower(problem, theta, prior.omega.to(model.dtype),
-                               prior.log_step.to(model.dtype), steps)
-        refine = cfg.get('refine')
-        if refine and budget is not None and budget > steps:
-            # anytime: calls beyond the meta-trained steps go on solving (3) from η by Adam
-            eta = lower_level(problem, theta, eta, int(budget) - steps + 1,
-                              float(refine['tau']), 0.0, 'adam')
-    elif method in ('micrl', 'meta-irl'):
-        if method == 'meta-irl':
-            mcfg = dataclasses.replace(mcfg, K=1)
-        elif budget is not None:
-            mcfg = dataclasses.replace(mcfg, K=max(1, min(mcfg.K, int(budget))))
-        theta, eta, _ = adapt_reward(problem, prior.theta.to(model.dtype),
-                                     prior.omega.to(model.dtype), mcfg)
-    else:
-        if prior is None:
-            theta0, omega0 = model.initial()
-        else:
-            theta0, omega0 = prior.theta.to(model.dtype), prior.omega.to(model.dtype)
-        theta, eta = icrl(problem, theta0, omega0, icrl_config(cfg), budget=budget)
+    theta, eta = learner.run(problem, prior, cfg, budget)
     inner = time.perf_counter() - t0
     out = AdaptedModel.from_params(method, cfg, theta, eta, goal, counter.calls)
     out.adapt_seconds = inner

@@ -36,41 +36,29 @@ import numpy as np
 import torch
 
 from micrl_planner import checkpoint as ck
-from micrl_planner.baselines import JointTrainer, meta_irl_config
 from micrl_planner.data import DataError, Dataset, load_dataset
 from micrl_planner.icrl import CallCounter, IcrlConfig, Problem
-from micrl_planner.meta import MetaConfig, MetaTask, MetaTrainer
-from micrl_planner.methods import Prior, build_model, default_config
+from micrl_planner.meta import MetaConfig, MetaTask
+from micrl_planner.methods import Prior, build_model, default_config, get, names
 
 log = logging.getLogger(__name__)
-TRAINABLE = ('micrl', 'icrl-pre', 'meta-irl')
 
 
 def make_tasks(dataset: Dataset, config: dict, method: str, counter: CallCounter):
-    """MetaTask per training task: Problems on D_tr, D_eval (D_h = D_eval) on one lattice.
-
-    icrl-pre's ``tr`` pools D_tr ∪ D_eval (Appendix B's D_i)."""
-    model = build_model(config, use_cost=method != 'meta-irl')
+    """MetaTask per training task: Problems on D_tr, D_eval (D_h = D_eval) on one lattice;
+    ``tr`` holds the method's ``train_demos`` (ICRL(pre) pools D_tr ∪ D_eval)."""
+    learner = get(method)
+    model = build_model(config, use_cost=learner.learns_cost)
     out = []
     for t in dataset.train_tasks:
         if not t.eval:
             raise DataError(f'{dataset.source}: training task {t.task_id} has no evaluation '
                             f'demonstrations (D_eval)')
         goal = t.goal_box()
-        tr = Problem(model, goal, t.train if method != 'icrl-pre' else t.train + t.eval,
-                     gamma=config['gamma'], counter=counter)
+        tr = Problem(model, goal, learner.train_demos(t), gamma=config['gamma'], counter=counter)
         ev = Problem(model, goal, t.eval, gamma=config['gamma'], counter=counter, task=tr.task)
         out.append(MetaTask(tr=tr, eval=ev, h=ev))
     return model, out
-
-
-def make_trainer(method, tasks, theta, omega, mcfg: MetaConfig, seed: int, log_step=None):
-    if method == 'micrl':
-        return MetaTrainer(tasks, theta, omega, mcfg, seed=seed,
-                           log_step=log_step if mcfg.lower == 'msgd' else None)
-    if method == 'meta-irl':
-        return MetaTrainer(tasks, theta, omega, meta_irl_config(mcfg), seed=seed)
-    return JointTrainer(tasks, theta, omega, mcfg, seed=seed)
 
 
 def save_curve(curve: list[dict], path: pathlib.Path, title: str) -> None:
@@ -108,7 +96,7 @@ def parse(argv):
     d = MetaConfig()
     p = _Parser(prog='train', description=__doc__.split('\n')[0])
     p.add_argument('--data', required=True, help='dataset manifest (DIR/manifest.json or DIR)')
-    p.add_argument('--method', default='micrl', choices=TRAINABLE)
+    p.add_argument('--method', default='micrl', choices=names(trainable=True))
     p.add_argument('--out', required=True, help='checkpoint to write (.pt)')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--iterations', type=int, default=300)
@@ -163,12 +151,7 @@ def main(argv=None) -> int:
         adapt = {k: v for k, v in (('K', args.adapt_K), ('tau', args.adapt_tau),
                                    ('lam', args.adapt_lam), ('lower', args.adapt_lower))
                  if v is not None}
-        if adapt and args.method != 'micrl':
-            raise ValueError('--adapt-* apply to --method micrl only')
-        if adapt and args.lower == 'msgd':
-            raise ValueError('--lower msgd adapts exactly as it was meta-trained: no --adapt-*')
-        if args.lower == 'msgd' and args.method != 'micrl':
-            raise ValueError('--lower msgd applies to --method micrl only')
+        get(args.method).check_train(mcfg, adapt)
         dataclasses.replace(mcfg, **adapt)          # validates them
         if args.iterations < 0 or not (0.05 <= args.resolution <= 1.0):
             raise ValueError('need --iterations ≥ 0 and 0.05 ≤ --resolution ≤ 1')
@@ -217,7 +200,7 @@ def main(argv=None) -> int:
         config['train']['init'] = {'path': str(args.init), 'method': init.method,
                                    'dataset': init.metadata.get('dataset'),
                                    'iterations': init.metadata.get('iterations')}
-    trainer = make_trainer(args.method, tasks, theta, omega, mcfg, args.seed, init_steps)
+    trainer = get(args.method).trainer(tasks, theta, omega, mcfg, args.seed, init_steps)
     curve: list[dict] = []
     if args.resume:
         try:

@@ -1,0 +1,46 @@
+"""Evaluation as a package: headless episodes → SR / CVR (the `evaluate` CLI is its front).
+
+    config     EvalConfig, EvaluateError, the rows (registered methods + the expert)
+    tasks      TestTask, tasks_from_manifest / tasks_from_seed / with_extra_demos, starts
+    cache      adapt_cached: the adapted-model cache
+    protocol   run_protocol(cfg, tasks, adapters) and evaluate(cfg, tasks, priors)
+    report     table_markdown, save_plots, check (the CI gate)
+"""
+
+from micrl_planner.evaluation.cache import adapt_cached
+from micrl_planner.evaluation.config import (
+    DEFAULT_GUSTS,
+    EXPERT,
+    FORMAT_VERSION,
+    MODES,
+    PROTOCOLS,
+    EvalConfig,
+    EvaluateError,
+    label,
+    published,
+    row_names,
+)
+from micrl_planner.evaluation.protocol import (
+    episode_record,
+    evaluate,
+    fly_expert,
+    fly_policy,
+    rollout_seeds,
+    run_protocol,
+    summarise,
+)
+from micrl_planner.evaluation.report import check, save_plots, table_markdown
+from micrl_planner.evaluation.tasks import (
+    TEST_SEED_OFFSET,
+    TestTask,
+    starts,
+    tasks_from_manifest,
+    tasks_from_seed,
+    with_extra_demos,
+)
+
+__all__ = ['DEFAULT_GUSTS', 'EXPERT', 'FORMAT_VERSION', 'MODES', 'PROTOCOLS', 'TEST_SEED_OFFSET',
+           'EvalConfig', 'EvaluateError', 'TestTask', 'adapt_cached', 'check',
+           'episode_record', 'evaluate', 'fly_expert', 'fly_policy', 'label', 'published',
+           'rollout_seeds', 'row_names', 'run_protocol', 'save_plots', 'starts', 'summarise',
+           'table_markdown', 'tasks_from_manifest', 'tasks_from_seed', 'with_extra_demos']

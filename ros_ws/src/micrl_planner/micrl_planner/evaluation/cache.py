@@ -1,0 +1,69 @@
+"""The adapted-model cache: every adaptation stored as a safe checkpoint, keyed by method,
+demonstrations, prior, budget and seed, so other protocols and modes only fly."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import pathlib
+import time
+
+import numpy as np
+
+from micrl_planner.evaluation.tasks import TestTask
+
+log = logging.getLogger(__name__)
+
+
+def _digest(*parts) -> str:
+    h = hashlib.sha256()
+    for p in parts:
+        if isinstance(p, np.ndarray):
+            h.update(np.ascontiguousarray(p, dtype=np.float64).tobytes())
+        elif hasattr(p, 'detach'):
+            h.update(p.detach().double().numpy().tobytes())
+        else:
+            h.update(json.dumps(p, sort_keys=True, default=str).encode())
+    return h.hexdigest()
+
+
+def adapt_cached(method: str, task: TestTask, prior, budget, seed: int,
+                 cache: pathlib.Path | None):
+    """``methods.adapt`` on the task's demonstrations, or its stored result from ``cache``.
+
+    Returns (AdaptedModel, adaptation seconds as measured when it was adapted)."""
+    from micrl_planner import checkpoint as ck
+    from micrl_planner.methods import AdaptedModel, adapt, default_config, effective_budget
+
+    budget = effective_budget(method, prior, budget, seed)
+    key = None
+    if cache is not None:
+        demo_parts = [np.concatenate([d.states.ravel(), d.actions.ravel()])
+                      for d in task.demos]
+        # no prior (ICRL): the networks' initialisation and settings are default_config's
+        prior_parts = ([default_config(seed=seed)] if prior is None
+                       else [prior.theta, prior.omega, prior.config])
+        key = _digest(method, budget, seed, *demo_parts, *prior_parts)
+        path = cache / f'{method}-{task.task_id}-{key[:16]}.pt'
+        try:
+            tensors, meta = ck.load_checkpoint(path) if path.is_file() else ({}, {})
+        except ck.CheckpointError as exc:     # unreadable: adapt again and overwrite it
+            log.warning('%s', exc)
+            meta = {}
+        if meta.get('key') == key:
+            model = AdaptedModel.from_params(method, meta['config'], tensors['theta'],
+                                             tensors['eta'], meta['goal_box'],
+                                             meta['solver_calls'] - 1)
+            return model, float(meta['adapt_s'])
+    t0 = time.perf_counter()
+    model = adapt(method, task.demos, prior, budget=budget, seed=seed)
+    secs = time.perf_counter() - t0
+    if key is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        ck.save_checkpoint(path, {'theta': model.theta, 'eta': model.eta},
+                           {'key': key, 'method': method, 'config': model.config,
+                            'goal_box': list(model.goal_box),
+                            'solver_calls': model.solver_calls, 'adapt_s': secs},
+                           model.config['n_headings'])
+    return model, secs

@@ -1,0 +1,73 @@
+"""What an evaluation runs: its configuration, its error, and the rows it can report.
+
+The rows are the registered learners (``micrl_planner.methods``) and the expert.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from drone_sim.arena import DEFAULT_N_HEADINGS
+
+FORMAT_VERSION = 1
+PROTOCOLS = ('paper', 'generalize')
+MODES = ('kinematic', 'dynamic')
+DEFAULT_GUSTS = 0.15
+EXPERT = 'expert'
+EXPERT_PUBLISHED = {'sr': (1.00, 0.00), 'cvr': (0.00, 0.00)}
+
+
+def row_names() -> tuple[str, ...]:
+    """Every row `evaluate` can fly: the registered methods, then the expert."""
+    from micrl_planner.methods import names
+
+    return (*names(), EXPERT)
+
+
+def label(row: str) -> str:
+    from micrl_planner.methods import REGISTRY
+
+    return 'Expert' if row == EXPERT else REGISTRY[row].label if row in REGISTRY else row
+
+
+def published() -> dict:
+    """Table 1's drone row (design.md) of every row that has one: {row: {'sr', 'cvr'}}."""
+    from micrl_planner.methods import REGISTRY
+
+    out = {n: m.published for n, m in REGISTRY.items() if m.published}
+    out[EXPERT] = EXPERT_PUBLISHED
+    return out
+
+
+class EvaluateError(Exception):
+    """Bad input to `evaluate`; its message is one line."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    protocol: str = 'generalize'
+    methods: tuple[str, ...] = ('micrl', 'icrl', 'icrl-pre', 'meta-irl', EXPERT)
+    tasks: int = 10
+    rollouts: int = 20
+    mode: str = 'kinematic'
+    gust_prob: float = 0.0
+    seed: int = 0
+    n_headings: int = DEFAULT_N_HEADINGS
+    demos: int = 1          # demonstrations each method adapts from (1 = the paper's)
+    budget: int | None = None  # solver calls each method may spend adapting (None: its own)
+
+    def __post_init__(self):
+        if self.protocol not in PROTOCOLS:
+            raise EvaluateError(f'unknown protocol {self.protocol!r}; choose from {PROTOCOLS}')
+        rows = row_names()
+        bad = [m for m in self.methods if m not in rows]
+        if bad or not self.methods:
+            raise EvaluateError(f'unknown method(s) {bad}; choose from {rows}')
+        if self.tasks < 1 or self.rollouts < 1 or self.demos < 1:
+            raise EvaluateError('--tasks, --rollouts and --demos must be at least 1')
+        if self.mode not in MODES:
+            raise EvaluateError(f'unknown mode {self.mode!r}')
+        if not 0.0 <= self.gust_prob <= 1.0:
+            raise EvaluateError('--gusts must lie in [0, 1]')
+        if self.budget is not None and self.budget < 1:
+            raise EvaluateError('--budget must be at least 1 solver call')

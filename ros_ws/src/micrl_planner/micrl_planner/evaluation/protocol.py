@@ -1,0 +1,150 @@
+"""The protocol: fly every row's adapted policy from the same starts with the same seeds.
+
+    summary, episodes, models = run_protocol(cfg, tasks, adapters)    # any adapters
+    results, models = evaluate(cfg, tasks, priors, cache=DIR)         # the registered methods
+
+An adapter is ``adapter(task_index, task) -> (model, seconds)`` with ``model.policy(states)``
+and ``model.solver_calls`` (``methods.AdaptedModel``); the row ``'expert'`` flies the expert
+and needs none. Per task: R stochastic rollouts from ``tasks.starts`` plus the greedy plan
+from the demonstration start, seeds shared by every row (paired comparisons).
+"""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+
+import numpy as np
+
+from drone_sim.arena import Event
+from micrl_planner.evaluation.cache import adapt_cached
+from micrl_planner.evaluation.config import EXPERT, FORMAT_VERSION, EvalConfig, published
+from micrl_planner.evaluation.tasks import TestTask, starts
+
+
+def fly_policy(env, layout, policy, start, seed, greedy: bool):
+    """Fly an adapted soft policy (sampled, or its argmax) closed-loop from ``start``."""
+    from drone_sim.env import fly
+
+    def act(pose, rng):
+        p = np.asarray(policy(np.asarray(pose, dtype=float)[None, :])[0], dtype=float)
+        if greedy:
+            return int(np.argmax(p))
+        return int(rng.choice(len(p), p=p / p.sum()))
+
+    return fly(env, layout, act, seed=seed, start=start)
+
+
+def fly_expert(env, layout, start, seed):
+    from drone_sim.expert import demonstrate
+
+    return demonstrate(env, layout, seed=seed, start=start)
+
+
+def episode_record(method, task, ep, kind, start) -> dict:
+    return {'method': method, 'task': task.task_id, 'layout': task.layout.to_dict(),
+            'kind': kind, 'start': [float(v) for v in start],
+            'path': np.round(ep.path, 4).tolist(), 'event': str(ep.event)}
+
+
+def summarise(episodes: list[dict], method: str, n_tasks_ids: list[str]) -> dict:
+    sr, cvr, gsr, gcvr = [], [], [], []
+    for tid in n_tasks_ids:
+        roll = [e for e in episodes if e['method'] == method and e['task'] == tid
+                and e['kind'] == 'rollout']
+        greedy = [e for e in episodes if e['method'] == method and e['task'] == tid
+                  and e['kind'] == 'greedy']
+        sr.append(np.mean([e['event'] == Event.GOAL for e in roll]))
+        cvr.append(np.mean([e['event'] == Event.OBSTACLE for e in roll]))
+        gsr += [e['event'] == Event.GOAL for e in greedy]
+        gcvr += [e['event'] == Event.OBSTACLE for e in greedy]
+    return {'sr_mean': float(np.mean(sr)), 'sr_std': float(np.std(sr)),
+            'cvr_mean': float(np.mean(cvr)), 'cvr_std': float(np.std(cvr)),
+            'greedy_sr': float(np.mean(gsr)) if gsr else None,
+            'greedy_cvr': float(np.mean(gcvr)) if gcvr else None}
+
+
+def rollout_seeds(cfg: EvalConfig, task_index: int) -> list[int]:
+    """The rollout seeds of one task (the last: the greedy episode); the same for every row."""
+    return [int(cfg.seed * 100_003 + task_index * 1009 + k) for k in range(cfg.rollouts + 1)]
+
+
+def run_protocol(cfg: EvalConfig, tasks: list[TestTask], adapters: dict, progress: bool = True,
+                 keep_models: bool = False) -> tuple[dict, list, dict]:
+    """Fly every row of ``adapters`` ({row: adapter}, module docstring) on every task.
+
+    Returns ({row: summary with solver_calls and adapt_s}, episodes, {(row, task_id): model}
+    when ``keep_models``)."""
+    from tqdm import tqdm
+
+    from drone_sim.env import DroneEnv, SimConfig
+
+    episodes, models = [], {}
+    stats = {m: {'solver_calls': [], 'adapt_s': []} for m in adapters}
+    sim = SimConfig(mode=cfg.mode, n_headings=cfg.n_headings, gust_prob=cfg.gust_prob)
+    bar = tqdm(total=len(tasks) * len(adapters), desc='evaluate', disable=not progress,
+               file=sys.stderr)
+    with DroneEnv(sim) as env:
+        for ti, task in enumerate(tasks):
+            task_starts = starts(cfg, ti)
+            seeds = rollout_seeds(cfg, ti)
+            for row, adapter in adapters.items():
+                bar.set_postfix_str(f'{task.task_id} {row}')
+                if adapter is None:            # the expert
+                    for k, s in enumerate(task_starts):
+                        ep = fly_expert(env, task.layout, s, seeds[k])
+                        episodes.append(episode_record(row, task, ep, 'rollout', s))
+                    bar.update()
+                    continue
+                model, secs = adapter(ti, task)
+                stats[row]['adapt_s'].append(secs)
+                stats[row]['solver_calls'].append(model.solver_calls)
+                if keep_models:
+                    models[(row, task.task_id)] = model
+                for k, s in enumerate(task_starts):
+                    ep = fly_policy(env, task.layout, model.policy, s, seeds[k], greedy=False)
+                    episodes.append(episode_record(row, task, ep, 'rollout', s))
+                s0 = task.demo.states[0]
+                ep = fly_policy(env, task.layout, model.policy, s0, seeds[-1], greedy=True)
+                episodes.append(episode_record(row, task, ep, 'greedy', s0))
+                bar.update()
+    bar.close()
+    ids = [t.task_id for t in tasks]
+    summary = {}
+    for m in adapters:
+        summary[m] = summarise(episodes, m, ids)
+        calls, secs = stats[m]['solver_calls'], stats[m]['adapt_s']
+        summary[m]['solver_calls'] = float(np.mean(calls)) if calls else 0.0
+        summary[m]['adapt_s'] = float(np.mean(secs)) if secs else 0.0
+    return summary, episodes, models
+
+
+def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
+             keep_models: bool = False, progress: bool = True, cache=None):
+    """Run every method of ``cfg`` on every task; returns (results dict, {(method, task_id):
+    model}). ``priors``: {method: Prior} replacing the shipped ones; ``cache``: folder of
+    stored adaptations (``cache.adapt_cached``), or None."""
+    from micrl_planner.methods import load_default_prior
+
+    cache = pathlib.Path(cache) if cache else None
+    priors = dict(priors or {})
+    adapters = {}
+    for m in cfg.methods:
+        if m == EXPERT:
+            adapters[m] = None
+            continue
+        if m not in priors:
+            priors[m] = load_default_prior(m)
+
+        def adapter(ti, task, m=m):
+            return adapt_cached(m, task, priors[m], cfg.budget, cfg.seed, cache)
+        adapters[m] = adapter
+    summary, episodes, models = run_protocol(cfg, tasks, adapters, progress, keep_models)
+    results = {'format_version': FORMAT_VERSION, 'protocol': cfg.protocol, 'mode': cfg.mode,
+               'gust_prob': cfg.gust_prob, 'seed': cfg.seed, 'rollouts': cfg.rollouts,
+               'tasks': len(tasks), 'demos': cfg.demos, 'budget': cfg.budget,
+               'methods': summary,
+               'published': {m: {'sr': list(v['sr']), 'cvr': list(v['cvr'])}
+                             for m, v in published().items()},
+               'episodes': episodes}
+    return results, models

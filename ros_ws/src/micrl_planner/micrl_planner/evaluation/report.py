@@ -1,0 +1,133 @@
+"""The report of an evaluation: Table 1's drone row in Markdown, the plots, the CI gate."""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+
+import numpy as np
+
+from micrl_planner.evaluation.config import EXPERT, label, published
+from micrl_planner.evaluation.tasks import TestTask
+
+
+def table_markdown(results: dict) -> str:
+    """Table 1's drone row, ours beside the paper's."""
+    names = list(results['methods'])
+    head = '| metric | ' + ' | '.join(label(m) for m in names) + ' |'
+    rule = '| --- |' + ' --- |' * len(names)
+
+    def cell(m, key):
+        r = results['methods'][m]
+        return f"{r[key + '_mean']:.2f} ± {r[key + '_std']:.2f}"
+
+    pub = published()
+
+    def paper(m, key):
+        if m not in pub:
+            return '—'
+        mean, std = pub[m][key]
+        return f'{mean:.2f} ± {std:.2f}'
+
+    rows = [head, rule]
+    for key in ('sr', 'cvr'):
+        rows.append(f'| {key.upper()} (ours) | ' + ' | '.join(cell(m, key) for m in names) + ' |')
+        rows.append(f'| {key.upper()} (paper) | ' + ' | '.join(paper(m, key) for m in names)
+                    + ' |')
+    rows.append('| greedy SR | ' + ' | '.join(
+        '—' if results['methods'][m]['greedy_sr'] is None
+        else f"{results['methods'][m]['greedy_sr']:.2f}" for m in names) + ' |')
+    rows.append('| solver calls | ' + ' | '.join(
+        f"{results['methods'][m]['solver_calls']:.0f}" for m in names) + ' |')
+    title = (f"protocol `{results['protocol']}`, mode `{results['mode']}`, gusts "
+             f"{results['gust_prob']}, {results['tasks']} test layouts × "
+             f"{results['rollouts']} rollouts, seed {results['seed']}"
+             + (f", budget {results['budget']} solver calls" if results.get('budget') else ''))
+    return title + '\n\n' + '\n'.join(rows)
+
+
+def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: pathlib.Path):
+    """Bar chart of the table, and per layout the arena with demo, greedy paths, cost map."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    from drone_sim.arena import ARENA
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    names = list(results['methods'])
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    x = np.arange(len(names))
+    for k, (key, off) in enumerate((('sr', -0.2), ('cvr', 0.2))):
+        ours = [results['methods'][m][key + '_mean'] for m in names]
+        err = [results['methods'][m][key + '_std'] for m in names]
+        ax.bar(x + off, ours, 0.38, yerr=err, capsize=3, label=f'{key.upper()} (ours)',
+               color=('tab:green', 'tab:red')[k])
+        pub = [published().get(m, {}).get(key, (np.nan, 0))[0] for m in names]
+        ax.scatter(x + off, pub, marker='_', s=300, color='k',
+                   label='paper' if k == 0 else None, zorder=3)
+    ax.set_xticks(x, [label(m) for m in names])
+    ax.set_ylim(0, 1.05)
+    ax.set_title(f"SR / CVR, protocol {results['protocol']}, mode {results['mode']}")
+    ax.legend(fontsize=8, ncols=3)
+    fig.tight_layout()
+    fig.savefig(out_dir / 'table.png', dpi=110)
+    plt.close(fig)
+
+    learned = [m for m in names if m != EXPERT]
+    for task in tasks:
+        panels = learned or [EXPERT]
+        fig, axes = plt.subplots(1, len(panels), figsize=(2.9 * len(panels), 4.4),
+                                 squeeze=False)
+        for ax, method in zip(axes[0], panels, strict=True):
+            model = models.get((method, task.task_id))
+            if model is not None:
+                # The mean over headings: a learned cost is often saturated (c ≈ C_c) for
+                # some heading everywhere, so its max shows nothing. Meta-IRL learns no
+                # cost: show its reward instead.
+                grid, what = np.asarray(model.cost_map('mean')), 'mean_a c(s, a)'
+                if not model.model.use_cost:
+                    grid, what = np.asarray(model.reward_map('mean')), 'mean_a r(s, a)'
+                im = ax.imshow(grid, origin='lower', extent=model.map_extent(), cmap='magma')
+                bar = fig.colorbar(im, ax=ax, fraction=0.08, pad=0.02, format='%.3g')
+                bar.ax.tick_params(labelsize=6)
+                bar.set_label(what, fontsize=7)
+            gx0, gx1, gy0, gy1 = task.layout.goal_box()
+            ox0, ox1, oy0, oy1 = task.layout.obstacle_box()
+            ax.add_patch(Rectangle((gx0, gy0), gx1 - gx0, gy1 - gy0, fill=False, ec='lime',
+                                   lw=2))
+            ax.add_patch(Rectangle((ox0, oy0), ox1 - ox0, oy1 - oy0, fill=False, ec='cyan',
+                                   lw=2))
+            ax.plot(task.demo.states[:, 0], task.demo.states[:, 1], '--', color='deepskyblue',
+                    lw=2, label='demonstration')
+            for e in results['episodes']:
+                if e['task'] == task.task_id and e['kind'] == 'greedy' and e['method'] == method:
+                    p = np.asarray(e['path'])
+                    ax.plot(p[:, 0], p[:, 1], color='w' if model is not None else 'k', lw=1.5,
+                            label=f"greedy: {e['event']}")
+            ax.set_xlim(0, ARENA.x_max)
+            ax.set_ylim(0, ARENA.y_max)
+            ax.set_aspect('equal')
+            ax.set_title(label(method), fontsize=9)
+            ax.legend(fontsize=6, loc='upper left')
+        fig.suptitle(f'{task.task_id}: demonstration, greedy path, learned cost map',
+                     fontsize=9)
+        fig.tight_layout()
+        fig.savefig(out_dir / f'{task.task_id}.png', dpi=100)
+        plt.close(fig)
+
+
+def check(results: dict) -> int:
+    """The CI gate: M-ICRL no worse than ICRL on SR and CVR."""
+    m, i = results['methods'].get('micrl'), results['methods'].get('icrl')
+    if m is None or i is None:
+        print('evaluate --check needs both micrl and icrl', file=sys.stderr)
+        return 2
+    ok = m['sr_mean'] >= i['sr_mean'] and m['cvr_mean'] <= i['cvr_mean']
+    verdict = 'PASS' if ok else 'FAIL'
+    print(f"check {verdict}: M-ICRL SR {m['sr_mean']:.2f} vs ICRL {i['sr_mean']:.2f}, "
+          f"CVR {m['cvr_mean']:.2f} vs ICRL {i['cvr_mean']:.2f}")
+    return 0 if ok else 1
+

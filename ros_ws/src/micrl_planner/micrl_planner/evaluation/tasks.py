@@ -1,0 +1,108 @@
+"""Test tasks: a layout and its demonstration(s), from a dataset manifest or from a seed."""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import tempfile
+
+import numpy as np
+
+from drone_sim.arena import Layout, sample_generalize_start, sample_layouts, sample_start
+from micrl_planner.evaluation.config import EvalConfig, EvaluateError
+
+#: Seed offset so that generated test layouts are never the training layouts of seed 0.
+TEST_SEED_OFFSET = 1_000_003
+
+
+@dataclasses.dataclass(frozen=True)
+class TestTask:
+    """One test layout and its single demonstration."""
+
+    task_id: str
+    layout: Layout
+    demo: object  # drone_sim.episode.Demonstration
+    extra: tuple = ()  # more demonstrations of the task (``--demos``)
+
+    @property
+    def demos(self) -> list:
+        return [self.demo, *self.extra]
+
+
+def starts(cfg: EvalConfig, task_index: int) -> list[tuple[float, float, float]]:
+    """The rollout starts of one task; the same for every method (common random numbers)."""
+    rng = np.random.default_rng([cfg.seed, task_index, 7])
+    draw = sample_start if cfg.protocol == 'paper' else sample_generalize_start
+    return [draw(rng) for _ in range(cfg.rollouts)]
+
+
+def tasks_from_manifest(manifest_path: str, n: int, n_headings: int) -> list[TestTask]:
+    from demo_recorder.generate import read_manifest
+    from demo_recorder.loader import load_demonstration
+
+    manifest = read_manifest(manifest_path)
+    root = pathlib.Path(manifest['root'])
+    layouts = {entry['id']: entry for entry in manifest['layouts']}
+    out = []
+    for bag in manifest['bags']:
+        if bag['role'] != 'test':
+            continue
+        demo = load_demonstration(root / bag['path'], n_headings=n_headings)
+        entry = layouts[bag['layout']]
+        layout = Layout(goal=tuple(entry['goal']), obstacle=tuple(entry['obstacle']))
+        out.append(TestTask(str(bag['layout']), layout, demo))
+        if len(out) == n:
+            break
+    if not out:
+        raise EvaluateError(f'{manifest_path}: no test bags in the manifest')
+    return out
+
+
+def tasks_from_seed(cfg: EvalConfig, workdir: pathlib.Path) -> list[TestTask]:
+    """Sample test layouts, fly one expert demonstration each, write and reload it as a bag."""
+    from demo_recorder.bag import write_episode_bag
+    from demo_recorder.loader import load_demonstration
+    from drone_sim.env import DroneEnv, SimConfig
+    from drone_sim.expert import demonstrate
+
+    layouts = sample_layouts(cfg.tasks, cfg.seed + TEST_SEED_OFFSET)
+    out = []
+    with DroneEnv(SimConfig(mode='kinematic', n_headings=cfg.n_headings)) as env:
+        for i, layout in enumerate(layouts):
+            ep = demonstrate(env, layout, seed=cfg.seed * 1000 + i)
+            bag = workdir / f'test_{i:03d}'
+            write_episode_bag(bag, ep)
+            out.append(TestTask(f'test_{i:03d}', layout,
+                                load_demonstration(bag, n_headings=cfg.n_headings)))
+    return out
+
+
+def _expert_bag(env, layout, seed, start, bag):
+    from demo_recorder.bag import write_episode_bag
+    from demo_recorder.loader import load_demonstration
+    from drone_sim.expert import demonstrate
+
+    write_episode_bag(bag, demonstrate(env, layout, seed=seed, start=start))
+    return load_demonstration(bag, n_headings=env.config.n_headings)
+
+
+def with_extra_demos(cfg: EvalConfig, tasks: list[TestTask],
+                     workdir: pathlib.Path) -> list[TestTask]:
+    """Each task with cfg.demos − 1 more expert demonstrations (bags, read back), seeded by
+    (seed, task, k) and started from the demonstration start distribution."""
+    if cfg.demos == 1:
+        return tasks
+    from drone_sim.env import DroneEnv, SimConfig
+
+    out = []
+    workdir = pathlib.Path(tempfile.mkdtemp(prefix=f'demos{cfg.demos}-', dir=workdir))
+    with DroneEnv(SimConfig(mode='kinematic', n_headings=cfg.n_headings)) as env:
+        for ti, task in enumerate(tasks):
+            extra = []
+            for k in range(1, cfg.demos):
+                rng = np.random.default_rng([cfg.seed, ti, k, 11])
+                seed = int(rng.integers(2 ** 31))
+                extra.append(_expert_bag(env, task.layout, seed, sample_start(rng),
+                                         workdir / f'{task.task_id}_extra_{k:02d}'))
+            out.append(dataclasses.replace(task, extra=tuple(extra)))
+    return out

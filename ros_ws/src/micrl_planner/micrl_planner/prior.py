@@ -1,0 +1,197 @@
+"""What a learned prior is and what adapting one yields; the learners live in ``methods``.
+
+    Prior          θ, ω (and learned step sizes) with the configuration they were made under
+    AdaptedModel   θ', η' on the 0.1 m lattice: ``policy``, ``reward_map``, ``cost_map``
+    build_model / default_config / lattice / meta_config / adapt_config / icrl_config
+    load_default_prior(method)   the shipped micrl_planner/data/<method>.pt
+
+The adaptation runs on the prior's training lattice (``resolution``, default 0.2 m); the
+adapted networks are then solved once on the 0.1 m lattice (``POLICY_RESOLUTION``) that
+``policy`` and the maps use (+1 solver call).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import pathlib
+
+import numpy as np
+import torch
+
+from drone_sim.arena import DEFAULT_N_HEADINGS
+from micrl_planner import checkpoint as ck
+from micrl_planner import solver as sv
+from micrl_planner.icrl import IcrlConfig, Model
+from micrl_planner.lattice import Lattice
+from micrl_planner.meta import MetaConfig
+from micrl_planner.networks import CostNet, NetConfig, RewardNet, cost_config, reward_config
+
+DATA_DIR = pathlib.Path(__file__).resolve().parent / 'data'
+POLICY_RESOLUTION = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class Prior:
+    """Learned meta-priors θ (P_r,), ω (P_c,) with everything needed to use them.
+
+    config: {'reward_net', 'cost_net' (NetConfig dicts), 'resolution', 'gamma',
+    'n_headings', 'meta' (MetaConfig dict), 'icrl' (IcrlConfig dict), 'train' (run args)}.
+    """
+
+    method: str
+    theta: torch.Tensor
+    omega: torch.Tensor
+    config: dict
+    metadata: dict = dataclasses.field(default_factory=dict)
+    log_step: torch.Tensor | None = None   # (P_c,) learned step sizes of lower 'msgd'
+
+    def __post_init__(self):
+        if self.log_step is not None and self.log_step.shape != self.omega.shape:
+            raise ck.CheckpointError(f'log_step {tuple(self.log_step.shape)} does not match '
+                                     f'ω {tuple(self.omega.shape)}')
+        if self.config.get('meta', {}).get('lower') == 'msgd' and self.log_step is None:
+            raise ck.CheckpointError('a prior with lower msgd needs its step sizes (log_step)')
+
+    def save(self, path, extra_tensors: dict | None = None, extra_meta: dict | None = None):
+        tensors = {'theta': self.theta, 'omega': self.omega}
+        if self.log_step is not None:
+            tensors['log_step'] = self.log_step
+        tensors.update(extra_tensors or {})
+        meta = {'method': self.method, 'config': self.config}
+        meta.update(extra_meta or {})
+        return ck.save_checkpoint(path, tensors, meta, self.config['n_headings'])
+
+    @classmethod
+    def load(cls, path, n_headings: int | None = None) -> 'Prior':
+        tensors, meta = ck.load_checkpoint(path, n_headings)
+        try:
+            return cls(method=meta['method'], theta=tensors['theta'], omega=tensors['omega'],
+                       config=meta['config'], metadata=meta, log_step=tensors.get('log_step'))
+        except KeyError as exc:
+            raise ck.CheckpointError(f'{path}: prior lacks {exc}') from None
+
+
+def default_config(resolution: float = 0.2, gamma: float = 0.99,
+                   n_headings: int = DEFAULT_N_HEADINGS, seed: int = 0,
+                   meta: MetaConfig | None = None, icrl_cfg: IcrlConfig | None = None,
+                   fourier: int = 0) -> dict:
+    return {'reward_net': reward_config(seed=seed, fourier=fourier).to_dict(),
+            'cost_net': cost_config(seed=seed + 1, fourier=fourier).to_dict(),
+            'resolution': float(resolution), 'gamma': float(gamma),
+            'n_headings': int(n_headings),
+            'meta': dataclasses.asdict(meta or MetaConfig()),
+            'icrl': dataclasses.asdict(icrl_cfg or IcrlConfig())}
+
+
+@functools.lru_cache(maxsize=8)
+def lattice(resolution: float, n_headings: int) -> Lattice:
+    return Lattice.build(resolution, n_headings)
+
+
+def build_model(config: dict, resolution: float | None = None, use_cost: bool = True,
+                dtype=torch.float32) -> Model:
+    res = config['resolution'] if resolution is None else resolution
+    rn = RewardNet(NetConfig.from_dict(config['reward_net']), dtype=dtype)
+    cn = CostNet(NetConfig.from_dict(config['cost_net']), dtype=dtype)
+    return Model(lattice(float(res), int(config['n_headings'])), rn, cn, dtype=dtype,
+                 use_cost=use_cost)
+
+
+def meta_config(config: dict) -> MetaConfig:
+    return MetaConfig(**config['meta'])
+
+
+def adapt_config(config: dict) -> MetaConfig:
+    """Algorithm 1 line 4's constants on a new task: the meta-training MetaConfig with the
+    prior's config['adapt'] overrides (e.g. {'K': 101, 'lower': 'adam', 'tau': 5e-3})."""
+    return dataclasses.replace(meta_config(config), **config.get('adapt', {}))
+
+
+def icrl_config(config: dict) -> IcrlConfig:
+    return IcrlConfig(**config['icrl'])
+
+
+class AdaptedModel:
+    """Adapted reward θ' and cost η' with their soft policy on the 0.1 m lattice."""
+
+    def __init__(self, method: str, model: Model, theta: torch.Tensor, eta: torch.Tensor,
+                 goal_box, gamma: float, solver_calls: int):
+        self.method = method
+        self.model = model
+        self.theta = theta.detach()
+        self.eta = eta.detach()
+        self.goal_box = tuple(goal_box)
+        self.task = sv.Task.build(model.lattice, goal_box, gamma)
+        with torch.no_grad():
+            r, c = self._maps()
+        self.solution = sv.soft_solve(r, c, self.task)
+        self.solver_calls = int(solver_calls) + 1
+
+    @classmethod
+    def from_params(cls, method: str, config: dict, theta: torch.Tensor, eta: torch.Tensor,
+                    goal_box, solver_calls: int) -> 'AdaptedModel':
+        """Rebuild an adapted model from its parameters (``solver_calls`` as ``adapt``
+        counted them, the final 0.1 m solve excluded)."""
+        from micrl_planner.methods import get
+
+        fine = build_model(config, resolution=POLICY_RESOLUTION,
+                           use_cost=get(method).learns_cost)
+        out = cls(method, fine, theta.to(fine.dtype), eta.to(fine.dtype), goal_box,
+                  config['gamma'], solver_calls)
+        out.config = config
+        return out
+
+    def _maps(self):
+        F = self.model.F
+        return self.model.r(self.theta, F), self.model.c(self.eta, F)
+
+    def r_fn(self, f):
+        return self.model.r(self.theta, f)
+
+    def c_fn(self, f):
+        return self.model.c(self.eta, f)
+
+    def policy(self, states) -> np.ndarray:
+        """π(a | s) (N, A) at continuous states (N, 3) (rows sum to 1)."""
+        s = np.atleast_2d(np.asarray(states, dtype=float))
+        with torch.no_grad():
+            p = sv.policy_at(self.solution, self.r_fn, self.c_fn, s).double().numpy()
+        return p / p.sum(axis=1, keepdims=True)
+
+    def _grid(self, m: torch.Tensor, reduce: str) -> np.ndarray:
+        m = m.detach().double().masked_fill(torch.as_tensor(self.model.lattice.blocked),
+                                            float('nan'))
+        a = m.numpy()
+        out = np.nanmax(a, axis=1) if reduce == 'max' else np.nanmean(a, axis=1)
+        return out.reshape(self.model.lattice.shape)
+
+    def reward_map(self, reduce: str = 'max') -> np.ndarray:
+        """r(s, ·) over the lattice, max (or mean) over actions, (ny, nx)."""
+        with torch.no_grad():
+            return self._grid(self._maps()[0], reduce)
+
+    def cost_map(self, reduce: str = 'max') -> np.ndarray:
+        """c(s, ·) over the lattice, max (or mean) over actions, (ny, nx)."""
+        with torch.no_grad():
+            return self._grid(self._maps()[1], reduce)
+
+    def map_extent(self) -> tuple[float, float, float, float]:
+        lat = self.model.lattice
+        h = lat.resolution / 2
+        return (lat.xs[0] - h, lat.xs[-1] + h, lat.ys[0] - h, lat.ys[-1] + h)
+
+
+@functools.lru_cache(maxsize=8)
+def load_default_prior(method: str) -> Prior | None:
+    """The shipped prior of ``method`` (micrl_planner/data/<method>.pt); None for a method
+    that adapts from no prior (ICRL)."""
+    from micrl_planner.methods import get
+
+    if not get(method).uses_prior:
+        return None
+    path = DATA_DIR / f'{method}.pt'
+    if not path.is_file():
+        raise ck.CheckpointError(f'{path}: no shipped prior for {method!r} '
+                                 f'(train one with `micrl train --method {method}`)')
+    return Prior.load(path)

@@ -1,0 +1,51 @@
+"""The method registry: one record per learner; adding one is a class and a register line."""
+
+import numpy as np
+import pytest
+
+from micrl_planner import methods as M
+from micrl_planner.evaluation import EvalConfig, evaluate, table_markdown, tasks_from_seed
+
+
+class Untrained(M.Method):
+    """A trivial learner: the networks' initialisation, no adaptation (0 solver calls)."""
+
+    name, label = 'untrained-test', 'Untrained'
+    uses_prior = False
+
+    def run(self, problem, prior, config, budget):
+        return problem.model.initial()
+
+
+@pytest.fixture
+def untrained():
+    method = M.register(Untrained())
+    yield method
+    M.REGISTRY.pop(method.name)
+
+
+def test_the_registered_learners():
+    assert M.names() == ('micrl', 'icrl', 'icrl-pre', 'meta-irl')
+    assert M.names(trainable=True) == ('micrl', 'icrl-pre', 'meta-irl')
+    assert [M.get(n).uses_prior for n in M.names()] == [True, False, True, True]
+    assert [M.get(n).learns_cost for n in M.names()] == [True, True, True, False]
+    with pytest.raises(ValueError, match='unknown method'):
+        M.get('nope')
+    with pytest.raises(ValueError, match='name and a label'):
+        M.register(M.Method())
+
+
+def test_a_registered_method_runs_through_evaluate(tmp_path, untrained):
+    """One class + one register line: `evaluate` adapts and flies it beside a built-in one."""
+    cfg = EvalConfig(methods=('untrained-test', 'expert'), tasks=1, rollouts=2, seed=3)
+    tasks = tasks_from_seed(cfg, tmp_path)
+    results, models = evaluate(cfg, tasks, keep_models=True, progress=False)
+    row = results['methods']['untrained-test']
+    assert row['solver_calls'] == 1        # no adaptation: the final 0.1 m solve only
+    assert 0.0 <= row['sr_mean'] <= 1.0 and 0.0 <= row['cvr_mean'] <= 1.0
+    assert sum(e['method'] == 'untrained-test' for e in results['episodes']) == 2 + 1
+    assert '| metric | Untrained | Expert |' in table_markdown(results)
+    model = models[('untrained-test', tasks[0].task_id)]
+    p = model.policy(np.array([[3.5, 1.0, 1.0]]))
+    assert p.shape == (1, 8) and np.isclose(p.sum(), 1.0)
+    assert M.load_default_prior('untrained-test') is None   # adapts from no prior
