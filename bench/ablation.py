@@ -11,23 +11,23 @@
   optionally with the cost's output bias set to ``--cost-bias``), Adam on θ (``--lr-theta``;
   0 keeps the reward fixed) and on η (``--tau``), proximal weight ``--lam`` towards ω.
 
-Each adapted model flies ``--rollouts`` sampled rollouts and as many greedy flights from the
-protocol's starts on the first ``--tasks`` test layouts of ``--data``. Prints per layout and the
-mean SR / CVR. (The README's ablation rows; rollout seeds differ from ``evaluate``'s.)
+Each adapted model flies ``--rollouts`` sampled rollouts from the
+protocol's starts on the first ``--tasks`` test layouts of ``--data``, through
+``evaluation.run_protocol`` (the rollouts and seeds of ``evaluate``; the greedy plan from the
+demonstration start). Prints per layout and the mean SR / CVR. (The README's ablation rows were
+measured before, with other rollout seeds and one greedy flight per start.)
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import sys
 import time
 
-import numpy as np
 import torch
 
-from drone_sim.arena import Event
-from drone_sim.env import DroneEnv, SimConfig
 from micrl_planner import evaluate as ev
 from micrl_planner import methods as M
 from micrl_planner.data import goal_box_of
@@ -46,7 +46,7 @@ def micrl_adapter(args):
     for spec in args.set:
         name, _, text = spec.partition('=')
         config.setdefault('adapt', {})[name] = _value(name, text)
-    prior = M.Prior(prior.method, prior.theta, prior.omega, config)
+    prior = dataclasses.replace(prior, config=config)
     return lambda demo: M.adapt('micrl', demo, prior)
 
 
@@ -94,23 +94,22 @@ def main(argv=None) -> int:
     adapt = micrl_adapter(args) if args.method == 'micrl' else icrl_adapter(args)
     cfg = ev.EvalConfig(protocol=args.protocol, tasks=args.tasks, rollouts=args.rollouts)
     tasks = ev.tasks_from_manifest(args.data, args.tasks, cfg.n_headings)
-    sr, cvr, gsr = [], [], []
+
+    def adapter(ti, task):
+        t = time.perf_counter()
+        model = adapt(task.demo)
+        return model, time.perf_counter() - t
+
     t0 = time.perf_counter()
-    with DroneEnv(SimConfig()) as env:
-        for ti, task in enumerate(tasks):
-            model = adapt(task.demo)
-            starts = ev.starts(cfg, ti)
-            roll = [ev.fly_policy(env, task.layout, model.policy, s, 1000 + 100 * ti + k,
-                                  greedy=False).event for k, s in enumerate(starts)]
-            greedy = [ev.fly_policy(env, task.layout, model.policy, s, 0, greedy=True).event
-                      for s in starts]
-            sr.append(np.mean([e == Event.GOAL for e in roll]))
-            cvr.append(np.mean([e == Event.OBSTACLE for e in roll]))
-            gsr.append(np.mean([e == Event.GOAL for e in greedy]))
-            print(f'{task.task_id}: SR {sr[-1]:.2f} CVR {cvr[-1]:.2f} greedy SR {gsr[-1]:.2f} '
-                  f'({model.solver_calls} solver calls)', flush=True)
-    print(f'{args.protocol}: SR {np.mean(sr):.3f} ± {np.std(sr):.2f}, CVR {np.mean(cvr):.3f}, '
-          f'greedy SR {np.mean(gsr):.3f} ({time.perf_counter() - t0:.0f} s)')
+    summary, episodes, _ = ev.run_protocol(cfg, tasks, {args.method: adapter}, progress=False)
+    for task in tasks:
+        one = ev.summarise(episodes, args.method, [task.task_id])
+        print(f"{task.task_id}: SR {one['sr_mean']:.2f} CVR {one['cvr_mean']:.2f} "
+              f"greedy {'goal' if one['greedy_sr'] else 'no goal'}", flush=True)
+    r = summary[args.method]
+    print(f"{args.protocol}: SR {r['sr_mean']:.3f} ± {r['sr_std']:.2f}, CVR {r['cvr_mean']:.3f}, "
+          f"greedy SR {r['greedy_sr']:.3f}, {r['solver_calls']:.0f} solver calls "
+          f'({time.perf_counter() - t0:.0f} s)')
     return 0
 
 
