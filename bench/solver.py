@@ -31,9 +31,10 @@ import numpy as np
 import torch
 
 from drone_sim.arena import ARENA, Layout
+from micrl_planner.features import features, start_distribution
 from micrl_planner.lattice import Lattice
 from micrl_planner.networks import CostNet, RewardNet
-from micrl_planner.solver import Task, features, occupancy, soft_solve, start_distribution
+from micrl_planner.solver import Task, occupancy, soft_solve
 
 HERE = pathlib.Path(__file__).resolve().parent
 IMITATION_PY = HERE / '.venv-imitation' / 'bin' / 'python'

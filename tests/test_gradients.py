@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from drone_sim.arena import Layout
+from micrl_planner.features import features
 from micrl_planner.gradients import (
     DemoSet,
     LatticeNets,
@@ -30,7 +31,7 @@ from micrl_planner.gradients import (
 )
 from micrl_planner.lattice import Lattice
 from micrl_planner.networks import CostNet, RewardNet, flatten, functional, params
-from micrl_planner.solver import Task, features, occupancy, soft_solve
+from micrl_planner.solver import Task, occupancy, soft_solve
 
 torch.set_num_threads(1)
 

@@ -25,6 +25,7 @@ from micrl_planner import solver as sv
 from micrl_planner.icrl import Model, Problem
 from micrl_planner.lattice import Lattice
 from micrl_planner.networks import CostNet, RewardNet, cost_config, reward_config
+from micrl_planner.policy import log_policy_at
 
 LAM, TAU, ALPHA, GAMMA = 100.0, 0.007, 0.05, 0.95
 N_EXACT = 36
@@ -65,7 +66,7 @@ def _nll(model, p, theta, eta):
     """L(θ, η; D) = −Σ (γ^t/D) log π(a_t|s_t) at the continuous states, exact solve."""
     r, c = p.maps(theta, eta)
     sol = sv.soft_solve(r, c, p.task, dense=True, tol=1e-12)
-    lp = sv.log_policy_at(sol, lambda f: model.r(theta, f), lambda f: model.c(eta, f),
+    lp = log_policy_at(sol, lambda f: model.r(theta, f), lambda f: model.c(eta, f),
                           p.data.states)
     return -(p.data.g * lp[torch.arange(lp.shape[0]), torch.as_tensor(p.data.actions)]).sum()
 

@@ -12,6 +12,7 @@ from micrl_planner import solver as sv
 from micrl_planner.icrl import IcrlConfig, Model, Problem, icrl
 from micrl_planner.lattice import Lattice
 from micrl_planner.networks import CostNet, RewardNet, cost_config, reward_config
+from micrl_planner.policy import log_policy_at
 
 
 @pytest.fixture(scope='module')
@@ -36,7 +37,7 @@ def _phi_exact(p, theta, eta):
 def _nll_exact(p, theta, eta):
     r, c = p.maps(theta, eta)
     sol = sv.soft_solve(r, c, p.task, dense=True, tol=1e-12)
-    lp = sv.log_policy_at(sol, lambda f: p.model.r(theta, f), lambda f: p.model.c(eta, f),
+    lp = log_policy_at(sol, lambda f: p.model.r(theta, f), lambda f: p.model.c(eta, f),
                           p.data.states)
     return -(p.data.g * lp[torch.arange(lp.shape[0]), torch.as_tensor(p.data.actions)]).sum()
 

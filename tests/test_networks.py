@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from drone_sim.arena import ARENA, Layout
+from micrl_planner.features import features, start_distribution
 from micrl_planner.lattice import Lattice
 from micrl_planner.networks import (
     CostNet,
@@ -19,7 +20,7 @@ from micrl_planner.networks import (
     params,
     unflatten,
 )
-from micrl_planner.solver import Task, features, occupancy, soft_solve, start_distribution
+from micrl_planner.solver import Task, occupancy, soft_solve
 
 torch.set_num_threads(1)
 

@@ -13,17 +13,11 @@ import pytest
 import torch
 
 from drone_sim.arena import ARENA, Layout, headings
+from micrl_planner.features import demo_occupancy, features, start_distribution
 from micrl_planner.lattice import Lattice
 from micrl_planner.networks import CostNet, RewardNet
-from micrl_planner.solver import (
-    Task,
-    demo_occupancy,
-    features,
-    occupancy,
-    policy_at,
-    soft_solve,
-    start_distribution,
-)
+from micrl_planner.policy import policy_at
+from micrl_planner.solver import Task, occupancy, soft_solve
 
 torch.set_num_threads(1)
 

@@ -10,7 +10,7 @@ jvp instead); rho the discounted occupancy of pi_{eta; theta} from the demonstra
 distribution d0 (S,). A data set D of demonstrations (``DemoSet``) is seen two ways:
 
 * w_D (S, A) = (1/D) sum_j sum_t gamma^t [bilinear share of s_t^j at lattice state s,
-  a = a_t^j] (``solver.demo_occupancy``): the discounted visits on the lattice the values
+  a = a_t^j] (``features.demo_occupancy``): the discounted visits on the lattice the values
   live on. Phi, G and their derivatives use these.
 * g_t = gamma^t / D at the continuous demonstrated states: the exact NLL uses these.
 
@@ -39,7 +39,7 @@ expression for the eta-eta Hessian omits the demonstration term sum w_D grad^2 c
 differentiate grad_eta_G exactly, so the products match finite differences of it.
 
 The exact NLL (``nll``, ``nll_grad``): L = -sum_t g_t log pi(a_t | s_t) at the continuous
-demonstrated states (``solver.log_policy_at``, V interpolated at the next positions). Its
+demonstrated states (``policy.log_policy_at``, V interpolated at the next positions). Its
 gradient is the direct part through x at s_t plus, for u = dL/dV (S,), the envelope term
 sum rho_u grad x with rho_u = occupancy(u), since dV/dx = (I - gamma P_pi)^-1 pi (Lemma 3 at
 continuous states). The A.3 form of grad_theta above equals it when every demonstrated state
@@ -64,14 +64,15 @@ import numpy as np
 import torch
 from torch.func import jvp, vjp
 
-from micrl_planner import solver as sv
+from micrl_planner import features as ft
 from micrl_planner.lattice import Lattice
+from micrl_planner.policy import log_policy_at
 from micrl_planner.solver import Linearisation, SoftSolution
 
 __all__ = ['DemoSet', 'LatticeNets', 'weighted_grad', 'surrogate', 'phi', 'grad_theta_L',
-           'grad_omega_L', 'grad_eta_G', 'occupancy_tangent', 'hvp_eta_eta', 'hvp_theta_eta',
+           'grad_eta_G', 'occupancy_tangent', 'hvp_eta_eta', 'hvp_theta_eta',
            'hvp_eta_theta', 'conditional_occupancies', 'grad_log_pi', 'nll', 'nll_grad',
-           'tree_add', 'tree_scale', 'tree_dot']
+           'tree_add', 'tree_dot']
 
 
 # --------------------------------------------------------------------------------------------
@@ -114,12 +115,12 @@ class DemoSet:
         w = torch.zeros((lat.n_states, lat.n_actions), dtype=torch.float64)
         gs = []
         for s, a in pairs:
-            w += sv.demo_occupancy(lat, s, a, gamma) / D
-            gs.append(sv.discounts(len(s), gamma, dtype) / D)
+            w += ft.demo_occupancy(lat, s, a, gamma) / D
+            gs.append(ft.discounts(len(s), gamma, dtype) / D)
         starts = np.stack([s[0] for s, _ in pairs])
         return cls(w=w.to(dtype), g=torch.cat(gs), states=np.concatenate([s for s, _ in pairs]),
                    actions=np.concatenate([a for _, a in pairs]),
-                   d0=sv.start_distribution(lat, starts),
+                   d0=ft.start_distribution(lat, starts),
                    steps=int(sum(len(s) for s, _ in pairs)), n=D)
 
 
@@ -194,10 +195,6 @@ def tree_add(a, b, alpha: float = 1.0):
     return a + alpha * b
 
 
-def tree_scale(a, s: float):
-    return _map(lambda t: s * t, a)
-
-
 def tree_dot(a, b) -> torch.Tensor:
     return _sum((x * y).sum() for x, y in zip(_leaves(a), _leaves(b), strict=True))
 
@@ -248,8 +245,6 @@ def grad_eta_G(nets: LatticeNets, theta, eta, rho: torch.Tensor, demo: DemoSet):
     return g
 
 
-#: A.3: grad_omega L equals grad_omega G (the same expression).
-grad_omega_L = grad_eta_G
 
 
 # --------------------------------------------------------------------------------------------
@@ -360,7 +355,7 @@ def grad_log_pi(f, p, feats, lin: Linearisation, s: int, a: int, of: str = 'rewa
 def nll(sol: SoftSolution, r_fn, c_fn, demo: DemoSet, per_step: bool = False) -> torch.Tensor:
     """Exact NLL at the continuous demonstrated states: -sum_t g_t log pi(a_t | s_t)
     (discounted, problem (1)'s L) or, per_step, the mean undiscounted -log pi per step."""
-    lp = sv.log_policy_at(sol, r_fn, c_fn, demo.states)
+    lp = log_policy_at(sol, r_fn, c_fn, demo.states)
     lp = lp[torch.arange(lp.shape[0]), torch.as_tensor(demo.actions)]
     if per_step:
         return -lp.mean()

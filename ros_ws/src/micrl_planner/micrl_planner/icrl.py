@@ -16,7 +16,7 @@ distribution (S,),
     networks' own second derivatives (``hvp_eta_eta``, ``hvp_theta_eta``)
 
 and the upper level's L is the exact −(1/D)Σ_j Σ_t γ^t log π(a_t|s_t) at the continuous
-demonstrated states (``solver.log_policy_at``) with its exact gradient, the envelope term
+demonstrated states (``policy.log_policy_at``) with its exact gradient, the envelope term
 included (``grads``; reported by ``nll``, per step undiscounted by default).
 
 ``icrl``: problem (1) for one task: upper level Adam on θ with ∇_θ L, lower level K − 1
@@ -35,6 +35,7 @@ import torch
 
 from micrl_planner import gradients as gr
 from micrl_planner import solver as sv
+from micrl_planner.features import features
 from micrl_planner.gradients import DemoSet
 from micrl_planner.lattice import Lattice
 
@@ -68,7 +69,7 @@ class Model:
         self.use_cost = use_cost
         self._r_shapes = [(n, p.shape) for n, p in self.reward_net.named_parameters()]
         self._c_shapes = [(n, p.shape) for n, p in self.cost_net.named_parameters()]
-        self.F = sv.features(lat, dtype)                       # (S, A, 6)
+        self.F = features(lat, dtype)                       # (S, A, 6)
         self.nets = gr.LatticeNets.build(self.r, self.c, lat, self.F)
 
     @property
@@ -156,7 +157,7 @@ class Problem:
         """(L, ∇_θ L (P_r,), ∇_η L (P_c,)) of the exact discounted NLL at (θ, η).
 
         L = −Σ_j Σ_t (γ^t/D) log π(a_t | s_t) at the continuous demonstrated states
-        (``solver.log_policy_at``). Its gradient: the direct part through x at s_t and the
+        (``policy.log_policy_at``). Its gradient: the direct part through x at s_t and the
         interpolated V, plus, for u = ∂L/∂V (S,), Σ ρ_u ∇x with ρ_u = occupancy(u) — the
         envelope term ∂V/∂x = (I − γP_π)^-1 π (Lemma 3 at continuous states). One solver call.
         (``gradients.nll_grad``.)

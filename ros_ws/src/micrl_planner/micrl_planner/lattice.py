@@ -6,14 +6,13 @@ Discretisation
 --------------
 * States: centres ((i + 1/2) h, (j + 1/2) h) of the h x h cells of the arena floor whose
   centre is a legal drone-centre position (the hull touches no wall,
-  ``ARENA.free_bounds()``). At h = 0.1 m that is a 64 x 114 grid (S = 7,296).
+  ``ARENA.free_bounds()``); ``Lattice.shape`` and ``n_states`` give the grid's size.
 * Actions: the shared heading set ``headings(n)``; action a moves the centre exactly
   ``ARENA.step`` along H[a] (the simulator's kinematic mode).
 * Transitions: the exact next position p = s + step * H[a] usually falls between lattice
   points (every diagonal move does). V(p) is the bilinear interpolation of V at the 4
   surrounding lattice points, P(s' | s, a) = those 4 weights (precomputed, ``next_idx`` /
-  ``next_w``). Snapping p to the nearest cell instead would make diagonal steps 41 % too long
-  (shared/notes/solver-measurements.md).
+  ``next_w``). Snapping p to the nearest cell instead would make diagonal steps too long.
 * Walls: a move whose next centre leaves ``free_bounds()`` would put the hull into a wall.
   Such moves are ``blocked``: the solver removes them from the action set (Q = -inf,
   pi = 0). In the simulator a wall contact ends the flight as a failure, and the expert never

@@ -1,7 +1,7 @@
 """Bounded reward and cost networks (Appendix B.1, Assumption 1). Pure torch; no ROS.
 
 Both networks are B.1's MLP: inputs (x, y, z, dx, dy, dz) normalised to [-1, 1]
-(``solver.features``), two hidden layers of 64 with ReLU, one output f. The outputs are
+(``features.features``), two hidden layers of 64 with ReLU, one output f. The outputs are
 bounded (Assumption 1: |r| <= C_r, |c| <= C_c), because r and c enter the policy only through
 r - c and drift apart without limit otherwise (shared/notes/solver-measurements.md)::
 

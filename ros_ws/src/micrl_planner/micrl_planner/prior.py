@@ -26,6 +26,7 @@ from micrl_planner.icrl import IcrlConfig, Model
 from micrl_planner.lattice import Lattice
 from micrl_planner.meta import MetaConfig
 from micrl_planner.networks import CostNet, NetConfig, RewardNet, cost_config, reward_config
+from micrl_planner.policy import policy_at
 
 DATA_DIR = pathlib.Path(__file__).resolve().parent / 'data'
 POLICY_RESOLUTION = 0.1
@@ -156,7 +157,7 @@ class AdaptedModel:
         """π(a | s) (N, A) at continuous states (N, 3) (rows sum to 1)."""
         s = np.atleast_2d(np.asarray(states, dtype=float))
         with torch.no_grad():
-            p = sv.policy_at(self.solution, self.r_fn, self.c_fn, s).double().numpy()
+            p = policy_at(self.solution, self.r_fn, self.c_fn, s).double().numpy()
         return p / p.sum(axis=1, keepdims=True)
 
     def _grid(self, m: torch.Tensor, reduce: str) -> np.ndarray:

@@ -8,22 +8,17 @@ API summary (names other modules code against; extended, never renamed)
 
     lat = Lattice.build(resolution=0.1, n_headings=8)        # micrl_planner.lattice
     task = Task.build(lat, goal_box=layout.goal_box(), gamma=0.99)
-    feats = features(lat)                                     # (S, A, 6) network inputs
     sol = soft_solve(r_sa, c_sa, task, V0=None, tol=1e-6)     # r, c: (S, A) tensors
     sol.Q (S, A), sol.V (S,), sol.log_pi (S, A), sol.pi, sol.sweeps, sol.task
     rho = occupancy(sol, task, d0)                            # (S, A), d0 (S,)
     lin = sol.linearisation()          # cached LU of (I - gamma P_pi): occupancy, tangents
     lin.occupancy(d0), lin.tangent(d0, dx), lin.value_tangent(dx)
-    p = policy_at(sol, r_fn, c_fn, states)                    # (N, A) pi at continuous states
-    lp = log_policy_at(sol, r_fn, c_fn, states)               # (N, A) log pi
-    d0 = start_distribution(lat, starts)                      # (S,) from (N, 3) starts
-    w = demo_occupancy(lat, states, actions_idx, gamma)       # (S, A) empirical weights
-    f, g = demo_features(states, actions_idx, n, gamma)       # (T, 6) inputs, (T,) gamma^t
 
     sol = soft_solve(r, c, task, dense=True)   # exact, differentiable (float64 advised):
     rho = occupancy(sol, task, d0)             # autograd works end to end on small lattices
 
-r_fn / c_fn map features (..., 6) to values (...): the networks of ``networks.py``.
+Network inputs and demonstration weights: ``features.py``; the policy at continuous states:
+``policy.py``.
 
 The model (eq. (13), Appendix A.2)
 ----------------------------------
@@ -58,16 +53,9 @@ The fast path is not differentiable (use
 then takes two differentiable Newton steps from the detached fixed point, so first to third
 derivatives of V, Q, log pi (and of the dense occupancy) are those of the exact fixed point.
 
-Discretisation error: soft values with r - c = -6 per step and the goal at (3.5, 10.5),
-compared at the 0.2 m lattice points with a 0.05 m reference lattice (|V| up to 339;
-``bench/solver.py``): 0.1 m lattice mean |dV| 0.38, max 3.5; 0.2 m lattice mean 1.54,
-max 7.2 (the maxima sit at the goal edge, where a step ends the episode or not).
-
-Speed (``bench/solver.py``, 1 torch thread, this 2-core machine shared, load ~6; CPU time
-of the process in brackets): 0.1 m cold solve + occupancy 220 ms (106 ms), warm after a 2 %
-reward change 39 ms (17 ms); 0.2 m 44 ms (22 ms) and 8 ms (4 ms); imitation's MCE-IRL
-(horizon 400, dense T) at 0.2 m: 21 s, about 500x the cold solve. Pass ``warm=`` (the
-previous solution), not only ``V0``, in inner loops: its LU is then reused.
+Discretisation error and speed: ``bench/solver.py``, figures in the README ("Solver").
+Pass ``warm=`` (the previous solution), not only ``V0``, in inner loops: its LU is then
+reused.
 """
 
 from __future__ import annotations
@@ -81,14 +69,11 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import torch
 
-from drone_sim.arena import ARENA, headings
 from micrl_planner.lattice import Lattice
 
 log = logging.getLogger(__name__)
 
-__all__ = ['Task', 'SoftSolution', 'Linearisation', 'soft_solve', 'occupancy', 'features',
-           'state_features', 'policy_at', 'log_policy_at', 'start_distribution',
-           'demo_occupancy', 'demo_features', 'discounts']
+__all__ = ['Task', 'SoftSolution', 'Linearisation', 'soft_solve', 'occupancy']
 
 
 # --------------------------------------------------------------------------------------------
@@ -235,10 +220,6 @@ class Linearisation:
         if d0.shape[0] != self.S:
             raise ValueError(f'd0 must have {self.S} rows, got {d0.shape}')
         return self.solve(d0, 'T')
-
-    def state_occupancy(self, d0) -> np.ndarray:
-        """d (S,) or (S, k): discounted state visits from d0 (goal states: only d0's share)."""
-        return self._d(d0)
 
     def occupancy(self, d0) -> np.ndarray:
         """rho (S, A) (or (k, S, A) for d0 (S, k)) = d(s) pi(a | s), zero on goal states."""
@@ -412,8 +393,7 @@ def _rel(res: float, V) -> float:
 
 
 def soft_solve(r_sa, c_sa, task: Task, V0=None, tol: float = 1e-6, max_sweeps: int = 5000,
-               method: str = 'newton', dense: bool = False,
-               warmup_sweeps: int = 0, warm: SoftSolution | None = None,
+               method: str = 'newton', dense: bool = False, warm: SoftSolution | None = None,
                coarse: bool = True) -> SoftSolution:
     """Solve eq. (13) for reward r (S, A) and cost c (S, A); see the module docstring.
 
@@ -423,8 +403,6 @@ def soft_solve(r_sa, c_sa, task: Task, V0=None, tol: float = 1e-6, max_sweeps: i
     coarse: a cold Newton solve on a big lattice (>= 3,000 states) starts from the solution
     on the lattice of twice the cell size (x and V moved across by bilinear interpolation):
     with 5 sweeps after it, 2 LU factorisations on the fine lattice instead of 5-7.
-    warmup_sweeps: value-iteration sweeps before a cold Newton solve from V = 0 (0: more
-    were measured not to help).
     tol: relative residual max|T(V) - V| / max(1, max|V|). max_sweeps bounds VI sweeps (and
     Newton steps). dense=True gives the exact differentiable path (small lattices).
     Returns tensors of the dtype of r - c (float32 or float64).
@@ -445,7 +423,7 @@ def soft_solve(r_sa, c_sa, task: Task, V0=None, tol: float = 1e-6, max_sweeps: i
         if method != 'newton':
             raise ValueError(f"method must be 'newton' or 'vi', got {method!r}")
         fac = None if warm is None else warm.linearisation().factor
-        warmup = warmup_sweeps if V0 is None else 0     # sweeps only help a cold start
+        warmup = 0
         if V0 is None and coarse and task.n_states >= _COARSE_MIN_STATES:
             V = torch.from_numpy(_coarse_guess(x.to(torch.float64).cpu().numpy(), task))
             warmup = 5          # smooths the coarse error at the goal edge: one LU fewer
@@ -611,119 +589,3 @@ def _occupancy_dense(sol: SoftSolution, task: Task, d0) -> torch.Tensor:
     M = torch.eye(task.n_states, dtype=dtype, device=dev) - task.gamma * P_pi
     d = torch.linalg.solve(M.T, torch.as_tensor(d0, dtype=dtype, device=dev))
     return d[:, None] * pi
-
-
-# --------------------------------------------------------------------------------------------
-# Features and continuous states
-# --------------------------------------------------------------------------------------------
-def _normalise(xy: np.ndarray, z: np.ndarray, heading: np.ndarray) -> np.ndarray:
-    """Inputs (x, y, z, dx, dy, dz) scaled to [-1, 1] by the arena size (B.1)."""
-    a = ARENA
-    pos = np.stack([2.0 * xy[..., 0] / a.x_max - 1.0, 2.0 * xy[..., 1] / a.y_max - 1.0,
-                    2.0 * z / a.wall_height - 1.0], axis=-1)
-    return np.concatenate([pos, heading], axis=-1)
-
-
-def state_features(states, heading, dtype=torch.float32) -> torch.Tensor:
-    """Network inputs for continuous states (N, 2|3) under every heading (A, 3): (N, A, 6).
-
-    z defaults to the flight altitude when states are (N, 2).
-    """
-    s = np.asarray(states, dtype=float)
-    z = s[:, 2] if s.shape[1] == 3 else np.full(s.shape[0], ARENA.altitude)
-    h = np.asarray(heading, dtype=float)
-    N, A = s.shape[0], h.shape[0]
-    xy = np.broadcast_to(s[:, None, :2], (N, A, 2))
-    zz = np.broadcast_to(z[:, None], (N, A))
-    hh = np.broadcast_to(h[None], (N, A, 3))
-    return torch.as_tensor(_normalise(xy, zz, hh), dtype=dtype)
-
-
-def features(lat: Lattice, dtype=torch.float32) -> torch.Tensor:
-    """Network inputs of every lattice state-action pair, (S, A, 6) (B.1 normalisation)."""
-    return state_features(lat.centres, lat.heading, dtype)
-
-
-def demo_features(states, actions_idx, n_headings: int, gamma: float,
-                  dtype=torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
-    """Inputs (T, 6) of the demonstrated (s_t, a_t) and their discounts gamma^t (T,)."""
-    s = np.asarray(states, dtype=float)
-    a = np.asarray(actions_idx, dtype=np.int64)
-    if s.ndim != 2 or a.shape != (s.shape[0],):
-        raise ValueError(f'demo states (T, 3) and actions (T,) expected, got {s.shape}, '
-                         f'{a.shape}')
-    h = headings(n_headings)
-    f = state_features(s, h, dtype)[np.arange(s.shape[0]), a]
-    return f, discounts(s.shape[0], gamma, dtype)
-
-
-def discounts(T: int, gamma: float, dtype=torch.float32) -> torch.Tensor:
-    """gamma^t for t = 0..T-1, shape (T,)."""
-    return torch.as_tensor(float(gamma) ** np.arange(T), dtype=dtype)
-
-
-def start_distribution(lat: Lattice, starts) -> np.ndarray:
-    """d0 (S,) spreading each start (N, 2|3) bilinearly over the lattice, averaged, sum 1."""
-    s = np.atleast_2d(np.asarray(starts, dtype=float))
-    idx, w = lat.interp(s[:, :2])
-    d0 = np.zeros(lat.n_states)
-    np.add.at(d0, idx.ravel(), w.ravel() / s.shape[0])
-    return d0
-
-
-def demo_occupancy(lat: Lattice, demo_states, demo_actions_idx, gamma: float,
-                   dtype=torch.float64) -> torch.Tensor:
-    """Empirical discounted (s, a) weights (S, A): gamma^t of each demonstrated (s_t, a_t),
-    spread over s_t's bilinear lattice neighbours. sum = sum_t gamma^t.
-    """
-    s = np.asarray(demo_states, dtype=float)
-    a = np.asarray(demo_actions_idx, dtype=np.int64)
-    if s.ndim != 2 or a.shape != (s.shape[0],):
-        raise ValueError(f'demo states (T, 3) and actions (T,) expected, got {s.shape}, '
-                         f'{a.shape}')
-    idx, w = lat.interp(s[:, :2])
-    g = float(gamma) ** np.arange(s.shape[0])
-    out = np.zeros((lat.n_states, lat.n_actions))
-    np.add.at(out, (idx.ravel(), np.repeat(a, 4)), (w * g[:, None]).ravel())
-    return torch.as_tensor(out, dtype=dtype)
-
-
-def log_policy_at(sol: SoftSolution, r_fn, c_fn, states) -> torch.Tensor:
-    """log pi(a | s) (N, A) at continuous states (N, 2|3) (eq. (13) with the networks
-    evaluated at the state itself and V interpolated at the exact next positions).
-
-    Differentiable w.r.t. the outputs of r_fn / c_fn (and sol.V for dense solutions).
-    Blocked moves get -inf; a state inside the goal box gets the solution's convention
-    (uniform over legal moves).
-    """
-    task = sol.task
-    lat = task.lattice
-    s = np.asarray(states, dtype=float)
-    if s.ndim != 2 or s.shape[1] not in (2, 3):
-        raise ValueError(f'states must be (N, 2) or (N, 3), got {s.shape}')
-    V = sol.V
-    dtype, dev = V.dtype, V.device
-    f = state_features(s, lat.heading, dtype).to(dev)
-    x = r_fn(f) - c_fn(f)
-    pos, blocked = lat.next_positions(s)
-    idx, w = lat.interp(pos.reshape(-1, 2))
-    N, A = blocked.shape
-    if task.goal_box is not None:
-        w = w * (~lat.in_box(task.goal_box, pos)).reshape(-1, 1)
-    Vn = (torch.as_tensor(w, dtype=dtype, device=dev) * V[torch.as_tensor(idx, device=dev)])
-    Q = x + task.gamma * Vn.sum(-1).reshape(N, A)
-    Q = Q.masked_fill(torch.as_tensor(blocked, device=dev), -math.inf)
-    lp = Q - torch.logsumexp(Q, dim=1, keepdim=True)
-    if task.goal_box is not None:
-        inside = lat.in_box(task.goal_box, s[:, :2])
-        if inside.any():
-            n_free = (~blocked).sum(1, keepdims=True)
-            uni = np.where(blocked, -np.inf, -np.log(n_free))
-            lp = torch.where(torch.as_tensor(inside, device=dev)[:, None],
-                             torch.as_tensor(uni, dtype=dtype, device=dev), lp)
-    return lp
-
-
-def policy_at(sol: SoftSolution, r_fn, c_fn, states) -> torch.Tensor:
-    """pi(a | s) (N, A) at continuous states; rows sum to 1. See ``log_policy_at``."""
-    return log_policy_at(sol, r_fn, c_fn, states).exp()
