@@ -41,13 +41,10 @@ from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.typesys import Stores, get_typestore
 
 from drone_sim.arena import ARENA
+from drone_sim.interfaces import MARKERS_TOPIC, MARKERS_TYPE, POSE_TOPIC, POSE_TYPE
 
 log = logging.getLogger(__name__)
 
-POSE_TOPIC = '/drone/pose'
-MARKERS_TOPIC = '/arena/markers'
-POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
-MARKERS_TYPE = 'visualization_msgs/msg/MarkerArray'
 #: rosbag2 metadata version written (Jazzy reads 9).
 BAG_VERSION = 9
 #: Sim-time period of one expert step in generated bags: one 0.1 m step per 0.1 s (1 m/s).

@@ -65,6 +65,7 @@ import numpy as np
 
 from demo_recorder.bag import bag_sha256, write_episode_bag
 from drone_sim.arena import ARENA, Layout, LayoutError, sample_generalize_start, sample_layout
+from drone_sim.interfaces import MODES
 
 log = logging.getLogger(__name__)
 
@@ -394,7 +395,7 @@ def parse_args(argv):
     p.add_argument('--eval-demos', type=int, default=50)
     p.add_argument('--test-tasks', type=int, default=10)
     p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--mode', choices=('kinematic', 'dynamic'), default='kinematic')
+    p.add_argument('--mode', choices=MODES, default='kinematic')
     p.add_argument('--n-headings', type=int, choices=(8, 16), default=8)
     p.add_argument('--jobs', type=int, default=1, help='worker processes')
     p.add_argument('--eval-starts', choices=EVAL_STARTS, default='demo',

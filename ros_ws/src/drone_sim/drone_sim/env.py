@@ -46,10 +46,10 @@ from drone_sim.arena import (
     sample_start,
 )
 from drone_sim.episode import Episode
+from drone_sim.interfaces import MODES
 
 log = logging.getLogger(__name__)
 
-MODES = ('kinematic', 'dynamic')
 #: Separation (m) at or below which the hull touches a body.
 CONTACT_TOL = 1e-4
 #: Smallest advance (m) of the conservative sweep; bounds its cost and any overlap.

@@ -18,13 +18,14 @@ import numpy as np
 from drone_sim.arena import SUPPORTED_N_HEADINGS, sample_layout
 from drone_sim.env import DroneEnv, SimConfig, fly
 from drone_sim.expert import ExpertPilot
+from drone_sim.interfaces import MODES
 
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='fly', description='The expert pilot flies one sampled '
                                 'layout of the M-ICRL arena and prints the outcome.')
     p.add_argument('--seed', type=int, default=0, help='layout and flight seed (default 0)')
-    p.add_argument('--mode', choices=('kinematic', 'dynamic'), default='kinematic')
+    p.add_argument('--mode', choices=MODES, default='kinematic')
     p.add_argument('--gusts', type=float, default=0.0, metavar='P',
                    help='chance per step of a lateral gust, in [0, 1] (default 0)')
     p.add_argument('--headings', type=int, choices=SUPPORTED_N_HEADINGS, default=8)

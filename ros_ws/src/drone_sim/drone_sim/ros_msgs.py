@@ -11,8 +11,7 @@ from geometry_msgs.msg import PoseStamped, Vector3
 from visualization_msgs.msg import Marker, MarkerArray
 
 from drone_sim.arena import ARENA, Layout
-
-FRAME = 'map'
+from drone_sim.interfaces import FRAME
 
 
 def stamp(t_ns: int) -> Time:

@@ -32,24 +32,24 @@ from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Empty
 from visualization_msgs.msg import MarkerArray
 
 from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, Event, Layout, LayoutError, sample_layout
 from drone_sim.env import DroneEnv, SimConfig
+from drone_sim.interfaces import (  # noqa: F401  (re-exported for the nodes' users)
+    EVENT_TOPIC,
+    HEADING_TOPIC,
+    MARKERS_TOPIC,
+    PATH_TOPIC,
+    POSE_TOPIC,
+    latched_qos,
+    stream_qos,
+)
 from drone_sim.ros_msgs import layout_markers, pose_msg
 
-POSE_TOPIC = '/drone/pose'
-MARKERS_TOPIC = '/arena/markers'
-EVENT_TOPIC = '/drone/event'
-HEADING_TOPIC = '/drone/heading'
-PATH_TOPIC = '/planner/path'
-
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = latched_qos()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,11 +149,11 @@ class SimNode(Node):
         params = {n: self.declare_parameter(n, d, dyn).value for n, d in names.items()}
         self.config = config_from_params(params)
         self.env = DroneEnv(self.config.sim_config())
-        self.pose_pub = self.create_publisher(PoseStamped, POSE_TOPIC, 10)
+        self.pose_pub = self.create_publisher(PoseStamped, POSE_TOPIC, stream_qos(10))
         self.markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, LATCHED)
         self.event_pub = self.create_publisher(String, EVENT_TOPIC, LATCHED)
-        self.create_subscription(Vector3, HEADING_TOPIC, self.on_heading, 10)
-        self.create_subscription(Path, PATH_TOPIC, self.on_path, 10)
+        self.create_subscription(Vector3, HEADING_TOPIC, self.on_heading, stream_qos(10))
+        self.create_subscription(Path, PATH_TOPIC, self.on_path, stream_qos(10))
         self.create_service(Empty, '~/reset', self.on_reset)
         self._path = np.zeros((0, 2))
         self._k = 0

@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from drone_sim.arena import GENERALIZE_START_BOX, Event, sample_generalize_start, sample_layouts
+from drone_sim.interfaces import MODES
 
 
 def parse_args(argv):
@@ -26,7 +27,7 @@ def parse_args(argv):
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--out', default='out/demo', help='folder for the bag (a new one each run)')
     p.add_argument('--rollouts', type=int, default=10, help='rollouts from unseen starts')
-    p.add_argument('--mode', default='kinematic', choices=('kinematic', 'dynamic'))
+    p.add_argument('--mode', default='kinematic', choices=MODES)
     return p.parse_args(argv)
 
 

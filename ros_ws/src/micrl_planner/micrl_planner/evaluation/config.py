@@ -8,10 +8,10 @@ from __future__ import annotations
 import dataclasses
 
 from drone_sim.arena import DEFAULT_N_HEADINGS
+from drone_sim.interfaces import MODES
 
 FORMAT_VERSION = 1
 PROTOCOLS = ('paper', 'generalize')
-MODES = ('kinematic', 'dynamic')
 DEFAULT_GUSTS = 0.15
 EXPERT = 'expert'
 EXPERT_PUBLISHED = {'sr': (1.00, 0.00), 'cvr': (0.00, 0.00)}
