@@ -24,7 +24,6 @@ import sys
 
 import rclpy
 import rclpy.logging
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import (
@@ -37,6 +36,7 @@ from rosbags.interfaces import (
 )
 
 from demo_recorder.bag import MARKERS_TOPIC, POSE_TOPIC, BagWriter, recover_bag, typestore
+from drone_sim.nodes import run_node
 
 
 @dataclasses.dataclass(frozen=True)
@@ -202,21 +202,8 @@ def main(args=None) -> int:
     except ValueError as err:
         print(f'record: {err}', file=sys.stderr)
         return 2
-    rclpy.init(args=['record'] + ros_args)
-    try:
-        node = Recorder(defaults)
-    except (FileExistsError, ValueError) as err:
-        print(f'record: {err}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('record', lambda: Recorder(defaults), ros_args,
+                    errors=(FileExistsError, ValueError))
 
 
 if __name__ == '__main__':

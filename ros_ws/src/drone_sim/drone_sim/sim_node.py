@@ -26,11 +26,9 @@ import math
 import sys
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped, Vector3
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import String
 from std_srvs.srv import Empty
@@ -47,6 +45,7 @@ from drone_sim.interfaces import (  # noqa: F401  (re-exported for the nodes' us
     latched_qos,
     stream_qos,
 )
+from drone_sim.nodes import run_node
 from drone_sim.ros_msgs import layout_markers, pose_msg
 
 LATCHED = latched_qos()
@@ -233,21 +232,7 @@ class SimNode(Node):
 
 def main(args=None) -> int:
     """Console script; ``args`` (from ``micrl sim``) are the arguments after the command."""
-    rclpy.init(args=None if args is None else ['sim', *args])
-    try:
-        node = SimNode()
-    except ValueError as e:
-        print(f'sim: {e}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('sim', SimNode, args)
 
 
 if __name__ == '__main__':
