@@ -24,7 +24,7 @@ import numpy as np
 
 from demo_recorder.bag import POSE_TOPIC
 from demo_recorder.loader import BagError, check_poses, demonstration_from_poses, read_poses
-from drone_sim.arena import ARENA, Layout
+from drone_sim.arena import ARENA, Layout, scene
 
 APP_ID = 'micrl_replay'
 #: RGBA per event of an evaluated episode.
@@ -34,25 +34,13 @@ EVENT_COLORS = {'goal': (40, 200, 60, 255), 'obstacle': (230, 40, 30, 255),
 
 
 def arena_boxes(layout: Layout | None) -> dict[str, tuple[np.ndarray, np.ndarray, tuple]]:
-    """name → (centres (k, 3), half sizes (k, 3), rgba): walls, and goal/obstacle if known."""
-    a = ARENA
-    t = 0.05
-    h = a.wall_height / 2
-    walls = np.array([[a.x_max / 2, -t, h], [a.x_max / 2, a.y_max + t, h],
-                      [-t, a.y_max / 2, h], [a.x_max + t, a.y_max / 2, h]])
-    wall_half = np.array([[a.x_max / 2, t, h], [a.x_max / 2, t, h],
-                          [t, a.y_max / 2, h], [t, a.y_max / 2, h]])
-    out = {'walls': (walls, wall_half, (160, 160, 160, 80))}
-    if layout is not None:
-        gx0, gx1, gy0, gy1 = layout.goal_box()
-        ox0, ox1, oy0, oy1 = layout.obstacle_box()
-        oh = a.obstacle_height / 2
-        out['goal'] = (np.array([[(gx0 + gx1) / 2, (gy0 + gy1) / 2, 0.005]]),
-                       np.array([[(gx1 - gx0) / 2, (gy1 - gy0) / 2, 0.005]]), (30, 200, 60, 150))
-        out['obstacle'] = (np.array([[(ox0 + ox1) / 2, (oy0 + oy1) / 2, oh]]),
-                           np.array([[(ox1 - ox0) / 2, (oy1 - oy0) / 2, oh]]),
-                           (210, 50, 30, 200))
-    return out
+    """name → (centres (k, 3), half sizes (k, 3), rgba 0–255): ``arena.scene``'s boxes."""
+    out: dict[str, list] = {}
+    for box in scene(layout):
+        c, h, rgba = out.setdefault(box.name, ([], [], tuple(round(255 * v) for v in box.rgba)))
+        c.append(box.centre)
+        h.append([v / 2 for v in box.size])
+    return {n: (np.array(c), np.array(h), rgba) for n, (c, h, rgba) in out.items()}
 
 
 def _log_arena(rec, prefix: str, layout: Layout | None) -> None:

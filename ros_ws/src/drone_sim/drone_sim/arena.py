@@ -163,6 +163,48 @@ class Layout:
         return cls(goal=tuple(d['goal']), obstacle=tuple(d['obstacle']))
 
 
+#: Thickness (m) of the four walls, which stand just outside the floor rectangle.
+WALL_THICKNESS = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class Box:
+    """One box of the scene: ``name`` ('walls', 'goal' or 'obstacle'), its centre and full
+    size (x, y, z) in ``map``, a display colour (RGBA in [0, 1]); ``solid``: a drone touching
+    it ends its flight (walls, obstacle), else it is a marking (the goal pad)."""
+
+    name: str
+    centre: tuple[float, float, float]
+    size: tuple[float, float, float]
+    rgba: tuple[float, float, float, float]
+    solid: bool = True
+
+    def footprint(self) -> tuple[float, float, float, float]:
+        """(x_lo, x_hi, y_lo, y_hi) of the box on the floor."""
+        (cx, cy, _), (sx, sy, _) = self.centre, self.size
+        return (cx - sx / 2, cx + sx / 2, cy - sy / 2, cy + sy / 2)
+
+
+def scene(layout: Layout | None = None) -> tuple[Box, ...]:
+    """Every box the simulator collides with and every consumer draws: the four walls, then
+    (with a layout) the goal pad and the obstacle. The one definition of their geometry."""
+    a, t = ARENA, WALL_THICKNESS
+    h = a.wall_height
+    grey = (0.6, 0.6, 0.6, 0.3)
+    out = [Box('walls', (a.x_max / 2, -t / 2, h / 2), (a.x_max, t, h), grey),
+           Box('walls', (a.x_max / 2, a.y_max + t / 2, h / 2), (a.x_max, t, h), grey),
+           Box('walls', (-t / 2, a.y_max / 2, h / 2), (t, a.y_max, h), grey),
+           Box('walls', (a.x_max + t / 2, a.y_max / 2, h / 2), (t, a.y_max, h), grey)]
+    if layout is not None:
+        gx0, gx1, gy0, gy1 = layout.goal_box()
+        ox0, ox1, oy0, oy1 = layout.obstacle_box()
+        out.append(Box('goal', ((gx0 + gx1) / 2, (gy0 + gy1) / 2, 0.005),
+                       (gx1 - gx0, gy1 - gy0, 0.01), (0.1, 0.8, 0.2, 0.6), solid=False))
+        out.append(Box('obstacle', ((ox0 + ox1) / 2, (oy0 + oy1) / 2, a.obstacle_height / 2),
+                       (ox1 - ox0, oy1 - oy0, a.obstacle_height), (0.8, 0.2, 0.1, 0.9)))
+    return tuple(out)
+
+
 def sample_layout(rng: np.random.Generator) -> Layout:
     """One layout drawn uniformly over the paper's ranges (design.md).
 

@@ -40,10 +40,12 @@ from drone_sim.arena import (
     ARENA,
     DEFAULT_N_HEADINGS,
     SUPPORTED_N_HEADINGS,
+    WALL_THICKNESS,
     Event,
     Layout,
     headings,
     sample_start,
+    scene,
 )
 from drone_sim.episode import Episode
 from drone_sim.interfaces import MODES
@@ -143,23 +145,21 @@ class DroneEnv:
         pb.resetSimulation(physicsClientId=c)
         pb.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=c)
         pb.setTimeStep(1.0 / PHYSICS_HZ, physicsClientId=c)
-        t = 0.1  # wall and floor thickness, outside the floor rectangle
+        t = WALL_THICKNESS  # the floor slab, like the walls, lies outside the floor rectangle
         floor = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[a.x_max / 2 + t,
                                         a.y_max / 2 + t, t / 2], physicsClientId=c)
         self.floor_id = pb.createMultiBody(0.0, floor, basePosition=[a.x_max / 2, a.y_max / 2,
                                                                       -t / 2],
                                            physicsClientId=c)
-        h = a.wall_height
-        centres = [[a.x_max / 2, -t / 2, h / 2], [a.x_max / 2, a.y_max + t / 2, h / 2],
-                   [-t / 2, a.y_max / 2, h / 2], [a.x_max + t / 2, a.y_max / 2, h / 2]]
-        halves = [[a.x_max / 2 + t, t / 2, h / 2], [a.x_max / 2 + t, t / 2, h / 2],
-                  [t / 2, a.y_max / 2 + t, h / 2], [t / 2, a.y_max / 2 + t, h / 2]]
+        wall_boxes = [b for b in scene() if b.name == 'walls']
+        centres = [list(b.centre) for b in wall_boxes]
+        halves = [[v / 2 for v in b.size] for b in wall_boxes]
         walls = pb.createCollisionShapeArray([pb.GEOM_BOX] * 4, halfExtents=halves,
                                              collisionFramePositions=centres,
                                              physicsClientId=c)
         wall_vis = pb.createVisualShapeArray([pb.GEOM_BOX] * 4, halfExtents=halves,
                                              visualFramePositions=centres,
-                                             rgbaColors=[[0.6, 0.6, 0.6, 0.3]] * 4,
+                                             rgbaColors=[list(b.rgba) for b in wall_boxes],
                                              physicsClientId=c) if self.config.gui else -1
         self.walls_id = pb.createMultiBody(0.0, walls, wall_vis, physicsClientId=c)
         ow, od = a.obstacle_size
@@ -192,13 +192,11 @@ class DroneEnv:
         """Move obstacle and goal pad to the layout (cheap; the world is built once)."""
         if layout == self._layout:
             return
-        x0, x1, y0, y1 = layout.obstacle_box()
+        boxes = {b.name: b for b in scene(layout)}
         q = [0.0, 0.0, 0.0, 1.0]
-        pb.resetBasePositionAndOrientation(
-            self.obstacle_id, [(x0 + x1) / 2, (y0 + y1) / 2, ARENA.obstacle_height / 2], q,
-            physicsClientId=self._cid)
-        pb.resetBasePositionAndOrientation(self.goal_id, [layout.goal[0], layout.goal[1],
-                                                          0.005], q,
+        pb.resetBasePositionAndOrientation(self.obstacle_id, list(boxes['obstacle'].centre), q,
+                                           physicsClientId=self._cid)
+        pb.resetBasePositionAndOrientation(self.goal_id, list(boxes['goal'].centre), q,
                                            physicsClientId=self._cid)
         self._layout = layout
 

@@ -10,7 +10,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Vector3
 from visualization_msgs.msg import Marker, MarkerArray
 
-from drone_sim.arena import ARENA, Layout
+from drone_sim.arena import Layout, scene
 from drone_sim.interfaces import FRAME
 
 
@@ -45,24 +45,12 @@ def _box(ns: str, idx: int, centre, size, rgba, t_ns: int) -> Marker:
 
 
 def layout_markers(layout: Layout, t_ns: int = 0) -> MarkerArray:
-    """MarkerArray with namespaces `goal`, `obstacle`, `walls` (design.md)."""
-    a = ARENA
-    gx0, gx1, gy0, gy1 = layout.goal_box()
-    ox0, ox1, oy0, oy1 = layout.obstacle_box()
-    t = 0.1
-    markers = [
-        _box('goal', 0, ((gx0 + gx1) / 2, (gy0 + gy1) / 2, 0.005), (gx1 - gx0, gy1 - gy0, 0.01),
-             (0.1, 0.8, 0.2, 0.6), t_ns),
-        _box('obstacle', 0, ((ox0 + ox1) / 2, (oy0 + oy1) / 2, a.obstacle_height / 2),
-             (ox1 - ox0, oy1 - oy0, a.obstacle_height), (0.8, 0.2, 0.1, 0.9), t_ns),
-    ]
-    h = a.wall_height
-    walls = [((a.x_max / 2, -t / 2, h / 2), (a.x_max, t, h)),
-             ((a.x_max / 2, a.y_max + t / 2, h / 2), (a.x_max, t, h)),
-             ((-t / 2, a.y_max / 2, h / 2), (t, a.y_max, h)),
-             ((a.x_max + t / 2, a.y_max / 2, h / 2), (t, a.y_max, h))]
-    grey = (0.6, 0.6, 0.6, 0.3)
-    markers += [_box('walls', i, c, s, grey, t_ns) for i, (c, s) in enumerate(walls)]
+    """MarkerArray with namespaces `goal`, `obstacle`, `walls` (design.md): ``arena.scene``."""
+    count: dict[str, int] = {}
+    markers = []
+    for box in (*scene(layout)[4:], *scene()):          # goal, obstacle, then the walls
+        i = count[box.name] = count.get(box.name, -1) + 1
+        markers.append(_box(box.name, i, box.centre, box.size, box.rgba, t_ns))
     return MarkerArray(markers=markers)
 
 

@@ -54,7 +54,7 @@ def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: path
     import matplotlib.pyplot as plt
     from matplotlib.patches import Rectangle
 
-    from drone_sim.arena import ARENA
+    from drone_sim.arena import ARENA, scene
 
     out_dir.mkdir(parents=True, exist_ok=True)
     names = list(results['methods'])
@@ -94,12 +94,10 @@ def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: path
                 bar = fig.colorbar(im, ax=ax, fraction=0.08, pad=0.02, format='%.3g')
                 bar.ax.tick_params(labelsize=6)
                 bar.set_label(what, fontsize=7)
-            gx0, gx1, gy0, gy1 = task.layout.goal_box()
-            ox0, ox1, oy0, oy1 = task.layout.obstacle_box()
-            ax.add_patch(Rectangle((gx0, gy0), gx1 - gx0, gy1 - gy0, fill=False, ec='lime',
-                                   lw=2))
-            ax.add_patch(Rectangle((ox0, oy0), ox1 - ox0, oy1 - oy0, fill=False, ec='cyan',
-                                   lw=2))
+            for box in scene(task.layout)[4:]:                  # goal pad, obstacle
+                x0, x1, y0, y1 = box.footprint()
+                ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=2,
+                                       ec='lime' if box.name == 'goal' else 'cyan'))
             ax.plot(task.demo.states[:, 0], task.demo.states[:, 1], '--', color='deepskyblue',
                     lw=2, label='demonstration')
             for e in results['episodes']:
