@@ -8,8 +8,8 @@
 For every budget B (solver calls: a soft solve with its occupancy, or a Hessian–vector
 product, each count; ``evaluate --budget B``), every method adapts within B on the same test
 layouts (generated and demonstrated by ``evaluate`` from ``--seed``) and flies the same
-rollout starts with the same seeds. ``--variant NAME=PATH`` adds a row flown as M-ICRL with
-another prior (the controls: the pooled prior with M-ICRL's procedure, M-ICRL meta-trained
+rollout starts with the same seeds. ``--variant NAME=PATH`` adds a row flown by the method that
+made the prior at PATH (its ``Prior.method``) with that prior (the controls: the pooled prior with M-ICRL's procedure, M-ICRL meta-trained
 from the networks' initialisation). Prints per budget SR / CVR (mean ± std over layouts),
 the mean adaptation wall time, and M-ICRL minus each other row: the mean paired difference of
 the per-layout SR (and CVR) with its 95 % t-interval over layouts. "M-ICRL beats X at B"
@@ -68,7 +68,7 @@ def run(args) -> dict:
         priors = ev.load_priors(args.prior)
         for b in args.budgets:
             jobs = [(m, m, priors) for m in args.methods]
-            jobs += [(name, 'micrl', {'micrl': p}) for name, p in variants.items()]
+            jobs += [(name, p.method, {p.method: p}) for name, p in variants.items()]
             for name, method, pri in jobs:
                 cfg = ev.EvalConfig(protocol=args.protocol, tasks=len(tasks),
                                     rollouts=args.rollouts, seed=args.seed, methods=(method,),
