@@ -5,9 +5,11 @@ The bad-input cases run the INSTALLED executable (what `ros2 run micrl_planner a
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 import pickle
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -107,6 +109,42 @@ def test_config_checks_its_fields():
     assert ad.coerce('budget', 3.0, 0) == 3
     with pytest.raises(ad.AdaptError, match='budget must be int'):
         ad.coerce('budget', 2.5, 0)
+
+
+def test_config_is_read_once_from_options_then_parameters():
+    """Each field a parameter; its default the option given, else AdaptConfig's own."""
+    options = vars(ad.parser().parse_args(['b.mcap', '--start', '1.5,2', '--budget', '3',
+                                           '--mavlink-mode', 'setpoints']))
+    assert ad.read_config({'bag': 'b.mcap'}) == ad.AdaptConfig(bag='b.mcap')
+    asked = {}
+
+    def param(name, default):
+        asked[name] = default
+        return {'budget': 7.0, 'linger_s': '0.5', 'once': 'true'}.get(name, default)
+
+    cfg = ad.read_config(options, param)
+    assert set(asked) == {f.name for f in dataclasses.fields(ad.AdaptConfig)}
+    assert asked['start'] == '1.5,2' and asked['budget'] == 3 and asked['seed'] == 0
+    assert asked['pose_timeout_s'] == ad.AdaptConfig.pose_timeout_s
+    assert (cfg.start, cfg.budget, cfg.linger_s, cfg.once) == ((1.5, 2.0), 7, 0.5, True)
+    assert cfg.mavlink_mode == 'setpoints' and cfg.method == ad.AdaptConfig.method
+    with pytest.raises(ad.AdaptError, match='linger_s must be float'):
+        ad.read_config(options, lambda name, default: 'x' if name == 'linger_s' else default)
+
+
+def test_core_imports_without_rclpy_or_torch():
+    """The config, parsing and error paths of `adapt` load neither rclpy nor torch.
+
+    So ``--method``'s choices are a tuple of adapt's own, the registry's names.
+    """
+    from micrl_planner.methods import METHODS
+
+    assert ad.METHODS == METHODS
+    code = ('import sys; from micrl_planner import adapt; adapt.parser(); '
+            'print(sorted(m for m in ("rclpy", "torch") if m in sys.modules))')
+    out = subprocess.run([sys.executable, '-c', code], env=ros_env(), capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == '[]', out.stderr
 
 
 # ----------------------------------------------------------------------------- bad input

@@ -1,14 +1,17 @@
 """`adapt`: one demonstration bag + a prior → adapted reward/cost → waypoints to sim or MAVLink.
 
     adapt BAG [--prior PATH] [--method micrl|icrl|icrl-pre|meta-irl] [--start X,Y]
-              [--mavlink URL] [--mavlink-mode mission|setpoints] [--once] [--ros-args ...]
+              [--mavlink URL] [--mavlink-mode mission|setpoints] [--mavlink-frame ned|enu]
+              [--once] [--seed N] [--budget N] [--ros-args ...]
 
-The node 'adapt' loads the bag (demo_recorder.loader), adapts the method's prior (the
-shipped one unless ``--prior``) to that one demonstration (micrl_planner.methods.adapt),
-follows the adapted policy's argmax from a start (micrl_planner.path.greedy_path) and
-publishes the thinned waypoints as nav_msgs/Path on /planner/path (frame ``map``,
-TRANSIENT_LOCAL depth 1, so a late subscriber such as the sim still gets it), logs them and,
-with ``--mavlink``, sends them to an autopilot (micrl_planner.mavlink, loopback UDP only).
+The node 'adapt' (micrl_planner.adapt_node.AdaptNode) loads the bag (demo_recorder.loader),
+adapts the method's prior (the shipped one unless ``--prior``) to that one demonstration
+(micrl_planner.methods.adapt), follows the adapted policy's argmax from a start
+(micrl_planner.path.greedy_path), logs the thinned waypoints and hands each plan to its plan
+sinks (micrl_planner.sinks): always nav_msgs/Path on /planner/path (frame ``map``,
+TRANSIENT_LOCAL depth 1, so a late subscriber such as the sim still gets it) and, with
+``--mavlink``, an autopilot (micrl_planner.mavlink, loopback UDP only). This module imports
+without rclpy (``main`` loads it): the config, its parsing, the plan, the console script.
 
 Start of the plan, first that applies: ``--start X,Y``; the latest /drone/pose if one
 arrives within ``pose_timeout_s`` (default 2 s); the demonstration's first state. From
@@ -23,13 +26,15 @@ Without ``--once`` the node keeps spinning and re-plans from the drone's pose wh
 /drone/pose arrives more than ``replan_distance`` (default 0.5 m) from the planned path,
 at most once per ``replan_period_s`` (default 1 s), unless the drone is in the goal.
 With ``--once`` it publishes one plan, keeps it latched for ``linger_s`` (subscribers still
-being discovered take it then) and until the matched subscribers acknowledged it, and exits.
+being discovered take it then) and until the matched subscribers acknowledged it (and a
+setpoint stream ended), and exits.
 
-Parameters: every CLI option under its name (dashes → underscores; ``start`` is the string
-'X,Y'; ``--ros-args -p name:=value`` overrides the option), plus pose_timeout_s (2.0),
-replan_distance (0.5 m), replan_period_s (1.0), linger_s (2.0), tolerance (0.05 m, the
-waypoint thinning of path.thin), mavlink_timeout_s (5.0, the HEARTBEAT deadline),
-mavlink_rate_hz (10.0) and n_headings (8); all copied into the frozen AdaptConfig.
+Parameters: every field of the frozen AdaptConfig, read once at the node's start
+(``read_config``): a CLI option under its name (dashes → underscores; ``start`` is the
+string 'X,Y'; ``--ros-args -p name:=value`` overrides the option), plus pose_timeout_s
+(2.0), replan_distance (0.5 m), replan_period_s (1.0), linger_s (2.0), tolerance (0.05 m,
+the waypoint thinning of path.thin), mavlink_timeout_s (5.0, the HEARTBEAT deadline),
+mavlink_rate_hz (10.0) and n_headings (8). The defaults are AdaptConfig's.
 
 With ``--mavlink`` the autopilot must answer with a HEARTBEAT before adaptation starts (a
 silent one is reported at once); each plan is then uploaded as a mission (or streamed as
@@ -37,9 +42,9 @@ setpoints along the 0.1 m path at ``mavlink_rate_hz``, default 10 Hz = 1 m/s,
 ``--mavlink-mode setpoints``).
 
 Exit status: 0 a plan reaching the goal region was published (and sent over MAVLink when
-asked); 1 the plan does not reach the goal region, or the MAVLink exchange failed; 2 bad
-input (missing, corrupt or pose-less bag, NaN poses, a foreign or pickled checkpoint, bad
-options), always as one line on stderr, never a traceback.
+asked); 1 the plan does not reach the goal region, or a sink failed (the MAVLink exchange);
+2 bad input (missing, corrupt or pose-less bag, NaN poses, a foreign or pickled checkpoint,
+bad options), always as one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -48,14 +53,14 @@ import argparse
 import dataclasses
 import math
 import sys
-import threading
-import time
 import warnings
 
 import numpy as np
 
 from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS
 
+#: micrl_planner.methods.METHODS, restated: importing the registry loads torch (~2 s), which
+#: the bad-option errors do not wait for (tests/test_adapt.py checks the two agree).
 METHODS = ('micrl', 'icrl', 'icrl-pre', 'meta-irl')
 MAVLINK_MODES = ('mission', 'setpoints')
 PATH_TOPIC = '/planner/path'
@@ -70,13 +75,14 @@ class AdaptError(Exception):
 # ----------------------------------------------------------------------------- pure core
 @dataclasses.dataclass(frozen=True)
 class AdaptConfig:
-    """The node's parameters as plain data (see the module docstring).
+    """The node's parameters as plain data (see the module docstring); the defaults are here.
 
-    start: (x, y) or None; prior: '' for the method's shipped prior; mavlink: '' for none;
-    budget: solver calls allowed for adaptation, 0 for the method's default.
+    bag: '' is refused; start: (x, y) or None; prior: '' for the method's shipped prior;
+    mavlink: '' for none; budget: solver calls allowed for adaptation, 0 for the method's
+    default; mavlink_timeout_s / mavlink_rate_hz: 0 for MavlinkConfig's defaults.
     """
 
-    bag: str
+    bag: str = ''
     prior: str = ''
     method: str = 'micrl'
     start: tuple[float, float] | None = None
@@ -122,14 +128,31 @@ class AdaptConfig:
             except MavlinkError as err:
                 raise AdaptError(f'adapt: --mavlink {err}') from None
 
-
     def mavlink_config(self):
         """The micrl_planner.mavlink.MavlinkConfig of ``mavlink`` (heartbeat deadline too)."""
         from micrl_planner.mavlink import MavlinkConfig
 
-        return MavlinkConfig(url=self.mavlink, frame=self.mavlink_frame,
-                             heartbeat_timeout_s=self.mavlink_timeout_s or 5.0,
-                             setpoint_rate_hz=self.mavlink_rate_hz or 10.0)
+        return MavlinkConfig(
+            url=self.mavlink, frame=self.mavlink_frame,
+            heartbeat_timeout_s=self.mavlink_timeout_s or MavlinkConfig.heartbeat_timeout_s,
+            setpoint_rate_hz=self.mavlink_rate_hz or MavlinkConfig.setpoint_rate_hz)
+
+
+def read_config(options: dict, param=None) -> AdaptConfig:
+    """The AdaptConfig of the CLI ``options`` (``vars`` of parser().parse_args) and parameters.
+
+    Each field is read as ``param(name, default) → value`` (the node declares it as a ROS
+    parameter; None: the default itself), coerced to the default's type; the default is the
+    option's value where the command line gave one, else the field's. ``start`` is read as
+    the text 'X,Y' ('' for none). AdaptError (one line) for any bad value.
+    """
+    values = {}
+    for field in dataclasses.fields(AdaptConfig):
+        default = options.get(field.name, '' if field.name == 'start' else field.default)
+        value = default if param is None else param(field.name, default)
+        values[field.name] = coerce(field.name, value, default)
+    values['start'] = parse_start(values['start'])
+    return AdaptConfig(**values)
 
 
 def parse_start(text: str) -> tuple[float, float] | None:
@@ -277,210 +300,27 @@ class _Parser(argparse.ArgumentParser):
 
 
 def parser() -> argparse.ArgumentParser:
-    p = _Parser(prog='adapt', description='Adapt a prior to one demonstration bag and publish '
-                'the greedy plan on /planner/path (or send it over MAVLink).')
+    """The command line; an option not given is absent (AdaptConfig holds the defaults)."""
+    p = _Parser(prog='adapt', argument_default=argparse.SUPPRESS,
+                description='Adapt a prior to one demonstration bag and publish the greedy '
+                'plan on /planner/path (or send it over MAVLink).')
     p.add_argument('bag', help='rosbag2 directory or .mcap file of one demonstration')
-    p.add_argument('--prior', default='', help='prior checkpoint (default: the shipped one)')
-    p.add_argument('--method', default='micrl', choices=METHODS)
-    p.add_argument('--start', default='', metavar='X,Y',
+    p.add_argument('--prior', help='prior checkpoint (default: the shipped one)')
+    p.add_argument('--method', choices=METHODS, help=f'default: {AdaptConfig.method}')
+    p.add_argument('--start', metavar='X,Y',
                    help='plan from here (default: latest /drone/pose, else the demo start)')
-    p.add_argument('--mavlink', default='', metavar='URL',
+    p.add_argument('--mavlink', metavar='URL',
                    help='udpin:127.0.0.1:PORT or udpout:127.0.0.1:PORT')
-    p.add_argument('--mavlink-mode', default='mission', choices=MAVLINK_MODES)
-    p.add_argument('--mavlink-frame', default='ned', choices=('ned', 'enu'))
+    p.add_argument('--mavlink-mode', choices=MAVLINK_MODES,
+                   help=f'default: {AdaptConfig.mavlink_mode}')
+    p.add_argument('--mavlink-frame', choices=('ned', 'enu'),
+                   help=f'default: {AdaptConfig.mavlink_frame}')
     p.add_argument('--once', action='store_true', help='publish one plan and exit')
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--budget', type=int, default=0,
+    p.add_argument('--seed', type=int, help=f'default: {AdaptConfig.seed}')
+    p.add_argument('--budget', type=int,
                    help='adaptation solver calls (default: the method default; M-ICRL: '
                         '101 with the shipped prior, about 6 s; e.g. 3 for under a second)')
     return p
-
-
-# ----------------------------------------------------------------------------- node
-def _node_class():
-    """AdaptNode, defined on first use so the pure core imports without rclpy."""
-    from geometry_msgs.msg import PoseStamped
-    from nav_msgs.msg import Path
-    from rcl_interfaces.msg import ParameterDescriptor
-    from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    from drone_sim.ros_msgs import pose_msg
-
-    latched = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                         reliability=ReliabilityPolicy.RELIABLE)
-
-    class AdaptNode(Node):
-        """Node 'adapt': see the module docstring. ``defaults``: the CLI's values."""
-
-        def __init__(self, defaults: dict):
-            super().__init__('adapt')
-            dyn = ParameterDescriptor(dynamic_typing=True)
-            vals = {name: coerce(name, self.declare_parameter(name, value, dyn).value, value)
-                    for name, value in defaults.items()}
-            vals['start'] = parse_start(vals['start'])
-            self.config = AdaptConfig(**vals)
-            self.path_pub = self.create_publisher(Path, PATH_TOPIC, latched)
-            self.create_subscription(PoseStamped, POSE_TOPIC, self.on_pose, 10)
-            self.pose: np.ndarray | None = None
-            self.plan: Plan | None = None
-            self.model = None
-            self.goal = None
-            self.mavlink_failed = False
-            self._last_plan_t = -math.inf
-            self._stream_stop: threading.Event | None = None
-            self._stream: threading.Thread | None = None
-
-        # -- setup
-        def prepare(self) -> None:
-            """Load the bag and the prior and adapt; AdaptError on bad input."""
-            cfg = self.config
-            demo = load_demo(cfg)
-            prior = load_prior(cfg)
-            if cfg.mavlink:  # fail fast, before adapting, when the autopilot is silent
-                from micrl_planner import mavlink as mv
-
-                ids = mv.probe(cfg.mavlink_config())
-                self.get_logger().info(f'{cfg.mavlink}: autopilot {ids[0]}/{ids[1]} is up')
-            from micrl_planner.methods import adapt
-
-            self.demo, self.goal = demo, goal_region(demo)
-            t0 = time.perf_counter()
-            try:
-                self.model = adapt(cfg.method, demo, prior, budget=cfg.budget or None,
-                                   seed=cfg.seed)
-            except ValueError as err:  # a prior that does not fit this method or demo
-                raise AdaptError(f'adapt: {cfg.prior or cfg.method}: '
-                                 f'{" ".join(str(err).split())}') from None
-            where = ('the layout from /arena/markers' if demo.layout is not None
-                     else 'poses only (goal: square around the last pose)')
-            self.get_logger().info(
-                f'{cfg.method} adapted to {cfg.bag} ({len(demo)} steps, {where}) in '
-                f'{time.perf_counter() - t0:.2f} s, {self.model.solver_calls} solver calls')
-
-        def first_start(self) -> tuple[np.ndarray, str]:
-            """(start xyz, what it is): --start, a fresh /drone/pose, or the demo start."""
-            import rclpy
-
-            cfg = self.config
-            if cfg.start is not None:
-                return np.array([*cfg.start, ARENA.altitude]), '--start'
-            deadline = time.monotonic() + cfg.pose_timeout_s
-            while self.pose is None and time.monotonic() < deadline:
-                rclpy.spin_once(self, timeout_sec=min(0.1, max(deadline - time.monotonic(),
-                                                               0.0)))
-            if self.pose is not None:
-                return np.array([*self.pose[:2], ARENA.altitude]), POSE_TOPIC
-            return self.demo.states[0].copy(), 'the demonstration start'
-
-        # -- planning
-        def replan(self, start: np.ndarray, why: str) -> Plan:
-            cfg = self.config
-            plan = make_plan(self.model.policy, start, self.goal, cfg.n_headings,
-                             cfg.tolerance)
-            self.plan, self._last_plan_t = plan, time.monotonic()
-            now = self.get_clock().now().nanoseconds
-            msg = Path()
-            msg.header.frame_id = FRAME
-            msg.header.stamp = pose_msg(0, 0, 0, now).header.stamp
-            msg.poses = [pose_msg(x, y, z, now) for x, y, z in plan.waypoints]
-            self.path_pub.publish(msg)
-            log = self.get_logger()
-            say = log.info if plan.reached else log.warning
-            say(f'plan from {why} at ({start[0]:.2f}, {start[1]:.2f}): {len(plan.path) - 1} '
-                f'steps, {len(plan.waypoints)} waypoints, '
-                f'{"reaches" if plan.reached else "does NOT reach"} the goal: '
-                f'{format_waypoints(plan.waypoints)}')
-            if cfg.mavlink:
-                self.send_mavlink(plan)
-            return plan
-
-        def send_mavlink(self, plan: Plan) -> None:
-            from micrl_planner import mavlink as mv
-
-            cfg = self.config
-            mcfg = cfg.mavlink_config()
-            if cfg.mavlink_mode == 'mission':
-                try:
-                    res = mv.upload_mission(mcfg, plan.waypoints)
-                except mv.MavlinkError as err:
-                    self.mavlink_failed = True
-                    self.get_logger().error(str(err))
-                    return
-                self.get_logger().info(f'{cfg.mavlink}: mission of {len(res.items)} waypoints '
-                                       f'accepted by system {res.target_system}')
-                return
-            self.stop_stream()
-            stop = threading.Event()
-
-            def stream():
-                try:
-                    n = mv.stream_setpoints(mcfg, plan.path, stop=stop)
-                    self.get_logger().info(f'{cfg.mavlink}: streamed {n} setpoints')
-                except mv.MavlinkError as err:
-                    self.mavlink_failed = True
-                    self.get_logger().error(str(err))
-
-            self._stream_stop = stop
-            self._stream = threading.Thread(target=stream, daemon=True)
-            self._stream.start()
-            if cfg.once:
-                self._stream.join()
-
-        def stop_stream(self) -> None:
-            if self._stream is not None:
-                self._stream_stop.set()
-                self._stream.join(timeout=5.0)
-                self._stream = None
-
-        def on_pose(self, msg) -> None:
-            p = msg.pose.position
-            pose = np.array([p.x, p.y, p.z], dtype=float)
-            if not np.isfinite(pose).all():
-                self.get_logger().warning('ignoring a NaN /drone/pose',
-                                          throttle_duration_sec=1.0)
-                return
-            self.pose = pose
-            cfg = self.config
-            if cfg.once or self.plan is None or self.goal is None:
-                return
-            if self.goal.in_goal(pose[0], pose[1]):
-                return
-            if time.monotonic() - self._last_plan_t < cfg.replan_period_s:
-                return
-            off = distance_to_path(pose, self.plan.path)
-            if off > cfg.replan_distance:
-                try:
-                    start = np.array([*check_start(pose[:2], POSE_TOPIC), ARENA.altitude])
-                except AdaptError as err:
-                    self.get_logger().warning(f'not re-planning: {err}',
-                                              throttle_duration_sec=1.0)
-                    return
-                self.replan(start, f'{POSE_TOPIC} ({off:.2f} m off the plan)')
-
-        def linger(self) -> None:
-            """Keep the latched plan up for ``linger_s``, then until matched readers acked it.
-
-            DDS cannot promise delivery to a reader it has not discovered yet, and discovery
-            on a loaded machine can take longer than a fast adaptation: the whole ``linger_s``
-            window (not a guess at when discovery is over) is the subscriber's chance.
-            """
-            import rclpy
-            from rclpy.duration import Duration
-
-            deadline = time.monotonic() + self.config.linger_s
-            while time.monotonic() < deadline:
-                rclpy.spin_once(self, timeout_sec=0.05)
-            if not self.path_pub.wait_for_all_acked(Duration(seconds=1.0)):
-                self.get_logger().warning('a /planner/path subscriber did not acknowledge '
-                                          'the plan within 1 s of the linger')
-
-        def destroy_node(self):
-            self.stop_stream()
-            return super().destroy_node()
-
-    return AdaptNode
 
 
 def main(argv=None) -> int:
@@ -491,38 +331,31 @@ def main(argv=None) -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.utilities import remove_ros_args
 
-    from micrl_planner.mavlink import MavlinkError
-
     argv = list(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.WARNING)
     try:
-        args = parser().parse_args(remove_ros_args(['adapt', *argv])[1:])
-        parse_start(args.start)
+        options = vars(parser().parse_args(remove_ros_args(['adapt', *argv])[1:]))
+        parse_start(options.get('start', ''))
     except AdaptError as err:
         print(err, file=sys.stderr)
         return 2
-    defaults = {'bag': args.bag, 'prior': args.prior, 'method': args.method,
-                'start': args.start, 'mavlink': args.mavlink,
-                'mavlink_mode': args.mavlink_mode, 'mavlink_frame': args.mavlink_frame,
-                'mavlink_timeout_s': 5.0, 'mavlink_rate_hz': 10.0,
-                'once': bool(args.once), 'seed': int(args.seed), 'budget': int(args.budget),
-                'pose_timeout_s': 2.0, 'replan_distance': 0.5, 'replan_period_s': 1.0,
-                'linger_s': 2.0, 'tolerance': 0.05, 'n_headings': DEFAULT_N_HEADINGS}
+    from micrl_planner.adapt_node import AdaptNode
+    from micrl_planner.sinks import SinkError
+
     rclpy.init(args=['adapt', *argv])
     node = None
     try:
-        node = _node_class()(defaults)
+        node = AdaptNode(options)
         node.prepare()
-        start, why = node.first_start()
-        plan = node.replan(start, why)
+        plan = node.replan(*node.first_start())
         if node.config.once:
             node.linger()
-            return 0 if plan.reached and not node.mavlink_failed else 1
+            return 0 if plan.reached and not node.failed else 1
         rclpy.spin(node)
     except AdaptError as err:
         print(err, file=sys.stderr)
         return 2
-    except MavlinkError as err:
+    except SinkError as err:  # a sink that cannot open (a silent autopilot)
         print(f'adapt: {err}', file=sys.stderr)
         return 1
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -531,7 +364,7 @@ def main(argv=None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 1 if node is not None and node.mavlink_failed else 0
+    return 1 if node is not None and node.failed else 0
 
 
 if __name__ == '__main__':

@@ -1,0 +1,160 @@
+"""The ROS node 'adapt' of the `adapt` command (micrl_planner.adapt: options, core, ``main``).
+
+    node = AdaptNode(options)              # options: vars(adapt.parser().parse_args(...))
+    node.prepare()                         # load bag + prior, open the sinks, adapt
+    plan = node.replan(*node.first_start())
+    node.linger()                          # --once: keep the latched plan up, then exit
+    rclpy.spin(node)                       # otherwise: re-plan from /drone/pose
+
+The config is read once, at construction (adapt.read_config: each AdaptConfig field a ROS
+parameter whose default is the CLI option's value, else the field's). Every plan is logged
+and handed to the plan sinks (micrl_planner.sinks) in order: /planner/path, then MAVLink
+when asked.
+``failed`` is true once a sink could not deliver a plan.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+
+from drone_sim.arena import ARENA
+from micrl_planner.adapt import (
+    POSE_TOPIC,
+    AdaptError,
+    Plan,
+    check_start,
+    distance_to_path,
+    format_waypoints,
+    goal_region,
+    load_demo,
+    load_prior,
+    make_plan,
+    read_config,
+)
+from micrl_planner.sinks import SINKS, make_sinks
+
+
+class AdaptNode(Node):
+    """Node 'adapt' (module docstring of micrl_planner.adapt); ``sink_kinds``: sinks.SINKS."""
+
+    def __init__(self, options: dict, sink_kinds=SINKS):
+        super().__init__('adapt')
+        dyn = ParameterDescriptor(dynamic_typing=True)
+        self.config = read_config(
+            options, lambda name, default: self.declare_parameter(name, default, dyn).value)
+        self.sinks = make_sinks(self.config, self, sink_kinds)
+        self.create_subscription(PoseStamped, POSE_TOPIC, self.on_pose, 10)
+        self.pose: np.ndarray | None = None
+        self.plan: Plan | None = None
+        self.model = None
+        self.goal = None
+        self._last_plan_t = -math.inf
+
+    @property
+    def failed(self) -> bool:
+        return any(sink.failed for sink in self.sinks)
+
+    # -- setup
+    def prepare(self) -> None:
+        """Load the bag and the prior, open the sinks, adapt; AdaptError on bad input.
+
+        A sink that cannot open (a silent autopilot) raises SinkError before adapting.
+        """
+        cfg = self.config
+        demo = load_demo(cfg)
+        prior = load_prior(cfg)
+        for sink in self.sinks:
+            sink.open()
+        from micrl_planner.methods import adapt
+
+        self.demo, self.goal = demo, goal_region(demo)
+        t0 = time.perf_counter()
+        try:
+            self.model = adapt(cfg.method, demo, prior, budget=cfg.budget or None,
+                               seed=cfg.seed)
+        except ValueError as err:  # a prior that does not fit this method or demo
+            raise AdaptError(f'adapt: {cfg.prior or cfg.method}: '
+                             f'{" ".join(str(err).split())}') from None
+        where = ('the layout from /arena/markers' if demo.layout is not None
+                 else 'poses only (goal: square around the last pose)')
+        self.get_logger().info(
+            f'{cfg.method} adapted to {cfg.bag} ({len(demo)} steps, {where}) in '
+            f'{time.perf_counter() - t0:.2f} s, {self.model.solver_calls} solver calls')
+
+    def first_start(self) -> tuple[np.ndarray, str]:
+        """(start xyz, what it is): --start, a fresh /drone/pose, or the demo start."""
+        cfg = self.config
+        if cfg.start is not None:
+            return np.array([*cfg.start, ARENA.altitude]), '--start'
+        deadline = time.monotonic() + cfg.pose_timeout_s
+        while self.pose is None and time.monotonic() < deadline:
+            rclpy.spin_once(self, timeout_sec=min(0.1, max(deadline - time.monotonic(), 0.0)))
+        if self.pose is not None:
+            return np.array([*self.pose[:2], ARENA.altitude]), POSE_TOPIC
+        return self.demo.states[0].copy(), 'the demonstration start'
+
+    # -- planning
+    def replan(self, start: np.ndarray, why: str) -> Plan:
+        """The greedy plan from start (3,), logged and sent to every sink."""
+        cfg = self.config
+        plan = make_plan(self.model.policy, start, self.goal, cfg.n_headings, cfg.tolerance)
+        self.plan, self._last_plan_t = plan, time.monotonic()
+        log = self.get_logger()
+        say = log.info if plan.reached else log.warning
+        say(f'plan from {why} at ({start[0]:.2f}, {start[1]:.2f}): {len(plan.path) - 1} '
+            f'steps, {len(plan.waypoints)} waypoints, '
+            f'{"reaches" if plan.reached else "does NOT reach"} the goal: '
+            f'{format_waypoints(plan.waypoints)}')
+        for sink in self.sinks:
+            sink.send(plan)
+        return plan
+
+    def on_pose(self, msg) -> None:
+        p = msg.pose.position
+        pose = np.array([p.x, p.y, p.z], dtype=float)
+        if not np.isfinite(pose).all():
+            self.get_logger().warning('ignoring a NaN /drone/pose', throttle_duration_sec=1.0)
+            return
+        self.pose = pose
+        cfg = self.config
+        if cfg.once or self.plan is None or self.goal is None:
+            return
+        if self.goal.in_goal(pose[0], pose[1]):
+            return
+        if time.monotonic() - self._last_plan_t < cfg.replan_period_s:
+            return
+        off = distance_to_path(pose, self.plan.path)
+        if off > cfg.replan_distance:
+            try:
+                start = np.array([*check_start(pose[:2], POSE_TOPIC), ARENA.altitude])
+            except AdaptError as err:
+                self.get_logger().warning(f'not re-planning: {err}', throttle_duration_sec=1.0)
+                return
+            self.replan(start, f'{POSE_TOPIC} ({off:.2f} m off the plan)')
+
+    def linger(self) -> None:
+        """Keep the latched plan up for ``linger_s``, then until every sink delivered it.
+
+        DDS cannot promise delivery to a reader it has not discovered yet, and discovery on
+        a loaded machine can take longer than a fast adaptation: the whole ``linger_s``
+        window (not a guess at when discovery is over) is the subscriber's chance. Then each
+        sink's ``wait``: the matched /planner/path readers' acknowledgements (1 s), the end
+        of a setpoint stream.
+        """
+        deadline = time.monotonic() + self.config.linger_s
+        while time.monotonic() < deadline:
+            rclpy.spin_once(self, timeout_sec=0.05)
+        for sink in self.sinks:
+            sink.wait()
+
+    def destroy_node(self):
+        for sink in self.sinks:
+            sink.close()
+        return super().destroy_node()

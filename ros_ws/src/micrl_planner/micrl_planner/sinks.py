@@ -1,0 +1,178 @@
+"""Plan sinks: where the `adapt` node sends each plan (/planner/path, a MAVLink autopilot).
+
+    sink = Kind(config, node)   # config: adapt.AdaptConfig; node: the rclpy Node (its logger)
+    sink.open()                 # before adapting: fail fast with SinkError (a silent autopilot)
+    sink.send(plan)             # every plan, in order; a failure is logged and sets sink.failed
+    sink.wait()                 # --once: until the plans sent are delivered (bounded)
+    sink.close()                # at the node's end
+
+``make_sinks`` builds the kinds in ``SINKS`` whose ``wanted(config)`` is true, in that order
+(the /planner/path publisher first). A new output target is one PlanSink subclass here plus
+its entry in ``SINKS``, and its option in adapt.AdaptConfig and adapt.parser.
+
+Kinds:
+- PathSink: nav_msgs/Path of the waypoints on /planner/path, frame ``map``, latched
+  (TRANSIENT_LOCAL, depth 1); ``wait`` waits 1 s for the matched readers' acknowledgements.
+- MissionSink (``--mavlink``, mode 'mission'): each plan's waypoints uploaded as a mission
+  (micrl_planner.mavlink.upload_mission); ``open`` probes for the autopilot's HEARTBEAT.
+- SetpointSink (``--mavlink``, mode 'setpoints'): the 0.1 m path streamed as setpoints at
+  ``mavlink_rate_hz`` in a thread (micrl_planner.mavlink.stream_setpoints); a new plan
+  replaces the running stream; ``wait`` lets the stream end, ``close`` stops it.
+"""
+
+from __future__ import annotations
+
+import threading
+
+from nav_msgs.msg import Path
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from drone_sim.ros_msgs import pose_msg
+from micrl_planner import mavlink as mv
+from micrl_planner.adapt import FRAME, PATH_TOPIC, AdaptConfig, Plan
+
+LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+
+
+class SinkError(RuntimeError):
+    """A sink that cannot open; str() is one line naming the target and the problem."""
+
+
+class PlanSink:
+    """One output target of the adapt node (module docstring); subclasses override ``send``.
+
+    ``failed``: a plan could not be delivered (the node then exits 1).
+    """
+
+    failed = False
+
+    def __init__(self, config: AdaptConfig, node):
+        self.config = config
+        self.log = node.get_logger()
+
+    @classmethod
+    def wanted(cls, config: AdaptConfig) -> bool:
+        """Whether ``config`` asks for this sink."""
+        return True
+
+    def open(self) -> None:
+        """Check the target before adapting; SinkError when it cannot take plans."""
+
+    def send(self, plan: Plan) -> None:
+        raise NotImplementedError
+
+    def wait(self) -> None:
+        """Return when the plans sent so far are delivered, or after the sink's own deadline."""
+
+    def close(self) -> None:
+        """Stop what is still running; the sink takes no plan after this."""
+
+    def fail(self, err: Exception) -> None:
+        self.failed = True
+        self.log.error(str(err))
+
+
+class PathSink(PlanSink):
+    """The waypoints (K, 3) as nav_msgs/Path on /planner/path, latched (module docstring)."""
+
+    def __init__(self, config: AdaptConfig, node):
+        super().__init__(config, node)
+        self.node = node
+        self.pub = node.create_publisher(Path, PATH_TOPIC, LATCHED)
+
+    def send(self, plan: Plan) -> None:
+        now = self.node.get_clock().now().nanoseconds
+        msg = Path()
+        msg.header.frame_id = FRAME
+        msg.header.stamp = pose_msg(0, 0, 0, now).header.stamp
+        msg.poses = [pose_msg(x, y, z, now) for x, y, z in plan.waypoints]
+        self.pub.publish(msg)
+
+    def wait(self) -> None:
+        if not self.pub.wait_for_all_acked(Duration(seconds=1.0)):
+            self.log.warning('a /planner/path subscriber did not acknowledge the plan within '
+                             '1 s of the linger')
+
+
+class MavlinkSink(PlanSink):
+    """Base of the MAVLink sinks (``mode``: their --mavlink-mode); ``open`` probes."""
+
+    mode = ''
+
+    @classmethod
+    def wanted(cls, config: AdaptConfig) -> bool:
+        return bool(config.mavlink) and config.mavlink_mode == cls.mode
+
+    def __init__(self, config: AdaptConfig, node):
+        super().__init__(config, node)
+        self.mavlink = config.mavlink_config()
+
+    def open(self) -> None:
+        try:
+            system, component = mv.probe(self.mavlink)
+        except mv.MavlinkError as err:
+            raise SinkError(str(err)) from None
+        self.log.info(f'{self.mavlink.url}: autopilot {system}/{component} is up')
+
+
+class MissionSink(MavlinkSink):
+    """Each plan's waypoints uploaded as a mission; blocks until the MISSION_ACK."""
+
+    mode = 'mission'
+
+    def send(self, plan: Plan) -> None:
+        try:
+            res = mv.upload_mission(self.mavlink, plan.waypoints)
+        except mv.MavlinkError as err:
+            self.fail(err)
+            return
+        self.log.info(f'{self.mavlink.url}: mission of {len(res.items)} waypoints accepted by '
+                      f'system {res.target_system}')
+
+
+class SetpointSink(MavlinkSink):
+    """Each plan's 0.1 m path (T + 1, 3) streamed as setpoints in a thread of its own."""
+
+    mode = 'setpoints'
+
+    def __init__(self, config: AdaptConfig, node):
+        super().__init__(config, node)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def send(self, plan: Plan) -> None:
+        self.close()
+        self._stop = stop = threading.Event()
+
+        def stream():
+            try:
+                n = mv.stream_setpoints(self.mavlink, plan.path, stop=stop)
+            except mv.MavlinkError as err:
+                self.fail(err)
+                return
+            self.log.info(f'{self.mavlink.url}: streamed {n} setpoints')
+
+        self._thread = threading.Thread(target=stream, daemon=True)
+        self._thread.start()
+
+    def wait(self) -> None:
+        if self._thread is not None:  # the stream ends by itself: its path is finite
+            self._thread.join()
+
+    def close(self) -> None:
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join(timeout=5.0)
+            self._thread = None
+
+
+#: The sink kinds, in the order each plan reaches them; make_sinks keeps the wanted ones.
+SINKS: tuple[type[PlanSink], ...] = (PathSink, MissionSink, SetpointSink)
+
+
+def make_sinks(config: AdaptConfig, node, kinds=SINKS) -> list[PlanSink]:
+    """The sinks of ``kinds`` that ``config`` asks for, built for ``node`` (in that order)."""
+    return [kind(config, node) for kind in kinds if kind.wanted(config)]

@@ -1,0 +1,249 @@
+"""Plan sinks (micrl_planner.sinks) on real parts: rclpy over DDS, pymavlink over 127.0.0.1.
+
+Each sink gets plans of its own making (no adaptation), except the last test, which runs the
+AdaptNode in this process with one extra sink kind registered: the way a new output target
+is added.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from nav_msgs.msg import Path
+from rclpy.executors import SingleThreadedExecutor
+from test_mavlink import Autopilot, free_port, run_with
+
+from demo_recorder.bag import write_episode_bag
+from drone_sim.arena import Layout
+from drone_sim.env import DroneEnv, SimConfig
+from drone_sim.expert import demonstrate
+from micrl_planner import mavlink as mv
+from micrl_planner.adapt import AdaptConfig, Plan, parser
+from micrl_planner.sinks import (
+    LATCHED,
+    SINKS,
+    MissionSink,
+    PathSink,
+    PlanSink,
+    SetpointSink,
+    SinkError,
+    make_sinks,
+)
+
+pytestmark = pytest.mark.ros
+
+DEADLINE = 60.0  # discovery and the adaptation on a loaded 2-core machine
+WAYPOINTS = np.array([[3.5, 1.0, 1.0], [3.5, 3.2, 1.0], [5.9, 5.6, 1.0], [5.9, 10.45, 1.0]])
+
+
+def plan_along(waypoints) -> Plan:
+    """A Plan whose path is the waypoints' polyline in 0.1 m steps, (T + 1, 3)."""
+    wps = np.asarray(waypoints, dtype=float)
+    legs = [wps[k] + np.linspace(0, 1, max(round(np.linalg.norm(wps[k + 1] - wps[k]) / 0.1), 1),
+                                 endpoint=False)[:, None] * (wps[k + 1] - wps[k])
+            for k in range(len(wps) - 1)]
+    return Plan(path=np.concatenate([*legs, wps[-1:]]), waypoints=wps, reached=True)
+
+
+class Ros:
+    """A node and an executor in an rclpy context of their own."""
+
+    def __init__(self, name: str):
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node(name, context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+
+    def spin_until(self, pred, what: str, timeout: float = DEADLINE) -> None:
+        deadline = time.monotonic() + timeout
+        while not pred():
+            if time.monotonic() > deadline:
+                pytest.fail(f'{what} not within {timeout} s')
+            self.ex.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.ctx.try_shutdown()
+
+
+@pytest.fixture
+def ros():
+    r = Ros('sink_test')
+    yield r
+    r.close()
+
+
+def mavlink_config(port: int, **kw) -> AdaptConfig:
+    return AdaptConfig(bag='unused', mavlink=f'udpout:127.0.0.1:{port}', **kw)
+
+
+def test_factory_builds_the_wanted_kinds_in_order(ros):
+    port = free_port()
+    kinds = [[type(s) for s in make_sinks(cfg, ros.node)] for cfg in (
+        AdaptConfig(bag='unused'), mavlink_config(port),
+        mavlink_config(port, mavlink_mode='setpoints'))]
+    assert kinds == [[PathSink], [PathSink, MissionSink], [PathSink, SetpointSink]]
+
+
+def test_path_sink_latches_the_waypoints_for_a_late_reader(ros):
+    sink = PathSink(AdaptConfig(bag='unused'), ros.node)
+    sink.open()
+    sink.send(plan_along(WAYPOINTS))
+    reader = Ros('sink_test_reader')  # created after the plan was published
+    try:
+        got: list[Path] = []
+        reader.node.create_subscription(Path, '/planner/path', got.append, LATCHED)
+        reader.spin_until(lambda: got, 'the latched /planner/path')
+        msg = got[0]
+        pts = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
+                        for p in msg.poses])
+        assert msg.header.frame_id == 'map' and all(p.header.frame_id == 'map'
+                                                    for p in msg.poses)
+        assert np.allclose(pts, WAYPOINTS)
+        sink.wait()  # the reader has acknowledged it: no warning, no wait
+        assert not sink.failed
+    finally:
+        sink.close()
+        reader.close()
+
+
+def test_mission_sink_probes_then_uploads_each_plan(ros):
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', deadline_s=DEADLINE)
+    sink = MissionSink(mavlink_config(port), ros.node)
+
+    def run():
+        sink.open()
+        for wps in (WAYPOINTS, WAYPOINTS[::-1]):
+            sink.send(plan_along(wps))  # returns on the MISSION_ACK: every item is stored
+            got = np.array([mv.item_position(m.frame, m.x, m.y, m.z)
+                            for m in (ap.items[k] for k in sorted(ap.items))])
+            assert not sink.failed and np.allclose(got, wps, atol=1e-4)
+
+    run_with(ap, run)
+    assert ap.counts_seen == 2 and not sink.failed
+
+
+def test_silent_autopilot_fails_open_within_its_deadline(ros):
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', silent=True, deadline_s=DEADLINE)
+    sink = MissionSink(mavlink_config(port, mavlink_timeout_s=0.5), ros.node)
+    t0 = time.monotonic()
+    with pytest.raises(SinkError) as err:
+        run_with(ap, sink.open)
+    assert time.monotonic() - t0 < 2.5
+    assert str(err.value) == (f'udpout:127.0.0.1:{port}: no HEARTBEAT from an autopilot '
+                              f'within 0.5 s')
+
+
+def test_rejected_mission_marks_the_sink_failed(ros):
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', ack=4, deadline_s=DEADLINE)  # NO_SPACE
+    sink = MissionSink(mavlink_config(port), ros.node)
+    run_with(ap, lambda: sink.send(plan_along(WAYPOINTS)))  # logged, not raised
+    assert sink.failed
+
+
+def wait_until(pred, what: str, timeout: float = DEADLINE) -> None:
+    deadline = time.monotonic() + timeout
+    while not pred():
+        if time.monotonic() > deadline:
+            pytest.fail(f'{what} not within {timeout} s')
+        time.sleep(0.02)
+
+
+def test_setpoint_sink_streams_the_path_and_close_stops_a_stream(ros):
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', deadline_s=DEADLINE)
+    plan = plan_along(WAYPOINTS)
+    n = len(plan.path)
+
+    def run():
+        fast = SetpointSink(mavlink_config(port, mavlink_mode='setpoints',
+                                           mavlink_rate_hz=200.0), ros.node)
+        fast.send(plan)  # returns at once: the stream runs in its own thread
+        fast.wait()
+        wait_until(lambda: len(ap.setpoints) >= n, 'the whole stream')
+        slow = SetpointSink(mavlink_config(port, mavlink_mode='setpoints',
+                                           mavlink_rate_hz=5.0), ros.node)
+        slow.send(plan)  # 5 Hz: 21 s for the whole path
+        wait_until(lambda: len(ap.setpoints) >= n + 2, 'the slow stream')
+        t0 = time.monotonic()
+        slow.close()
+        assert time.monotonic() - t0 < 1.0
+        time.sleep(0.5)
+        return len(ap.setpoints) - n, fast.failed or slow.failed
+
+    cut, failed = run_with(ap, run)
+    assert 2 <= cut < n // 2 and not failed
+    sp = mv.ned_to_map(np.array([[m.x, m.y, m.z] for m in ap.setpoints[:n]]))
+    assert np.allclose(sp, plan.path, atol=1e-5)
+
+
+class Recorder(PlanSink):
+    """A new output target: every plan it is sent, kept in a list (one class, registered)."""
+
+    instances: list[Recorder] = []
+
+    def __init__(self, config, node):
+        super().__init__(config, node)
+        self.plans: list[Plan] = []
+        self.opened = self.closed = False
+        Recorder.instances.append(self)
+
+    def open(self):
+        self.opened = True
+
+    def send(self, plan):
+        self.plans.append(plan)
+        if not plan.reached:
+            self.fail(RuntimeError('recorder: a plan that does not reach the goal'))
+
+    def close(self):
+        self.closed = True
+
+
+@pytest.fixture(scope='module')
+def bag(tmp_path_factory):
+    with DroneEnv(SimConfig()) as env:
+        ep = demonstrate(env, Layout(goal=(5.0, 10.5), obstacle=(1.0, 4.5)), seed=3)
+    return write_episode_bag(tmp_path_factory.mktemp('sinks') / 'demo', ep)
+
+
+def test_a_registered_sink_gets_every_plan_of_the_node(bag):
+    """AdaptNode with SINKS + Recorder: the recorder is opened, sent the plan, closed."""
+    from micrl_planner.adapt_node import AdaptNode
+
+    options = vars(parser().parse_args([str(bag), '--once', '--start', '1.5,2.0',
+                                        '--budget', '3']))
+    rclpy.init(args=['adapt', '--ros-args', '-p', 'tolerance:=0.2'])
+    node = None
+    reader = Ros('sink_test_reader')
+    try:
+        got: list[Path] = []
+        reader.node.create_subscription(Path, '/planner/path', got.append, LATCHED)
+        Recorder.instances.clear()
+        node = AdaptNode(options, sink_kinds=(*SINKS, Recorder))
+        cfg = node.config  # read once: the option, the parameter, AdaptConfig's default
+        assert (cfg.budget, cfg.tolerance, cfg.replan_distance) == (3, 0.2, 0.5)
+        assert [type(s) for s in node.sinks] == [PathSink, Recorder]
+        (rec,) = Recorder.instances
+        node.prepare()
+        assert rec.opened
+        plan = node.replan(*node.first_start())
+        assert rec.plans == [plan] and node.failed == (not plan.reached)
+        reader.spin_until(lambda: got, '/planner/path')
+        pts = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
+                        for p in got[-1].poses])
+        assert np.allclose(pts, plan.waypoints) and np.allclose(pts[0, :2], [1.5, 2.0])
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        reader.close()
+    assert rec.closed
