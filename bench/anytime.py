@@ -5,15 +5,15 @@
         [--rollouts 10] [--protocol generalize] [--cache DIR] [--out anytime.json]
         [--plot docs/results/anytime.png] [--reference icrl-pre]
 
-For every budget B (solver calls: a soft solve with its occupancy, or a Hessian–vector
-product, each count; ``evaluate --budget B``), every method adapts within B on the same test
-layouts (generated and demonstrated by ``evaluate`` from ``--seed``) and flies the same
-rollout starts with the same seeds. ``--variant NAME=PATH`` adds a row flown by the method that
-made the prior at PATH (its ``Prior.method``) with that prior (the controls: the pooled prior with M-ICRL's procedure, M-ICRL meta-trained
-from the networks' initialisation). Prints per budget SR / CVR (mean ± std over layouts),
-the mean adaptation wall time, and M-ICRL minus each other row: the mean paired difference of
-the per-layout SR (and CVR) with its 95 % t-interval over layouts. "M-ICRL beats X at B"
-means the whole interval lies above 0.
+For every budget B (solver calls: a soft solve with its occupancy, or a Hessian–vector product,
+each count; ``evaluate --budget B``), every method adapts within B on the same test layouts
+(generated and demonstrated by ``evaluate`` from ``--seed``) and flies the same rollout starts
+with the same seeds. ``--variant NAME=PATH`` adds a row flown by the method that made the prior
+at PATH (its ``Prior.method``) with that prior (the controls: the pooled prior with M-ICRL's
+procedure, M-ICRL meta-trained from the networks' initialisation). Prints per budget SR / CVR
+(mean ± std over layouts), the mean adaptation wall time, and M-ICRL minus each other row: the
+mean paired difference of the per-layout SR (and CVR) with its 95 % t-interval over layouts.
+"M-ICRL beats X at B" means the whole interval lies above 0.
 """
 
 from __future__ import annotations

@@ -63,9 +63,6 @@ from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS
 #: the bad-option errors do not wait for (tests/test_adapt.py checks the two agree).
 METHODS = ('micrl', 'icrl', 'icrl-pre', 'meta-irl')
 MAVLINK_MODES = ('mission', 'setpoints')
-PATH_TOPIC = '/planner/path'
-POSE_TOPIC = '/drone/pose'
-FRAME = 'map'
 
 
 class AdaptError(Exception):
@@ -328,7 +325,6 @@ def main(argv=None) -> int:
     import logging
 
     import rclpy
-    from rclpy.executors import ExternalShutdownException
     from rclpy.utilities import remove_ros_args
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -339,33 +335,29 @@ def main(argv=None) -> int:
     except AdaptError as err:
         print(err, file=sys.stderr)
         return 2
+    from drone_sim.nodes import run_node
     from micrl_planner.adapt_node import AdaptNode
     from micrl_planner.sinks import SinkError
 
-    rclpy.init(args=['adapt', *argv])
-    node = None
-    try:
+    def start():
         node = AdaptNode(options)
-        node.prepare()
-        plan = node.replan(*node.first_start())
+        try:
+            node.prepare()
+            node.first_plan = node.replan(*node.first_start())
+        except BaseException:
+            node.destroy_node()
+            raise
+        return node
+
+    def spin(node) -> int:
         if node.config.once:
             node.linger()
-            return 0 if plan.reached and not node.failed else 1
+            return 0 if node.first_plan.reached and not node.failed else 1
         rclpy.spin(node)
-    except AdaptError as err:
-        print(err, file=sys.stderr)
-        return 2
-    except SinkError as err:  # a sink that cannot open (a silent autopilot)
-        print(f'adapt: {err}', file=sys.stderr)
-        return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 1 if node is not None and node.failed else 0
+        return 1 if node.failed else 0
 
+    # a bad input: exit 2; a sink that cannot open (a silent autopilot): exit 1
+    return run_node('adapt', start, argv, errors={AdaptError: 2, SinkError: 1}, spin=spin)
 
 if __name__ == '__main__':
     sys.exit(main())

@@ -25,8 +25,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from drone_sim.arena import ARENA
+from drone_sim.interfaces import POSE_TOPIC, stream_qos
 from micrl_planner.adapt import (
-    POSE_TOPIC,
     AdaptError,
     Plan,
     check_start,
@@ -50,7 +50,7 @@ class AdaptNode(Node):
         self.config = read_config(
             options, lambda name, default: self.declare_parameter(name, default, dyn).value)
         self.sinks = make_sinks(self.config, self, sink_kinds)
-        self.create_subscription(PoseStamped, POSE_TOPIC, self.on_pose, 10)
+        self.create_subscription(PoseStamped, POSE_TOPIC, self.on_pose, stream_qos(10))
         self.pose: np.ndarray | None = None
         self.plan: Plan | None = None
         self.model = None

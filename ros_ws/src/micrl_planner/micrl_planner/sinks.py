@@ -26,15 +26,13 @@ import threading
 
 from nav_msgs.msg import Path
 from rclpy.duration import Duration
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from drone_sim.interfaces import FRAME, PATH_TOPIC, latched_qos
 from drone_sim.ros_msgs import pose_msg
 from micrl_planner import mavlink as mv
-from micrl_planner.adapt import FRAME, PATH_TOPIC, AdaptConfig, Plan
+from micrl_planner.adapt import AdaptConfig, Plan
 
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = latched_qos()
 
 
 class SinkError(RuntimeError):
