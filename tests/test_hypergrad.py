@@ -161,7 +161,7 @@ def _unrolled_exact(model, p_tr, p_ev, theta, omega, log_step, steps):
 @pytest.mark.parametrize('activation', ['relu', 'tanh'])
 def test_unrolled_hypergradient_matches_autograd(activation):
     """The shipped procedure's settings: ReLU networks of the shipped width, λ = α = 0,
-    K − 1 = 5 steps, the shipped initial step size with a spread of step sizes."""
+    K − 1 = 10 steps of the shipped initial step size 2.5e-3 with a spread of step sizes."""
     torch.set_num_threads(1)
     layout = sample_layouts(1, 3)[0]
     with DroneEnv(SimConfig()) as env:
@@ -175,9 +175,9 @@ def test_unrolled_hypergradient_matches_autograd(activation):
     p_ev = Problem(model, layout.goal_box(), demos[1:], gamma=0.99, task=p_tr.task, tol=1e-12)
     theta, omega = model.initial()
     gen = torch.Generator().manual_seed(0)
-    log_step = (torch.log(torch.tensor(0.03, dtype=dt))
+    log_step = (torch.log(torch.tensor(2.5e-3, dtype=dt))
                 + 0.5 * torch.randn(omega.shape, generator=gen, dtype=dt))
-    steps = 5
+    steps = 10
     ug = meta.unrolled_hyper_gradient(p_tr, p_ev, theta, omega, log_step, steps)
 
     th, om, ls = (t.clone().requires_grad_(True) for t in (theta, omega, log_step))

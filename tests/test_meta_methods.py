@@ -164,3 +164,22 @@ def test_msgd_refine_spends_a_larger_budget(demo, msgd_prior):
     assert not torch.equal(M.adapt('micrl', demo, p, budget=9).eta,
                            M.adapt('micrl', demo, msgd_prior).eta)
     assert M.effective_budget('micrl', p, 100, 0) == 100
+
+
+def test_msgd_refine_with_a_reward_step_runs_icrl_from_the_adapted_point(demo, msgd_prior):
+    """refine['lr_theta'] > 0: the calls beyond the learned steps run ICRL (problem (1)) from
+    (θ, η̂): the reward moves too, the budget is kept, and the learned steps come first."""
+    from micrl_planner.icrl import IcrlConfig, Problem, icrl
+    from micrl_planner.meta import msgd_lower
+
+    ref = {'tau': 5e-3, 'lr_theta': 5e-3}
+    p = M.Prior('micrl', msgd_prior.theta, msgd_prior.omega,
+                dict(msgd_prior.config, refine=ref), log_step=msgd_prior.log_step)
+    out = M.adapt('micrl', demo, p, budget=9)
+    assert out.solver_calls == 9 + 1
+    assert not torch.equal(out.theta, msgd_prior.theta)
+    problem = Problem(M.build_model(p.config), goal_box_of(demo), [demo])
+    eta, _, _ = msgd_lower(problem, p.theta, p.omega, p.log_step, 5)
+    th, et = icrl(problem, p.theta, eta, IcrlConfig(iterations=4, lr_theta=5e-3, tau=5e-3),
+                  budget=4)
+    assert torch.allclose(out.theta, th) and torch.allclose(out.eta, et)

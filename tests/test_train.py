@@ -112,7 +112,8 @@ def test_adapt_settings_are_stored_in_the_prior(dataset, tmp_path, capsys):
 
 def test_msgd_prior_trained_as_it_adapts(dataset, tmp_path, capsys):
     """--lower msgd (the shipped kind): the learned step sizes are trained, stored and resumed
-    with θ, ω; --refine-tau is stored; adapt then runs exactly the trained procedure."""
+    with θ, ω; --refine-tau (and --refine-lr-theta) is stored; adapt then runs exactly the
+    trained procedure."""
     from micrl_planner import methods as M
     from micrl_planner.data import load_dataset
 
@@ -127,6 +128,12 @@ def test_msgd_prior_trained_as_it_adapts(dataset, tmp_path, capsys):
     assert torch.equal(a.log_step, b.log_step) and torch.equal(a.omega, b.omega)
     assert not torch.equal(a.log_step, torch.full_like(a.log_step, a.log_step[0]))
     assert a.config['refine'] == {'tau': 5e-3} and 'refine' not in b.config
+    assert main(base + ['--iterations', '0', '--refine-tau', '5e-3', '--refine-lr-theta',
+                        '5e-3', '--out', str(tmp_path / 'r.pt')]) == 0
+    assert Prior.load(tmp_path / 'r.pt').config['refine'] == {'tau': 5e-3, 'lr_theta': 5e-3}
+    assert main(base + ['--iterations', '0', '--refine-lr-theta', '5e-3',
+                        '--out', str(tmp_path / 'r.pt')]) == 2
+    assert 'needs --refine-tau' in capsys.readouterr().err
     demo = load_dataset(dataset).test_tasks[0].train[0]
     model = M.adapt('micrl', demo, a)
     assert model.solver_calls == 2 + 1 and torch.equal(model.theta, a.theta)

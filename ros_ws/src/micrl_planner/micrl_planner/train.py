@@ -4,7 +4,8 @@
           [--seed 0] [--iterations N] [--resume CKPT] [--resolution 0.2] [--max-eval N]
           [--batch B] [--alpha A] [--lam L] [--K K] [--tau T] [--beta B] [--delta D]
           [--lr-theta LR] [--lr-omega LR] [--threads 2] [--curve PNG] [--save-every N]
-          [--lower gd|adam|msgd] [--lr-steps LR] [--refine-tau T] [--fourier N]
+          [--lower gd|adam|msgd] [--lr-steps LR] [--refine-tau T] [--refine-lr-theta A]
+          [--fourier N]
           [--reward-bound C_r]
 
 - micrl: Algorithm 1 with Algorithms 2–3 (``meta.MetaTrainer``), D_h = D_eval; with
@@ -123,6 +124,8 @@ def parse(argv):
     p.add_argument('--refine-tau', type=float,
                    help='msgd: Adam step with which a budget beyond the K − 1 learned steps '
                         'goes on solving the lower level (stored in the prior)')
+    p.add_argument('--refine-lr-theta', type=float, default=None,
+                   help='with --refine-tau: the refinement runs ICRL, reward Adam steps of A')
     p.add_argument('--adapt-K', type=int, help='M-ICRL on a new task: K (default --K)')
     p.add_argument('--adapt-tau', type=float, help='... its lower-level step (default --tau)')
     p.add_argument('--adapt-lam', type=float, help='... its proximal weight (default --lam)')
@@ -182,6 +185,10 @@ def main(argv=None) -> int:
         if args.lower != 'msgd' or not args.refine_tau > 0:
             return _fail('--refine-tau needs --lower msgd and a positive step')
         config['refine'] = {'tau': float(args.refine_tau)}
+        if args.refine_lr_theta:
+            config['refine']['lr_theta'] = float(args.refine_lr_theta)
+    elif args.refine_lr_theta:
+        return _fail('--refine-lr-theta needs --refine-tau')
     config['train'] = {'method': args.method, 'seed': args.seed, 'data': str(args.data),
                        'max_eval': args.max_eval, 'max_tasks': args.max_tasks}
     counter = CallCounter()
