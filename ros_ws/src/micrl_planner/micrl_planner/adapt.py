@@ -316,7 +316,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--seed', type=int, help=f'default: {AdaptConfig.seed}')
     p.add_argument('--budget', type=int,
                    help='adaptation solver calls (default: the method default; M-ICRL: '
-                        '101 with the shipped prior, about 6 s; e.g. 3 for under a second)')
+                        'the 10 learned steps of the shipped prior, more go on with ICRL)')
     return p
 
 
