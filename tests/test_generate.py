@@ -224,8 +224,14 @@ def test_generate_killed_mid_run_then_resumed(tmp_path):
            *args]
     proc = subprocess.Popen(cmd, env=ros_env(), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
+    def bags_written() -> int:
+        try:       # a bag folder renamed from .partial while globbing: look again
+            return len(list(out.glob('*/*.mcap'))) + len(list(out.glob('*/*/*.mcap')))
+        except FileNotFoundError:
+            return 0
+
     deadline = time.monotonic() + 60
-    while len(list(out.glob('*/*.mcap'))) + len(list(out.glob('*/*/*.mcap'))) < 10:
+    while bags_written() < 10:
         assert proc.poll() is None, 'generate finished before it could be killed'
         assert time.monotonic() < deadline, 'generate wrote no bags within 60 s'
         time.sleep(0.02)

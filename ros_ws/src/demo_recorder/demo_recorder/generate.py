@@ -65,6 +65,7 @@ import numpy as np
 
 from demo_recorder.bag import bag_sha256, write_episode_bag
 from drone_sim.arena import ARENA, Layout, LayoutError, sample_generalize_start, sample_layout
+from drone_sim.errors import MicrlError
 from drone_sim.interfaces import MODES
 
 log = logging.getLogger(__name__)
@@ -82,7 +83,7 @@ EVAL_STARTS = ('demo', 'generalize')
 _MANIFEST_PERIOD_S = 5.0
 
 
-class ManifestError(ValueError):
+class ManifestError(MicrlError, ValueError):
     """A manifest that cannot be used; str() is one line naming the file and the problem."""
 
     def __init__(self, path, problem: str):

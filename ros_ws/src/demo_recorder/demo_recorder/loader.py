@@ -30,6 +30,7 @@ import yaml
 from demo_recorder.bag import MARKERS_TOPIC, MARKERS_TYPE, POSE_TOPIC, POSE_TYPE, typestore
 from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, headings, nearest_heading
 from drone_sim.episode import Demonstration
+from drone_sim.errors import MicrlError
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +40,7 @@ _TOL = 1e-6
 _YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 
 
-class BagError(Exception):
+class BagError(MicrlError):
     """A bag that cannot become a demonstration; str() is one line: '<path>: <problem>'."""
 
     def __init__(self, path, problem: str):

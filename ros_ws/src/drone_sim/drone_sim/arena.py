@@ -15,6 +15,8 @@ import math
 
 import numpy as np
 
+from drone_sim.errors import MicrlError
+
 
 @dataclasses.dataclass(frozen=True)
 class ArenaSpec:
@@ -94,7 +96,7 @@ class Event(enum.StrEnum):
         return self is not Event.NONE
 
 
-class LayoutError(ValueError):
+class LayoutError(MicrlError, ValueError):
     """A layout outside the paper's geometry or without a passable gap."""
 
 

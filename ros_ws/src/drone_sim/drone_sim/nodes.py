@@ -3,16 +3,16 @@
     return run_node('sim', SimNode, ros_args)
 
 ``rclpy.init`` with the program name and the ROS arguments; building the node may fail with
-one of ``errors`` (a tuple: exit 2; or {exception type: exit code}), reported as one line
-``prog: message`` on stderr; then spin until Ctrl-C or an external shutdown, destroy the
-node, ``try_shutdown``. ``spin`` replaces ``rclpy.spin`` for nodes that decide when they are
-done (``adapt --once``) and returns the exit code; a node interrupted while its ``failed``
-attribute is true exits 1.
+a ``drone_sim.errors.MicrlError`` (its ``exit_code``) or one of ``errors`` (exit 2), reported
+as one line ``prog: message`` on stderr (``errors.report``); then spin until Ctrl-C or an
+external shutdown, destroy the node, ``try_shutdown``. ``spin`` replaces ``rclpy.spin`` for
+nodes that decide when they are done (``adapt --once``) and returns the exit code; a node
+interrupted while its ``failed`` attribute is true exits 1.
 """
 
 from __future__ import annotations
 
-import sys
+from drone_sim.errors import MicrlError, report
 
 
 def run_node(prog: str, factory, ros_args=None, errors=(ValueError,), spin=None) -> int:
@@ -20,15 +20,12 @@ def run_node(prog: str, factory, ros_args=None, errors=(ValueError,), spin=None)
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    codes = errors if isinstance(errors, dict) else {e: 2 for e in errors}
     rclpy.init(args=None if ros_args is None else [prog, *ros_args])
     try:
         node = factory()
-    except tuple(codes) as err:
-        text = str(err)
-        print(text if text.startswith(f'{prog}: ') else f'{prog}: {text}', file=sys.stderr)
+    except (MicrlError, *errors) as err:
         rclpy.try_shutdown()
-        return next(c for e, c in codes.items() if isinstance(err, e))
+        return report(prog, err)
     code = 0
     try:
         code = spin(node) if spin is not None else rclpy.spin(node)

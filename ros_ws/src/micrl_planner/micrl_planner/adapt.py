@@ -58,6 +58,7 @@ import warnings
 import numpy as np
 
 from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS
+from drone_sim.errors import MicrlError
 
 #: micrl_planner.methods.METHODS, restated: importing the registry loads torch (~2 s), which
 #: the bad-option errors do not wait for (tests/test_adapt.py checks the two agree).
@@ -65,7 +66,7 @@ METHODS = ('micrl', 'icrl', 'icrl-pre', 'meta-irl')
 MAVLINK_MODES = ('mission', 'setpoints')
 
 
-class AdaptError(Exception):
+class AdaptError(MicrlError):
     """Bad input to `adapt`; str() is one line naming the file or option and the problem."""
 
 
@@ -337,7 +338,6 @@ def main(argv=None) -> int:
         return 2
     from drone_sim.nodes import run_node
     from micrl_planner.adapt_node import AdaptNode
-    from micrl_planner.sinks import SinkError
 
     def start():
         node = AdaptNode(options)
@@ -356,8 +356,8 @@ def main(argv=None) -> int:
         rclpy.spin(node)
         return 1 if node.failed else 0
 
-    # a bad input: exit 2; a sink that cannot open (a silent autopilot): exit 1
-    return run_node('adapt', start, argv, errors={AdaptError: 2, SinkError: 1}, spin=spin)
+    # a bad input (AdaptError): exit 2; a sink that cannot open (a silent autopilot): exit 1
+    return run_node('adapt', start, argv, errors=(), spin=spin)
 
 if __name__ == '__main__':
     sys.exit(main())

@@ -23,12 +23,13 @@ import pathlib
 import torch
 
 from drone_sim.arena import ARENA, headings
+from drone_sim.errors import MicrlError
 
 FORMAT = 'micrl-prior'
 FORMAT_VERSION = 1
 
 
-class CheckpointError(ValueError):
+class CheckpointError(MicrlError, ValueError):
     """A checkpoint that cannot be used here; the message is one line naming the file."""
 
 

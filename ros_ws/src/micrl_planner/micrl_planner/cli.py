@@ -8,6 +8,8 @@ from __future__ import annotations
 import importlib
 import sys
 
+from drone_sim.errors import MicrlError, report
+
 #: command -> (package, 'module:function'); the same targets as the setup.py console scripts.
 COMMANDS = {
     'sim': ('drone_sim', 'drone_sim.sim_node:main'),
@@ -40,7 +42,10 @@ def main(argv=None) -> int:
     module, func = COMMANDS[name][1].split(':')
     target = getattr(importlib.import_module(module), func)
     sys.argv = [f'micrl {name}'] + rest
-    return target(rest) or 0
+    try:
+        return target(rest) or 0
+    except MicrlError as err:    # a command that let one through still ends in one line
+        return report(name, err)
 
 
 if __name__ == '__main__':

@@ -22,9 +22,10 @@ import numpy as np
 
 from drone_sim.arena import ARENA, Layout
 from drone_sim.episode import Demonstration
+from drone_sim.errors import MicrlError
 
 
-class DataError(ValueError):
+class DataError(MicrlError, ValueError):
     """A dataset that cannot be used; the message is one line naming the file."""
 
 

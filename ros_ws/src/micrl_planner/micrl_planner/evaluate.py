@@ -50,6 +50,7 @@ import pathlib
 import sys
 import tempfile
 
+from drone_sim.errors import MicrlError, report
 from micrl_planner.evaluation import *  # noqa: F403  (the benches' ``ev.`` namespace)
 from micrl_planner.evaluation import (
     DEFAULT_GUSTS,
@@ -117,8 +118,6 @@ def load_priors(specs) -> dict:
 def main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.WARNING)
-    from demo_recorder.loader import BagError
-
     try:
         gusts = args.gusts
         if gusts is None:
@@ -137,9 +136,8 @@ def main(argv=None) -> int:
             tasks = with_extra_demos(cfg, tasks, pathlib.Path(tmp))
             results, models = evaluate(cfg, tasks, priors, keep_models=bool(args.plots),
                                        progress=not args.quiet, cache=args.cache)
-    except (EvaluateError, BagError, OSError, ValueError) as exc:
-        print(f'evaluate: {exc}', file=sys.stderr)
-        return 2
+    except (MicrlError, OSError, ValueError) as exc:
+        return report('evaluate', exc)
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results))

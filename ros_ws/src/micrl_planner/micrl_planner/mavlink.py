@@ -45,6 +45,8 @@ import time
 
 import numpy as np
 
+from drone_sim.errors import MicrlError
+
 log = logging.getLogger(__name__)
 
 #: MAVLink constants used here (common.xml), restated so the pure helpers need no import.
@@ -65,8 +67,10 @@ SCHEMES = ('udpin', 'udpout')
 _HEARTBEAT_PERIOD_S = 0.5
 
 
-class MavlinkError(RuntimeError):
+class MavlinkError(MicrlError, RuntimeError):
     """A MAVLink exchange that failed; str() is one line naming the URL and the problem."""
+
+    exit_code = 1
 
 
 @dataclasses.dataclass(frozen=True)

@@ -27,6 +27,7 @@ import threading
 from nav_msgs.msg import Path
 from rclpy.duration import Duration
 
+from drone_sim.errors import MicrlError
 from drone_sim.interfaces import FRAME, PATH_TOPIC, latched_qos
 from drone_sim.ros_msgs import pose_msg
 from micrl_planner import mavlink as mv
@@ -35,8 +36,10 @@ from micrl_planner.adapt import AdaptConfig, Plan
 LATCHED = latched_qos()
 
 
-class SinkError(RuntimeError):
+class SinkError(MicrlError, RuntimeError):
     """A sink that cannot open; str() is one line naming the target and the problem."""
+
+    exit_code = 1
 
 
 class PlanSink:

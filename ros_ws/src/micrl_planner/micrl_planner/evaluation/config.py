@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 
 from drone_sim.arena import DEFAULT_N_HEADINGS
+from drone_sim.errors import MicrlError
 from drone_sim.interfaces import MODES
 
 FORMAT_VERSION = 1
@@ -39,7 +40,7 @@ def published() -> dict:
     return out
 
 
-class EvaluateError(Exception):
+class EvaluateError(MicrlError):
     """Bad input to `evaluate`; its message is one line."""
 
 
