@@ -13,8 +13,8 @@ Protocols (issue 5):
 ``--budget B`` (either protocol): every method adapts within B solver calls (a soft solve with
 its occupancy, or a Hessian–vector product, each count; the final 0.1 m policy solve, common
 to all, does not): ICRL and ICRL(pre) stop after B iterations, M-ICRL takes at most B of its
-learned steps and spends the rest refining (``methods.adapt``), Meta-IRL's one step fits any
-B ≥ 1. ``bench/anytime.py`` runs the curve
+learned steps (and spends the rest only when its prior stores a refinement, ``methods``),
+Meta-IRL's one step fits any B ≥ 1. ``bench/anytime.py`` runs the curve
 B ∈ {1, 3, 10, 30, 100}.
 
 results.json (format_version 1)::

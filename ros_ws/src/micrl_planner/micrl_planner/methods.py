@@ -14,10 +14,10 @@ is a class and a ``register`` line (here, or in your own code before calling ``a
 - 'micrl':    Algorithm 1 line 4 on the new task, by the procedure the prior was
               meta-trained through. The shipped prior (lower 'msgd'): K − 1 steps on the
               cost from ω with its learned per-parameter step sizes (``meta.msgd_lower``),
-              the reward kept at θ; K − 1 solver calls, no override at test time. With
-              config['refine'] = {'tau': τ'} a ``budget`` beyond K − 1 goes on solving the
-              lower level (3) from there by Adam steps of τ' (the anytime curve); with
-              'lr_theta': a > 0 it runs ICRL (problem (1), reward steps of a) from there. Older
+              the reward kept at θ; K − 1 solver calls, no override at test time; a larger
+              ``budget`` is not spent. A prior with config['refine'] = {'tau': τ'} spends
+              it solving the lower level (3) from there by Adam steps of τ'; with
+              'lr_theta': a > 0 by ICRL (problem (1), reward steps of a) from there. Older
               priors: η̂ = (K−1)-step lower level, φ = θ − α ∂L(θ, η̂)/∂θ (Algorithm 3),
               with the prior's config['adapt'] overrides (``adapt_config``).
               A ``budget`` b caps the steps at b (msgd) or K at b (the others).
