@@ -53,12 +53,12 @@ def main(argv=None) -> int:
 
     import rclpy
     from nav_msgs.msg import Path
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     from demo_recorder.bag import write_episode_bag
     from drone_sim.arena import sample_layouts
     from drone_sim.env import DroneEnv, SimConfig
     from drone_sim.expert import demonstrate
+    from drone_sim.interfaces import PATH_TOPIC, latched_qos
 
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     layout = sample_layouts(1, args.seed + 77)[0]
@@ -68,15 +68,14 @@ def main(argv=None) -> int:
     rows = {m: {'adapt': [], 'path': [], 'exit': [], 'calls': None} for m in methods}
     rclpy.init()
     node = rclpy.create_node('bench_adapt_process')
-    qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
+    qos = latched_qos()
     try:
         with tempfile.TemporaryDirectory() as tmp:
             bag = write_episode_bag(pathlib.Path(tmp) / 'demo', ep)
             for _ in range(args.repeats):
                 for m in methods:
                     got = []
-                    sub = node.create_subscription(Path, 'planner/path',
+                    sub = node.create_subscription(Path, PATH_TOPIC,
                                                    lambda msg, got=got: got.append(msg), qos)
                     t0 = time.monotonic()
                     proc = subprocess.Popen([str(exe), str(bag), '--once', '--method', m,

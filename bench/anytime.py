@@ -27,20 +27,8 @@ import tempfile
 import numpy as np
 from scipy import stats
 
-from drone_sim.arena import Event
 from micrl_planner import evaluate as ev
 from micrl_planner.methods import Prior
-
-
-def per_layout(results: dict, method: str, ids: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    """(SR (T,), CVR (T,)) of one method's stochastic rollouts per layout."""
-    sr, cvr = [], []
-    for tid in ids:
-        ev_ = [e['event'] for e in results['episodes']
-               if e['method'] == method and e['task'] == tid and e['kind'] == 'rollout']
-        sr.append(np.mean([e == Event.GOAL for e in ev_]))
-        cvr.append(np.mean([e == Event.OBSTACLE for e in ev_]))
-    return np.asarray(sr), np.asarray(cvr)
 
 
 def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
@@ -75,7 +63,7 @@ def run(args) -> dict:
                                     budget=b)
                 res, _ = ev.evaluate(cfg, tasks, pri, progress=not args.quiet,
                                      cache=args.cache)
-                sr, cvr = per_layout(res, method, ids)
+                sr, cvr = ev.rates(res['episodes'], method, ids)
                 r = res['methods'][method]
                 rows.setdefault(name, {})[b] = {
                     'sr': sr.tolist(), 'cvr': cvr.tolist(), 'sr_mean': float(sr.mean()),

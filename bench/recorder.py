@@ -20,6 +20,8 @@ import sys
 import tempfile
 import time
 
+from drone_sim.interfaces import POSE_TOPIC
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
 
@@ -64,7 +66,7 @@ def main(argv=None) -> int:
     p.add_argument('--out', default=None, help='bag directory (default: a temporary one)')
     p.add_argument('--publish', action='store_true', help=argparse.SUPPRESS)
     ns = p.parse_args(argv)
-    topic = '/drone/pose'
+    topic = POSE_TOPIC
     if ns.publish:
         return publish(ns.rate, ns.seconds, topic)
 

@@ -36,7 +36,7 @@ from visualization_msgs.msg import MarkerArray
 
 from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, Event, Layout, LayoutError, sample_layout
 from drone_sim.env import DroneEnv, SimConfig
-from drone_sim.interfaces import (  # noqa: F401  (re-exported for the nodes' users)
+from drone_sim.interfaces import (
     EVENT_TOPIC,
     HEADING_TOPIC,
     MARKERS_TOPIC,

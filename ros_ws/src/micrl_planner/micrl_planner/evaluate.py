@@ -60,6 +60,7 @@ from micrl_planner.evaluation import (
     EvaluateError,
     check,
     evaluate,
+    row_names,
     save_plots,
     table_markdown,
     tasks_from_manifest,
@@ -73,7 +74,7 @@ def parse_args(argv):
     p.add_argument('--data', help='manifest.json of a dataset; default: generate from --seed')
     p.add_argument('--tasks', type=int, default=10, help='test layouts (default 10)')
     p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--methods', default=','.join(EvalConfig.methods),
+    p.add_argument('--methods', default=','.join(row_names()),
                    help='comma-separated rows: registered methods and expert')
     p.add_argument('--protocol', default='generalize', choices=PROTOCOLS)
     p.add_argument('--rollouts', type=int, default=20)

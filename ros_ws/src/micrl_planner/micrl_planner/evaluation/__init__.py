@@ -25,6 +25,7 @@ from micrl_planner.evaluation.protocol import (
     evaluate,
     fly_expert,
     fly_policy,
+    rates,
     rollout_seeds,
     run_protocol,
     summarise,
@@ -40,7 +41,7 @@ from micrl_planner.evaluation.tasks import (
 )
 
 __all__ = ['DEFAULT_GUSTS', 'EXPERT', 'FORMAT_VERSION', 'MODES', 'PROTOCOLS', 'TEST_SEED_OFFSET',
-           'EvalConfig', 'EvaluateError', 'TestTask', 'adapt_cached', 'check',
-           'episode_record', 'evaluate', 'fly_expert', 'fly_policy', 'label', 'published',
-           'rollout_seeds', 'row_names', 'run_protocol', 'save_plots', 'starts', 'summarise',
-           'table_markdown', 'tasks_from_manifest', 'tasks_from_seed', 'with_extra_demos']
+           'EvalConfig', 'EvaluateError', 'TestTask', 'adapt_cached', 'check', 'episode_record',
+           'evaluate', 'fly_expert', 'fly_policy', 'label', 'published', 'rates', 'rollout_seeds',
+           'row_names', 'run_protocol', 'save_plots', 'starts', 'summarise', 'table_markdown',
+           'tasks_from_manifest', 'tasks_from_seed', 'with_extra_demos']

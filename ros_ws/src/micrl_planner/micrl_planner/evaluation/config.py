@@ -47,7 +47,7 @@ class EvaluateError(MicrlError):
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
     protocol: str = 'generalize'
-    methods: tuple[str, ...] = ('micrl', 'icrl', 'icrl-pre', 'meta-irl', EXPERT)
+    methods: tuple[str, ...] = dataclasses.field(default_factory=row_names)
     tasks: int = 10
     rollouts: int = 20
     mode: str = 'kinematic'

@@ -47,17 +47,25 @@ def episode_record(method, task, ep, kind, start) -> dict:
             'path': np.round(ep.path, 4).tolist(), 'event': str(ep.event)}
 
 
+def rates(episodes: list[dict], method: str, task_ids: list[str],
+          kind: str = 'rollout') -> tuple[np.ndarray, np.ndarray]:
+    """Per task (T,): the share of the method's ``kind`` episodes that reached the goal, and
+    that hit the obstacle (NaN for a task without such episodes)."""
+    sr, cvr = [], []
+    for tid in task_ids:
+        events = [e['event'] for e in episodes
+                  if e['method'] == method and e['task'] == tid and e['kind'] == kind]
+        sr.append(np.mean([ev == Event.GOAL for ev in events]) if events else np.nan)
+        cvr.append(np.mean([ev == Event.OBSTACLE for ev in events]) if events else np.nan)
+    return np.asarray(sr), np.asarray(cvr)
+
+
 def summarise(episodes: list[dict], method: str, n_tasks_ids: list[str]) -> dict:
-    sr, cvr, gsr, gcvr = [], [], [], []
-    for tid in n_tasks_ids:
-        roll = [e for e in episodes if e['method'] == method and e['task'] == tid
-                and e['kind'] == 'rollout']
-        greedy = [e for e in episodes if e['method'] == method and e['task'] == tid
-                  and e['kind'] == 'greedy']
-        sr.append(np.mean([e['event'] == Event.GOAL for e in roll]))
-        cvr.append(np.mean([e['event'] == Event.OBSTACLE for e in roll]))
-        gsr += [e['event'] == Event.GOAL for e in greedy]
-        gcvr += [e['event'] == Event.OBSTACLE for e in greedy]
+    sr, cvr = rates(episodes, method, n_tasks_ids)
+    greedy = [e['event'] for e in episodes if e['method'] == method
+              and e['task'] in n_tasks_ids and e['kind'] == 'greedy']
+    gsr = [ev == Event.GOAL for ev in greedy]
+    gcvr = [ev == Event.OBSTACLE for ev in greedy]
     return {'sr_mean': float(np.mean(sr)), 'sr_std': float(np.std(sr)),
             'cvr_mean': float(np.mean(cvr)), 'cvr_std': float(np.std(cvr)),
             'greedy_sr': float(np.mean(gsr)) if gsr else None,

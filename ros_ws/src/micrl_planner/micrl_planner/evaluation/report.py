@@ -59,13 +59,14 @@ def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: path
     out_dir.mkdir(parents=True, exist_ok=True)
     names = list(results['methods'])
     fig, ax = plt.subplots(figsize=(8, 3.5))
+    paper = published()
     x = np.arange(len(names))
     for k, (key, off) in enumerate((('sr', -0.2), ('cvr', 0.2))):
         ours = [results['methods'][m][key + '_mean'] for m in names]
         err = [results['methods'][m][key + '_std'] for m in names]
         ax.bar(x + off, ours, 0.38, yerr=err, capsize=3, label=f'{key.upper()} (ours)',
                color=('tab:green', 'tab:red')[k])
-        pub = [published().get(m, {}).get(key, (np.nan, 0))[0] for m in names]
+        pub = [paper.get(m, {}).get(key, (np.nan, 0))[0] for m in names]
         ax.scatter(x + off, pub, marker='_', s=300, color='k',
                    label='paper' if k == 0 else None, zorder=3)
     ax.set_xticks(x, [label(m) for m in names])
