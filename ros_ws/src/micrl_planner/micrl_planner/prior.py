@@ -76,10 +76,11 @@ class Prior:
 def default_config(resolution: float = 0.2, gamma: float = 0.99,
                    n_headings: int = DEFAULT_N_HEADINGS, seed: int = 0,
                    meta: MetaConfig | None = None, icrl_cfg: IcrlConfig | None = None,
-                   fourier: int = 0, reward_bound: float = 10.0) -> dict:
+                   fourier: int = 0, reward_bound: float | None = None) -> dict:
     """The configuration of a fresh prior; ``reward_bound``: C_r (the reward lies in
-    (−C_r, −r_floor), ``networks.py``)."""
-    return {'reward_net': reward_config(C_r=reward_bound, seed=seed, fourier=fourier).to_dict(),
+    (−C_r, −r_floor), ``networks.py``; None: ``reward_config``'s)."""
+    bound = {} if reward_bound is None else {'C_r': float(reward_bound)}
+    return {'reward_net': reward_config(seed=seed, fourier=fourier, **bound).to_dict(),
             'cost_net': cost_config(seed=seed + 1, fourier=fourier).to_dict(),
             'resolution': float(resolution), 'gamma': float(gamma),
             'n_headings': int(n_headings),

@@ -5,8 +5,7 @@
           [--batch B] [--alpha A] [--lam L] [--K K] [--tau T] [--beta B] [--delta D]
           [--lr-theta LR] [--lr-omega LR] [--threads 2] [--curve PNG] [--save-every N]
           [--lower gd|adam|msgd] [--lr-steps LR] [--refine-tau T] [--refine-lr-theta A]
-          [--fourier N]
-          [--reward-bound C_r]
+          [--fourier N] [--reward-bound C_r]
 
 - micrl: Algorithm 1 with Algorithms 2–3 (``meta.MetaTrainer``), D_h = D_eval; with
   ``--lower msgd`` (the shipped prior) the inner loop is K − 1 learned-step cost steps on D_tr
@@ -107,8 +106,8 @@ def parse(argv):
                                   'θ(0), ω(0)), e.g. an icrl-pre prior')
     p.add_argument('--resolution', type=float, default=0.2, help='training lattice (m)')
     p.add_argument('--gamma', type=float, default=0.99)
-    p.add_argument('--reward-bound', type=float, default=10.0,
-                   help='C_r: the reward lies in (-C_r, -3) (default 10)')
+    p.add_argument('--reward-bound', type=float, default=None,
+                   help='C_r: the reward lies in (-C_r, -3) (default: networks.reward_config)')
     p.add_argument('--fourier', type=int, default=0,
                    help="octaves of the networks' positional encoding of (x, y) (0 = none)")
     p.add_argument('--max-eval', type=int, default=None, help='D_eval demos kept per task')
