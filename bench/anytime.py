@@ -47,13 +47,13 @@ def run(args) -> dict:
     variants = {}
     for spec in args.variant:
         name, _, path = spec.partition('=')
-        variants[name] = Prior.load(path)
+        variants[name] = Prior.load(path, n_headings=base.n_headings)
     rows = {}
     with tempfile.TemporaryDirectory(prefix='anytime-') as tmp:
         tasks = (ev.tasks_from_manifest(args.data, args.tasks, base.n_headings) if args.data
                  else ev.tasks_from_seed(base, pathlib.Path(tmp)))
         ids = [t.task_id for t in tasks]
-        priors = ev.load_priors(args.prior)
+        priors = ev.load_priors(args.prior, base.n_headings)
         for b in args.budgets:
             jobs = [(m, m, priors) for m in args.methods]
             jobs += [(name, p.method, {p.method: p}) for name, p in variants.items()]

@@ -38,3 +38,27 @@ def executable(pkg: str, name: str) -> pathlib.Path:
     if not path.exists():
         pytest.fail(f'{path} missing: run `make build` first')
     return path
+
+
+def bad_priors(folder: pathlib.Path) -> list[tuple[pathlib.Path, str]]:
+    """(checkpoint, words its refusal names): the shipped M-ICRL prior with one defect each
+    (tensors of the wrong shape, NaN, 1e30; another heading set; a directory), all of which
+    a command must refuse in one line before use."""
+    import torch
+
+    from micrl_planner.prior import DATA_DIR, Prior
+
+    good = Prior.load(DATA_DIR / 'micrl.pt')
+    out = []
+    for name, theta, words in (('short', good.theta[:-1], 'its network needs'),
+                               ('nan', torch.full_like(good.theta, float('nan')), 'NaN'),
+                               ('huge', good.theta * 0 + 1e30, 'beyond')):
+        path = folder / f'{name}.pt'
+        Prior('micrl', theta, good.omega, good.config, log_step=good.log_step).save(path)
+        out.append((path, words))
+    sixteen = Prior('micrl', good.theta, good.omega, {**good.config, 'n_headings': 16},
+                    log_step=good.log_step)
+    out.append((sixteen.save(folder / 'h16.pt'), '16 headings'))
+    (folder / 'a_dir.pt').mkdir()
+    out.append((folder / 'a_dir.pt', 'is a directory'))
+    return out

@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 import torch
-from conftest import executable, ros_env
+from conftest import bad_priors, executable, ros_env
 
 from demo_recorder.bag import write_episode_bag, write_pose_bag
 from drone_sim.arena import ARENA, Layout
@@ -163,6 +163,9 @@ def test_bad_bag_exits_2_with_one_line(bags, case, words):
 
 @pytest.mark.parametrize('args, words', [
     (['--start', '99,1'], ['--start', 'outside the free arena']),
+    (['--start', '2.5,4.9'], ['--start', "into the bag's obstacle"]),
+    (['--start', '0.9,4.3'], ['--start', "into the bag's obstacle"]),   # hull, not centre
+    (['--budget', '99999999999999999999999'], ['budget must lie in [0, 100000]']),
     (['--method', 'bc'], ['invalid choice']),
     (['--mavlink', 'udpout:10.1.1.1:14550'], ['only 127.0.0.1']),
     (['--ros-args', '-p', 'replan_distance:=abc'], ['replan_distance must be float']),
@@ -209,6 +212,38 @@ def test_pickled_and_foreign_checkpoints_exit_2(bags, tmp_path):
         res = subprocess.CompletedProcess(p.args, p.returncode, out, err)
         msg = assert_one_line_exit_2(res, str(path), *words)
         assert 'pwned' not in out + msg
+
+
+def test_damaged_priors_exit_2_before_use(bags, tmp_path):
+    """Wrong shapes, NaN, 1e30, another heading set, a directory: one line, exit 2."""
+    cases = bad_priors(tmp_path)
+    procs = [subprocess.Popen([str(executable('micrl_planner', 'adapt')), str(bags['good']),
+                               '--once', '--prior', str(path)], env=ros_env(),
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for path, _ in cases]
+    try:
+        outs = [p.communicate(timeout=90) for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+    for (path, words), p, (out, err) in zip(cases, procs, outs, strict=True):
+        assert_one_line_exit_2(subprocess.CompletedProcess(p.args, p.returncode, out, err),
+                               str(path), words)
+
+
+def test_first_contact_along_a_path():
+    north = np.column_stack([np.full(36, 2.5), np.linspace(1.0, 4.5, 36), np.ones(36)])
+    hit = ad.first_contact(LAYOUT, north)
+    assert hit is not None and abs(hit[1] - (4.5 - ARENA.half_hull)) < 0.021
+    assert ad.first_contact(None, north) is None
+    assert ad.first_contact(LAYOUT, north[:10]) is None          # stops at y = 1.9
+    # a diagonal that clips the obstacle's corner between two 0.1 m points is found
+    h = ARENA.half_hull
+    corner = np.array([[4.0 + h + 0.03, 4.5 - h + 0.05, 1.0], [4.0 + h - 0.05, 4.5 - h - 0.03,
+                                                               1.0]])
+    assert ad.first_contact(LAYOUT, corner[:1]) is None
+    assert ad.first_contact(LAYOUT, corner[1:]) is None
+    assert ad.first_contact(LAYOUT, corner) is not None
 
 
 def test_prior_of_another_method_or_for_icrl_exits_2(bags, tmp_path):

@@ -9,7 +9,7 @@ import json
 import subprocess
 
 import pytest
-from conftest import executable, ros_env
+from conftest import bad_priors, executable, ros_env
 
 from micrl_planner.evaluate import EvalConfig, EvaluateError, check, published, summarise
 
@@ -55,7 +55,8 @@ def test_same_seed_same_results(tmp_path):
     (['--data', 'missing/manifest.json'], 'missing/manifest.json'),
     (['--methods', 'micrl,nope'], 'unknown method'),
     (['--tasks', '0'], 'at least 1'),
-    (['--budget', '0'], 'at least 1'),
+    (['--budget', '0'], 'must lie in [1,'),
+    (['--budget', '99999999999999999999999'], 'must lie in [1,'),
 ])
 def test_bad_input_one_line(tmp_path, args, words):
     proc = run_evaluate(tmp_path, *args)
@@ -151,3 +152,44 @@ def test_prior_option(tmp_path):
         bad = run_evaluate(tmp_path, '--methods', 'micrl', '--prior', spec)
         assert bad.returncode == 2 and words in bad.stderr
         assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_bad_prior_refused_before_use(tmp_path):
+    """A prior with bad tensors or another heading set (the simulator flies 8) is refused in
+    one line with exit 2, as adapt refuses it, instead of being flown and scored."""
+    for path, words in bad_priors(tmp_path):
+        bad = run_evaluate(tmp_path, '--methods', 'micrl', '--tasks', '1', '--rollouts', '1',
+                           '--prior', f'micrl={path}')
+        assert bad.returncode == 2 and words in bad.stderr, (path, bad.stderr)
+        assert len(bad.stderr.strip().splitlines()) == 1 and 'Traceback' not in bad.stderr
+        assert not (tmp_path / 'results.json').exists()
+
+
+def test_outputs_checked_before_work(tmp_path):
+    (tmp_path / 'taken').mkdir()
+    bad = run_evaluate(tmp_path, '--methods', 'expert', '--tasks', '1', '--rollouts', '1',
+                       '--out', str(tmp_path / 'taken'), timeout=60)
+    assert bad.returncode == 2 and 'is a directory' in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 and not list(tmp_path.rglob('*.tmp'))
+    (tmp_path / 'plotfile').write_text('mine')
+    bad = run_evaluate(tmp_path, '--methods', 'expert', '--tasks', '1', '--rollouts', '1',
+                       '--plots', str(tmp_path / 'plotfile'), timeout=60)
+    assert bad.returncode == 2 and 'expected a folder' in bad.stderr
+    assert (tmp_path / 'plotfile').read_text() == 'mine'
+
+
+def test_tampered_test_bag_refused(tmp_path):
+    from demo_recorder.generate import main as generate
+
+    ds = tmp_path / 'ds'
+    assert generate(['--out', str(ds), '--train-tasks', '1', '--eval-demos', '1',
+                     '--test-tasks', '1', '--seed', '3']) in (0, None)
+    man = json.loads((ds / 'manifest.json').read_text())
+    test_bag = next(b for b in man['bags'] if b['role'] == 'test')
+    other = next(b for b in man['bags'] if b['role'] == 'tr')
+    (mcap,), (src,) = (ds / test_bag['path']).glob('*.mcap'), (ds / other['path']).glob('*.mcap')
+    mcap.write_bytes(src.read_bytes())
+    bad = run_evaluate(tmp_path, '--methods', 'expert', '--data', str(ds / 'manifest.json'),
+                       '--rollouts', '1', timeout=120)
+    assert bad.returncode == 2 and 'does not match its sha256' in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1

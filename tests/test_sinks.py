@@ -220,7 +220,7 @@ def test_a_registered_sink_gets_every_plan_of_the_node(bag):
     from micrl_planner.adapt_node import AdaptNode
 
     options = vars(parser().parse_args([str(bag), '--once', '--start', '1.5,2.0',
-                                        '--budget', '3']))
+                                        '--budget', '10']))
     rclpy.init(args=['adapt', '--ros-args', '-p', 'tolerance:=0.2'])
     node = None
     reader = Ros('sink_test_reader')
@@ -230,7 +230,7 @@ def test_a_registered_sink_gets_every_plan_of_the_node(bag):
         Recorder.instances.clear()
         node = AdaptNode(options, sink_kinds=(*SINKS, Recorder))
         cfg = node.config  # read once: the option, the parameter, AdaptConfig's default
-        assert (cfg.budget, cfg.tolerance, cfg.replan_distance) == (3, 0.2, 0.5)
+        assert (cfg.budget, cfg.tolerance, cfg.replan_distance) == (10, 0.2, 0.5)
         assert [type(s) for s in node.sinks] == [PathSink, Recorder]
         (rec,) = Recorder.instances
         node.prepare()
@@ -247,3 +247,44 @@ def test_a_registered_sink_gets_every_plan_of_the_node(bag):
         rclpy.try_shutdown()
         reader.close()
     assert rec.closed
+
+
+def test_a_plan_through_the_known_obstacle_reaches_no_sink(bag):
+    """The bag's layout is known: a plan whose hull would touch its obstacle is refused and
+    sent to no sink (here a policy that flies due north from below the obstacle)."""
+    import types
+
+    from drone_sim.arena import headings, nearest_heading
+    from micrl_planner.adapt_node import AdaptNode
+
+    north = nearest_heading((0.0, 1.0))
+    probs = np.eye(len(headings()))[north]
+    options = vars(parser().parse_args([str(bag), '--once']))
+    rclpy.init(args=['adapt'])
+    node = None
+    reader = Ros('sink_test_reader')
+    try:
+        got: list[Path] = []
+        reader.node.create_subscription(Path, '/planner/path', got.append, LATCHED)
+        Recorder.instances.clear()
+        node = AdaptNode(options, sink_kinds=(*SINKS, Recorder))
+        (rec,) = Recorder.instances
+        node.prepare()
+        adapted = node.model
+        node.model = types.SimpleNamespace(policy=lambda s: np.tile(probs, (len(s), 1)))
+        plan = node.replan(np.array([2.5, 3.0, 1.0]), 'a test start')
+        assert plan.contact is not None and not plan.flyable
+        assert abs(plan.contact[0] - 2.5) < 1e-9 and 3.9 < plan.contact[1] < 4.5
+        assert rec.plans == [] and node.plan is None
+        node.model = adapted                      # the adapted model's plan does go out
+        good = node.replan(np.array([1.5, 2.0, 1.0]), 'a test start')
+        assert good.flyable and rec.plans == [good]
+        reader.spin_until(lambda: got, '/planner/path')
+        assert len(got) == 1 and np.allclose(
+            [[p.pose.position.x, p.pose.position.y] for p in got[0].poses],
+            good.waypoints[:, :2])
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        reader.close()

@@ -141,3 +141,91 @@ def test_msgd_prior_trained_as_it_adapts(dataset, tmp_path, capsys):
                        (['--adapt-K', '4'], 'no --adapt-*')):
         assert main(base + bad + ['--iterations', '1', '--out', str(full)]) == 2
         assert words in capsys.readouterr().err
+
+
+def _copy_dataset(dataset, tmp_path):
+    import shutil
+    root = tmp_path / 'ds'
+    shutil.copytree(dataset.parent, root)
+    return root
+
+
+def test_tampered_bag_refused(dataset, tmp_path, capsys):
+    """A bag swapped for another valid bag since generate wrote it: refused by its SHA-256."""
+    root = _copy_dataset(dataset, tmp_path)
+    man = json.loads((root / 'manifest.json').read_text())
+    a, b = (root / man['bags'][0]['path'], root / man['bags'][1]['path'])
+    (mcap_a,), (mcap_b,) = a.glob('*.mcap'), b.glob('*.mcap')
+    mcap_a.write_bytes(mcap_b.read_bytes())               # a valid bag, but not the one listed
+    out = tmp_path / 'p.pt'
+    assert main(['--data', str(root), '--out', str(out), '--iterations', '1'] + FAST) == 2
+    err = capsys.readouterr().err.strip()
+    assert '\n' not in err and 'does not match its sha256' in err
+    assert man['bags'][0]['path'] in err and not out.exists()
+
+
+def test_output_checked_before_work_and_never_overwritten(dataset, tmp_path, capsys):
+    run = ['--data', str(dataset), '--iterations', '1'] + FAST
+    folder = tmp_path / 'a_folder'
+    folder.mkdir()
+    assert main(run + ['--out', str(folder)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert '\n' not in err and 'is a directory' in err and list(folder.iterdir()) == []
+    assert not list(tmp_path.glob('*.tmp'))
+    blocker = tmp_path / 'file'
+    blocker.write_text('mine')
+    assert main(run + ['--out', str(blocker / 'p.pt')]) == 2
+    assert 'is a file, not a folder' in capsys.readouterr().err and blocker.read_text() == 'mine'
+    out = tmp_path / 'p.pt'
+    assert main(run + ['--out', str(out)]) == 0
+    first = out.read_bytes()
+    assert main(run + ['--seed', '5', '--out', str(out)]) == 2       # an earlier run's prior
+    err = capsys.readouterr().err.strip()
+    assert '\n' not in err and 'exists' in err and '--resume' in err
+    assert out.read_bytes() == first
+    assert main(run + ['--seed', '5', '--out', str(out), '--overwrite']) == 0
+    assert out.read_bytes() != first
+
+
+def test_bag_error_names_the_bag_once(dataset, tmp_path, capsys):
+    root = _copy_dataset(dataset, tmp_path)
+    man = json.loads((root / 'manifest.json').read_text())
+    bag = root / man['bags'][0]['path']
+    (mcap,) = bag.glob('*.mcap')
+    mcap.write_bytes(mcap.read_bytes()[:200])                          # torn
+    man['bags'][0]['sha256'] = __import__('demo_recorder.generate',
+                                          fromlist=['bag_sha256']).bag_sha256(bag)
+    (root / 'manifest.json').write_text(json.dumps(man))
+    assert main(['--data', str(root), '--out', str(tmp_path / 'p.pt')] + FAST) == 2
+    err = capsys.readouterr().err.strip()
+    assert '\n' not in err and err.count(man['bags'][0]['path']) == 1
+
+
+def test_ctrl_c_saves_a_resumable_checkpoint(dataset, tmp_path):
+    """SIGINT during training: the iteration finishes, the checkpoint is written (it loads and
+    resumes), one line on stderr, exit 130; no traceback."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / 'p.pt'
+    proc = subprocess.Popen([sys.executable, '-m', 'micrl_planner.train', '--data',
+                             str(dataset), '--out', str(out), '--iterations', '100000',
+                             '--save-every', '1'] + FAST[:-2],
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not out.exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert out.exists(), proc.communicate()[1]
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert 'Traceback' not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and 'interrupted' in lines[0] and '--resume' in lines[0]
+    done = Prior.load(out).metadata['iterations']
+    assert done >= 1
+    assert main(['--data', str(dataset), '--out', str(out), '--resume', str(out),
+                 '--iterations', str(done + 1)] + FAST) == 0
+    assert Prior.load(out).metadata['iterations'] == done + 1

@@ -169,6 +169,17 @@ class Layout:
 WALL_THICKNESS = 0.1
 
 
+def obstacle_clearance(layout: Layout, x: float, y: float) -> float:
+    """Hull-obstacle separation (m) with the drone centre at (x, y); <= 0 means contact."""
+    h = ARENA.half_hull
+    x0, x1, y0, y1 = layout.obstacle_box()
+    dx = max(x0 - h - x, 0.0, x - x1 - h)
+    dy = max(y0 - h - y, 0.0, y - y1 - h)
+    if dx == 0.0 and dy == 0.0:
+        return -min(x - (x0 - h), (x1 + h) - x, y - (y0 - h), (y1 + h) - y)
+    return math.hypot(dx, dy)
+
+
 @dataclasses.dataclass(frozen=True)
 class Box:
     """One box of the scene: ``name`` ('walls', 'goal' or 'obstacle'), its centre and full

@@ -24,3 +24,30 @@ def report(prog: str, err: BaseException, code: int | None = None) -> int:
     text = (str(err).splitlines() or [type(err).__name__])[0]
     print(text if text.startswith(f'{prog}: ') else f'{prog}: {text}', file=sys.stderr)
     return int(code if code is not None else getattr(err, 'exit_code', 2))
+
+
+class OutputError(MicrlError):
+    """An output path a command cannot write; raised before the command's work starts."""
+
+
+def check_output(path, what: str = '--out', directory: bool = False):
+    """``path`` as a pathlib.Path if a command can create or replace it there, else
+    OutputError (one line): a directory where a file goes (or a file where a folder goes),
+    a parent that is a file, or a folder it may not write in. Creates nothing."""
+    import os
+    import pathlib
+
+    p = pathlib.Path(path)
+    if p.exists() and p.is_dir() != directory:
+        raise OutputError(f'{what} {p}: is a {"file" if directory else "directory"}, '
+                          f'expected a {"folder" if directory else "file"}')
+    if p.exists() and not os.access(p, os.W_OK):
+        raise OutputError(f'{what} {p}: not writable')
+    parent = p.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputError(f'{what} {p}: {parent} is a file, not a folder')
+    if not p.exists() and not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f'{what} {p}: cannot write in {parent}')
+    return p

@@ -29,7 +29,13 @@ import math
 
 import numpy as np
 
-from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, Layout, headings
+from drone_sim.arena import (
+    ARENA,
+    DEFAULT_N_HEADINGS,
+    Layout,
+    headings,
+    obstacle_clearance,
+)
 from drone_sim.env import DroneEnv, fly
 from drone_sim.episode import Episode
 
@@ -49,17 +55,6 @@ RECOVER = 0.05
 
 class ExpertFailure(RuntimeError):
     """An expert flight that did not reach the goal (should never happen)."""
-
-
-def obstacle_clearance(layout: Layout, x: float, y: float) -> float:
-    """Hull-obstacle separation (m) with the drone centre at (x, y); <= 0 means contact."""
-    h = ARENA.half_hull
-    x0, x1, y0, y1 = layout.obstacle_box()
-    dx = max(x0 - h - x, 0.0, x - x1 - h)
-    dy = max(y0 - h - y, 0.0, y - y1 - h)
-    if dx == 0.0 and dy == 0.0:
-        return -min(x - (x0 - h), (x1 + h) - x, y - (y0 - h), (y1 + h) - y)
-    return math.hypot(dx, dy)
 
 
 def wall_clearance(x: float, y: float) -> float:

@@ -41,9 +41,14 @@ silent one is reported at once); each plan is then uploaded as a mission (or str
 setpoints along the 0.1 m path at ``mavlink_rate_hz``, default 10 Hz = 1 m/s,
 ``--mavlink-mode setpoints``).
 
+When the bag holds the layout (/arena/markers), the start must keep the hull clear of its
+obstacle (exit 2 otherwise), and a plan whose hull would touch the obstacle anywhere along
+its 0.1 m path is refused: logged as an error and sent to no sink (exit 1 with ``--once``).
+
 Exit status: 0 a plan reaching the goal region was published (and sent over MAVLink when
-asked); 1 the plan does not reach the goal region, or a sink failed (the MAVLink exchange);
-2 bad input (missing, corrupt or pose-less bag, NaN poses, a foreign or pickled checkpoint,
+asked); 1 the plan does not reach the goal region or crosses the known obstacle, or a sink
+failed (the MAVLink exchange); 2 bad input (missing, corrupt or pose-less bag, NaN poses, a
+start outside the arena or in the known obstacle, a foreign, pickled or damaged checkpoint,
 bad options), always as one line on stderr, never a traceback.
 """
 
@@ -57,8 +62,9 @@ import warnings
 
 import numpy as np
 
-from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS
+from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS, obstacle_clearance
 from drone_sim.errors import MicrlError
+from micrl_planner import MAX_BUDGET
 
 #: micrl_planner.methods.METHODS, restated: importing the registry loads torch (~2 s), which
 #: the bad-option errors do not wait for (tests/test_adapt.py checks the two agree).
@@ -114,8 +120,9 @@ class AdaptConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise AdaptError(f'adapt: {name} must be a finite number ≥ 0, got {v!r}')
-        if self.budget < 0:
-            raise AdaptError(f'adapt: budget must be ≥ 0, got {self.budget}')
+        if not 0 <= self.budget <= MAX_BUDGET:
+            raise AdaptError(f'adapt: budget must lie in [0, {MAX_BUDGET}] solver calls, '
+                             f'got {self.budget}')
         if self.start is not None:
             check_start(self.start, '--start')
         if self.mavlink:
@@ -173,6 +180,32 @@ def check_start(xy, what: str) -> tuple[float, float]:
         raise AdaptError(f'adapt: {what} ({x:g}, {y:g}) is outside the free arena '
                          f'x ∈ [{x0:g}, {x1:g}], y ∈ [{y0:g}, {y1:g}]')
     return (x, y)
+
+
+def check_clear_of(layout, xy, what: str) -> tuple[float, float]:
+    """(x, y) if the hull there keeps clear of the layout's obstacle (None: no layout known),
+    else AdaptError (one line)."""
+    if layout is not None:
+        if obstacle_clearance(layout, *xy) <= 0.0:
+            x0, x1, y0, y1 = layout.obstacle_box()
+            raise AdaptError(f'adapt: {what} ({xy[0]:g}, {xy[1]:g}) puts the hull into the '
+                             f"bag's obstacle x ∈ [{x0:g}, {x1:g}], y ∈ [{y0:g}, {y1:g}]")
+    return (float(xy[0]), float(xy[1]))
+
+
+def first_contact(layout, path: np.ndarray, substeps: int = 5):
+    """The first point (x, y) along ``path`` (T, ≥2), sampled ``substeps`` times per segment,
+    where the hull touches the layout's obstacle; None when it keeps clear (or no layout)."""
+    if layout is None or len(path) == 0:
+        return None
+    pts = np.asarray(path, dtype=float)[:, :2]
+    u = np.linspace(0.0, 1.0, substeps, endpoint=False)
+    dense = np.vstack([(a + u[:, None] * (b - a)) for a, b in zip(pts[:-1], pts[1:],
+                                                                  strict=True)] + [pts[-1:]])
+    for x, y in dense:
+        if obstacle_clearance(layout, x, y) <= 0.0:
+            return (float(x), float(y))
+    return None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -235,19 +268,29 @@ def load_prior(cfg: AdaptConfig):
 
 @dataclasses.dataclass(frozen=True)
 class Plan:
-    """One greedy plan: path (T + 1, 3) of 0.1 m steps, waypoints (K, 3), reached: goal entered."""
+    """One greedy plan: path (T + 1, 3) of 0.1 m steps, waypoints (K, 3), reached: goal
+    entered; contact: the first (x, y) where the hull would touch the known obstacle (such a
+    plan is never sent), or None."""
 
     path: np.ndarray
     waypoints: np.ndarray
     reached: bool
+    contact: tuple[float, float] | None = None
+
+    @property
+    def flyable(self) -> bool:
+        return self.reached and self.contact is None
 
 
-def make_plan(policy, start_xyz, goal, n_headings: int, tolerance: float) -> Plan:
-    """The greedy path of ``policy`` from start_xyz (3,) to the goal region, thinned."""
+def make_plan(policy, start_xyz, goal, n_headings: int, tolerance: float,
+              layout=None) -> Plan:
+    """The greedy path of ``policy`` from start_xyz (3,) to the goal region, thinned, checked
+    against the obstacle of ``layout`` when one is known."""
     from micrl_planner.path import greedy_path
 
     g = greedy_path(policy, np.asarray(start_xyz, dtype=float), goal, n_headings)
-    return Plan(path=g.path, waypoints=g.waypoints(tolerance), reached=bool(g.reached))
+    return Plan(path=g.path, waypoints=g.waypoints(tolerance), reached=bool(g.reached),
+                contact=first_contact(layout, g.path))
 
 
 def distance_to_path(xy, path: np.ndarray) -> float:
@@ -297,6 +340,18 @@ class _Parser(argparse.ArgumentParser):
         raise AdaptError(f'adapt: {message}')
 
 
+def _budget(text: str) -> int:
+    """--budget's type: an int in [0, MAX_BUDGET] (checked before ROS sees the number)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'budget must be a whole number, got {text!r}') from None
+    if not 0 <= value <= MAX_BUDGET:
+        raise argparse.ArgumentTypeError(f'budget must lie in [0, {MAX_BUDGET}] solver calls, '
+                                         f'got {text}')
+    return value
+
+
 def parser() -> argparse.ArgumentParser:
     """The command line; an option not given is absent (AdaptConfig holds the defaults)."""
     p = _Parser(prog='adapt', argument_default=argparse.SUPPRESS,
@@ -315,7 +370,7 @@ def parser() -> argparse.ArgumentParser:
                    help=f'default: {AdaptConfig.mavlink_frame}')
     p.add_argument('--once', action='store_true', help='publish one plan and exit')
     p.add_argument('--seed', type=int, help=f'default: {AdaptConfig.seed}')
-    p.add_argument('--budget', type=int,
+    p.add_argument('--budget', type=_budget,
                    help='adaptation solver calls (default: the method default; M-ICRL: '
                         'the 10 learned steps of the shipped prior, more go on with ICRL)')
     return p
@@ -352,7 +407,7 @@ def main(argv=None) -> int:
     def spin(node) -> int:
         if node.config.once:
             node.linger()
-            return 0 if node.first_plan.reached and not node.failed else 1
+            return 0 if node.first_plan.flyable and not node.failed else 1
         rclpy.spin(node)
         return 1 if node.failed else 0
 

@@ -29,6 +29,7 @@ from drone_sim.interfaces import POSE_TOPIC, stream_qos
 from micrl_planner.adapt import (
     AdaptError,
     Plan,
+    check_clear_of,
     check_start,
     distance_to_path,
     format_waypoints,
@@ -69,6 +70,8 @@ class AdaptNode(Node):
         """
         cfg = self.config
         demo = load_demo(cfg)
+        if cfg.start is not None:
+            check_clear_of(demo.layout, cfg.start, '--start')
         prior = load_prior(cfg)
         for sink in self.sinks:
             sink.open()
@@ -97,6 +100,7 @@ class AdaptNode(Node):
         while self.pose is None and time.monotonic() < deadline:
             rclpy.spin_once(self, timeout_sec=min(0.1, max(deadline - time.monotonic(), 0.0)))
         if self.pose is not None:
+            check_clear_of(self.demo.layout, self.pose[:2], POSE_TOPIC)
             return np.array([*self.pose[:2], ARENA.altitude]), POSE_TOPIC
         return self.demo.states[0].copy(), 'the demonstration start'
 
@@ -104,14 +108,23 @@ class AdaptNode(Node):
     def replan(self, start: np.ndarray, why: str) -> Plan:
         """The greedy plan from start (3,), logged and sent to every sink."""
         cfg = self.config
-        plan = make_plan(self.model.policy, start, self.goal, cfg.n_headings, cfg.tolerance)
-        self.plan, self._last_plan_t = plan, time.monotonic()
+        plan = make_plan(self.model.policy, start, self.goal, cfg.n_headings, cfg.tolerance,
+                         self.demo.layout)
+        self._last_plan_t = time.monotonic()
         log = self.get_logger()
-        say = log.info if plan.reached else log.warning
-        say(f'plan from {why} at ({start[0]:.2f}, {start[1]:.2f}): {len(plan.path) - 1} '
-            f'steps, {len(plan.waypoints)} waypoints, '
-            f'{"reaches" if plan.reached else "does NOT reach"} the goal: '
-            f'{format_waypoints(plan.waypoints)}')
+        text = (f'plan from {why} at ({start[0]:.2f}, {start[1]:.2f}): {len(plan.path) - 1} '
+                f'steps, {len(plan.waypoints)} waypoints, '
+                f'{"reaches" if plan.reached else "does NOT reach"} the goal: '
+                f'{format_waypoints(plan.waypoints)}')
+        if plan.reached:    # one call site per severity: rclpy refuses a site that changes it
+            log.info(text)
+        else:
+            log.warning(text)
+        if plan.contact is not None:
+            log.error(f'plan refused, not sent: the hull would touch the known obstacle at '
+                      f'({plan.contact[0]:.2f}, {plan.contact[1]:.2f})')
+            return plan
+        self.plan = plan
         for sink in self.sinks:
             sink.send(plan)
         return plan
@@ -124,20 +137,23 @@ class AdaptNode(Node):
             return
         self.pose = pose
         cfg = self.config
-        if cfg.once or self.plan is None or self.goal is None:
+        if cfg.once or self.model is None or self.goal is None:
             return
         if self.goal.in_goal(pose[0], pose[1]):
             return
         if time.monotonic() - self._last_plan_t < cfg.replan_period_s:
             return
-        off = distance_to_path(pose, self.plan.path)
+        off = math.inf if self.plan is None else distance_to_path(pose, self.plan.path)
         if off > cfg.replan_distance:
             try:
-                start = np.array([*check_start(pose[:2], POSE_TOPIC), ARENA.altitude])
+                xy = check_clear_of(self.demo.layout, check_start(pose[:2], POSE_TOPIC),
+                                    POSE_TOPIC)
+                start = np.array([*xy, ARENA.altitude])
             except AdaptError as err:
                 self.get_logger().warning(f'not re-planning: {err}', throttle_duration_sec=1.0)
                 return
-            self.replan(start, f'{POSE_TOPIC} ({off:.2f} m off the plan)')
+            self.replan(start, f'{POSE_TOPIC} ({off:.2f} m off the plan)' if self.plan
+                        else f'{POSE_TOPIC} (no plan sent yet)')
 
     def linger(self) -> None:
         """Keep the latched plan up for ``linger_s``, then until every sink delivered it.

@@ -82,6 +82,8 @@ def load_checkpoint(path, n_headings: int | None = None) -> tuple[dict, dict]:
     was made for another arena geometry or (when ``n_headings`` is given) heading set.
     """
     path = pathlib.Path(path)
+    if path.is_dir():
+        raise CheckpointError(f'{path}: is a directory, not a checkpoint file')
     if not path.is_file():
         raise CheckpointError(f'{path}: no such checkpoint file')
     try:

@@ -94,14 +94,16 @@ def load_dataset(manifest, max_eval: int | None = None,
     demonstration; each is read with ``demo_recorder.loader.load_demonstration``.
     ``max_eval`` keeps the first N evaluation demonstrations of each training task (fewer
     solver calls per hyper-gradient); ``max_train_tasks`` the first N training tasks.
-    Raises DataError (one line naming the file) for a missing or malformed dataset.
+    Every bag is checked against the SHA-256 its manifest records before it is read (a bag
+    swapped or edited since ``generate`` wrote it is refused).
+    Raises DataError (one line naming the file) for a missing, malformed or tampered dataset.
     """
     from demo_recorder.generate import ManifestError, read_manifest
     from demo_recorder.loader import BagError, load_demonstration
 
     path = pathlib.Path(manifest)
     try:
-        man = read_manifest(path)
+        man = read_manifest(path, verify=True)
     except ManifestError as exc:
         raise DataError(str(exc).splitlines()[0]) from None
     root = pathlib.Path(man['root'])
@@ -113,8 +115,10 @@ def load_dataset(manifest, max_eval: int | None = None,
     def load(rel):
         try:
             return load_demonstration(root / rel, n_headings=n_headings)
-        except (BagError, OSError, ValueError) as exc:
-            raise DataError(f'{root / rel}: {str(exc).splitlines()[0]}') from None
+        except BagError as exc:      # its message names the bag already
+            raise DataError(str(exc).splitlines()[0]) from None
+        except (OSError, ValueError) as exc:
+            raise DataError(f'{root / rel}: {" ".join(str(exc).split())}') from None
 
     for lay in man['layouts']:
         layout = Layout.from_dict(lay)

@@ -50,7 +50,7 @@ import pathlib
 import sys
 import tempfile
 
-from drone_sim.errors import MicrlError, report
+from drone_sim.errors import MicrlError, check_output, report
 from micrl_planner.evaluation import *  # noqa: F403  (the benches' ``ev.`` namespace)
 from micrl_planner.evaluation import (
     DEFAULT_GUSTS,
@@ -97,8 +97,9 @@ def parse_args(argv):
     return p.parse_args(argv)
 
 
-def load_priors(specs) -> dict:
-    """{method: Prior} from ``METHOD=PATH`` strings (``--prior``)."""
+def load_priors(specs, n_headings: int) -> dict:
+    """{method: Prior} from ``METHOD=PATH`` strings (``--prior``), each checked as ``adapt``
+    checks one (heading set, shapes, values) and against its method."""
     from micrl_planner.checkpoint import CheckpointError
     from micrl_planner.methods import REGISTRY, Prior
 
@@ -110,9 +111,12 @@ def load_priors(specs) -> dict:
             raise EvaluateError(f'--prior {spec!r}: expected METHOD=PATH with METHOD one of '
                                 f'{", ".join(with_prior)}')
         try:
-            out[method] = Prior.load(path)
+            out[method] = Prior.load(path, n_headings=n_headings)
         except (CheckpointError, OSError) as exc:
             raise EvaluateError(str(exc).splitlines()[0]) from None
+        if out[method].method != method:
+            raise EvaluateError(f'--prior {spec}: a prior trained for {out[method].method}, '
+                                f'not {method}')
     return out
 
 
@@ -128,7 +132,10 @@ def main(argv=None) -> int:
                          tasks=args.tasks, rollouts=args.rollouts, mode=args.mode,
                          gust_prob=gusts, seed=args.seed, demos=args.demos,
                          budget=args.budget)
-        priors = load_priors(args.prior)
+        out = check_output(args.out)
+        if args.plots:
+            check_output(args.plots, '--plots', directory=True)
+        priors = load_priors(args.prior, cfg.n_headings)
         with tempfile.TemporaryDirectory(prefix='micrl-eval-') as tmp:
             if args.data:
                 tasks = tasks_from_manifest(args.data, cfg.tasks, cfg.n_headings)
@@ -139,9 +146,10 @@ def main(argv=None) -> int:
                                        progress=not args.quiet, cache=args.cache)
     except (MicrlError, OSError, ValueError) as exc:
         return report('evaluate', exc)
-    out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results))
+    tmp_out = out.with_name(out.name + '.tmp')
+    tmp_out.write_text(json.dumps(results))
+    tmp_out.replace(out)
     if args.plots:
         save_plots(results, tasks, models, pathlib.Path(args.plots))
     print(table_markdown(results))

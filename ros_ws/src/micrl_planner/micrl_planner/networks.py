@@ -64,6 +64,12 @@ class NetConfig:
             raise ValueError(f'hidden widths must be positive, got {self.hidden}')
         object.__setattr__(self, 'hidden', tuple(int(h) for h in self.hidden))
 
+    @property
+    def n_params(self) -> int:
+        """Length of the flat parameter vector of a network of this architecture."""
+        widths = (N_INPUTS + 4 * int(self.fourier), *self.hidden, 1)
+        return sum(a * b + b for a, b in zip(widths[:-1], widths[1:], strict=True))
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 

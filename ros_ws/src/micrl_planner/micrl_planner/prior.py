@@ -30,6 +30,10 @@ from micrl_planner.policy import policy_at
 
 DATA_DIR = pathlib.Path(__file__).resolve().parent / 'data'
 POLICY_RESOLUTION = 0.1
+#: ``Prior.load`` refuses a parameter beyond ±MAX_PARAM (trained ones are O(1)) and a log
+#: step size beyond ±MAX_LOG_STEP (exp overflows float32 past ~88)
+MAX_PARAM = 1e4
+MAX_LOG_STEP = 30.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,12 +69,47 @@ class Prior:
 
     @classmethod
     def load(cls, path, n_headings: int | None = None) -> 'Prior':
+        """The prior in ``path``, checked before use (``check``); CheckpointError otherwise."""
         tensors, meta = ck.load_checkpoint(path, n_headings)
         try:
-            return cls(method=meta['method'], theta=tensors['theta'], omega=tensors['omega'],
-                       config=meta['config'], metadata=meta, log_step=tensors.get('log_step'))
+            prior = cls(method=meta['method'], theta=tensors['theta'], omega=tensors['omega'],
+                        config=meta['config'], metadata=meta, log_step=tensors.get('log_step'))
         except KeyError as exc:
             raise ck.CheckpointError(f'{path}: prior lacks {exc}') from None
+        except ck.CheckpointError as exc:
+            raise ck.CheckpointError(f'{path}: {exc}') from None
+        problem = prior.problem()
+        if problem:
+            raise ck.CheckpointError(f'{path}: refused, {problem}')
+        return prior
+
+    def problem(self) -> str | None:
+        """What makes this prior unusable (a config that does not build, tensors of the
+        wrong shape, not finite or absurdly large), or None."""
+        from micrl_planner.methods import REGISTRY
+
+        cfg = self.config
+        try:
+            if self.method not in REGISTRY:
+                return f'unknown method {self.method!r}'
+            nets = [NetConfig.from_dict(cfg[k]) for k in ('reward_net', 'cost_net')]
+            meta_config(cfg), icrl_config(cfg), adapt_config(cfg)
+            if not (0.05 <= float(cfg['resolution']) <= 1.0 and 0 < float(cfg['gamma']) < 1):
+                return 'resolution or gamma out of range'
+        except (KeyError, TypeError, ValueError) as exc:
+            return f'bad configuration ({" ".join(str(exc).split())[:120]})'
+        named = [('theta', self.theta, nets[0].n_params), ('omega', self.omega, nets[1].n_params)]
+        if self.log_step is not None:
+            named.append(('log_step', self.log_step, nets[1].n_params))
+        for name, t, size in named:
+            if t.dtype not in (torch.float32, torch.float64) or tuple(t.shape) != (size,):
+                return f'{name} is {t.dtype} {tuple(t.shape)}, its network needs ({size},) floats'
+            if not torch.isfinite(t).all():
+                return f'{name} holds NaN or infinite values'
+            big = MAX_LOG_STEP if name == 'log_step' else MAX_PARAM
+            if t.abs().max().item() > big:
+                return f'{name} holds values beyond ±{big:g}'
+        return None
 
 
 def default_config(resolution: float = 0.2, gamma: float = 0.99,

@@ -21,7 +21,10 @@ each batch task's D_eval under the model adapted from its D_tr alone). The check
 θ, ω, the optimiser state and the learning curve, so ``--resume`` continues a run exactly
 (same batches, same numbers); two runs with one seed write identical checkpoints. The
 learning curve is saved as a PNG beside the checkpoint (``--curve``).
-Bad input: one line on stderr, exit 2.
+Bad input: one line on stderr, exit 2, before any work: options, an ``--out`` that cannot be
+written, or one that exists and is not the ``--resume`` checkpoint (``--overwrite`` replaces
+it), a missing, malformed or tampered dataset (every bag checked against its SHA-256).
+Ctrl-C: the iteration under way finishes, the checkpoint is saved and the exit status is 130.
 """
 
 from __future__ import annotations
@@ -30,12 +33,15 @@ import argparse
 import dataclasses
 import logging
 import pathlib
+import signal
 import sys
+import threading
 import time
 
 import numpy as np
 import torch
 
+from drone_sim.errors import OutputError, check_output
 from micrl_planner import checkpoint as ck
 from micrl_planner.data import DataError, Dataset, load_dataset
 from micrl_planner.icrl import CallCounter, IcrlConfig, Problem
@@ -102,6 +108,8 @@ def parse(argv):
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--iterations', type=int, default=300)
     p.add_argument('--resume', help='checkpoint of an earlier run to continue')
+    p.add_argument('--overwrite', action='store_true',
+                   help='replace an existing --out (refused otherwise, unless it is --resume)')
     p.add_argument('--init', help="prior whose θ, ω initialise this run (Algorithm 1's "
                                   'θ(0), ω(0)), e.g. an icrl-pre prior')
     p.add_argument('--resolution', type=float, default=0.2, help='training lattice (m)')
@@ -141,12 +149,47 @@ def parse(argv):
     return p.parse_args(argv)
 
 
+class _StopOnInterrupt:
+    """Within ``with``: the first SIGINT only sets ``requested`` (the iteration finishes and
+    the loop saves a resumable checkpoint); a second one interrupts at once."""
+
+    requested = False
+
+    def _handler(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self):
+        self._old = None
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+        return False
+
+
 def _fail(msg: str) -> int:
     print(f'train: {msg}', file=sys.stderr)
     return 2
 
 
 def main(argv=None) -> int:
+    """Console script. Ctrl-C: the running iteration finishes, the checkpoint is saved
+    (resumable) and the exit status is 130; a second Ctrl-C (or one before training starts)
+    stops at once, leaving the last saved checkpoint, if any, untouched."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        print('train: interrupted; nothing more written (an earlier save, if any, is intact)',
+              file=sys.stderr)
+        return 130
+
+
+def _main(argv=None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
     try:
         mcfg = MetaConfig(alpha=args.alpha, lam=args.lam, K=args.K, tau=args.tau,
@@ -160,8 +203,18 @@ def main(argv=None) -> int:
         dataclasses.replace(mcfg, **adapt)          # validates them
         if args.iterations < 0 or not (0.05 <= args.resolution <= 1.0):
             raise ValueError('need --iterations ≥ 0 and 0.05 ≤ --resolution ≤ 1')
-    except ValueError as exc:
+        if args.refine_tau is not None and (args.lower != 'msgd' or not args.refine_tau > 0):
+            raise ValueError('--refine-tau needs --lower msgd and a positive step')
+        if args.refine_lr_theta and args.refine_tau is None:
+            raise ValueError('--refine-lr-theta needs --refine-tau')
+        out = check_output(args.out)
+        check_output(args.curve if args.curve else out.with_suffix('.png'), '--curve')
+    except (ValueError, OutputError) as exc:
         return _fail(str(exc))
+    same = args.resume and pathlib.Path(args.resume).resolve() == out.resolve()
+    if out.exists() and not same and not args.overwrite:
+        return _fail(f'{out} exists (an earlier run?): continue it with --resume {out}, or '
+                     f'pass --overwrite to replace it')
     torch.set_num_threads(max(1, args.threads))
     torch.manual_seed(args.seed)
     try:
@@ -181,13 +234,9 @@ def main(argv=None) -> int:
     if adapt:
         config['adapt'] = adapt
     if args.refine_tau is not None:
-        if args.lower != 'msgd' or not args.refine_tau > 0:
-            return _fail('--refine-tau needs --lower msgd and a positive step')
         config['refine'] = {'tau': float(args.refine_tau)}
         if args.refine_lr_theta:
             config['refine']['lr_theta'] = float(args.refine_lr_theta)
-    elif args.refine_lr_theta:
-        return _fail('--refine-lr-theta needs --refine-tau')
     config['train'] = {'method': args.method, 'seed': args.seed, 'data': str(args.data),
                        'max_eval': args.max_eval, 'max_tasks': args.max_tasks}
     counter = CallCounter()
@@ -226,7 +275,6 @@ def main(argv=None) -> int:
             return _fail(f'{args.resume}: no resumable training state ({exc})')
         curve = list(meta.get('curve', []))
         counter.calls = int(curve[-1]['solver_calls']) if curve else 0
-    out = pathlib.Path(args.out)
     curve_png = pathlib.Path(args.curve) if args.curve else out.with_suffix('.png')
 
     def save():
@@ -242,19 +290,26 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     bar = tqdm(total=args.iterations, initial=min(trainer.iteration, args.iterations),
                desc=f'train {args.method}', file=sys.stderr, disable=args.no_progress)
-    while trainer.iteration < args.iterations:
-        out_step = trainer.step()
-        rec = {'iteration': trainer.iteration, 'loss': out_step['nll_eval'],
-               'heldout_nll': out_step['heldout_nll'], 'solver_calls': counter.calls}
-        curve.append(rec)
-        bar.set_postfix(loss=f"{rec['loss']:.2f}", nll=f"{rec['heldout_nll']:.3f}")
-        bar.update()
-        if not np.isfinite(rec['loss']):
-            bar.close()
-            return _fail(f'training diverged at iteration {trainer.iteration} '
-                         f'(loss {rec["loss"]}); lower the step sizes')
-        if args.save_every and trainer.iteration % args.save_every == 0:
-            save()
+    with _StopOnInterrupt() as stop:
+        while trainer.iteration < args.iterations:
+            out_step = trainer.step()
+            rec = {'iteration': trainer.iteration, 'loss': out_step['nll_eval'],
+                   'heldout_nll': out_step['heldout_nll'], 'solver_calls': counter.calls}
+            curve.append(rec)
+            bar.set_postfix(loss=f"{rec['loss']:.2f}", nll=f"{rec['heldout_nll']:.3f}")
+            bar.update()
+            if not np.isfinite(rec['loss']):
+                bar.close()
+                return _fail(f'training diverged at iteration {trainer.iteration} '
+                             f'(loss {rec["loss"]}); lower the step sizes')
+            if stop.requested:
+                bar.close()
+                save()
+                print(f'train: interrupted; {out} holds iteration {trainer.iteration} '
+                      f'(continue with --resume {out})', file=sys.stderr)
+                return 130
+            if args.save_every and trainer.iteration % args.save_every == 0:
+                save()
     bar.close()
     save()
     log.info('trained %s for %d iterations in %.1f s (%d solver calls)', args.method,

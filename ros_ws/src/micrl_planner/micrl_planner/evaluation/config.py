@@ -10,6 +10,7 @@ import dataclasses
 from drone_sim.arena import DEFAULT_N_HEADINGS
 from drone_sim.errors import MicrlError
 from drone_sim.interfaces import MODES
+from micrl_planner import MAX_BUDGET
 
 FORMAT_VERSION = 1
 PROTOCOLS = ('paper', 'generalize')
@@ -70,5 +71,5 @@ class EvalConfig:
             raise EvaluateError(f'unknown mode {self.mode!r}')
         if not 0.0 <= self.gust_prob <= 1.0:
             raise EvaluateError('--gusts must lie in [0, 1]')
-        if self.budget is not None and self.budget < 1:
-            raise EvaluateError('--budget must be at least 1 solver call')
+        if self.budget is not None and not 1 <= self.budget <= MAX_BUDGET:
+            raise EvaluateError(f'--budget must lie in [1, {MAX_BUDGET}] solver calls')

@@ -40,7 +40,7 @@ def tasks_from_manifest(manifest_path: str, n: int, n_headings: int) -> list[Tes
     from demo_recorder.generate import read_manifest
     from demo_recorder.loader import load_demonstration
 
-    manifest = read_manifest(manifest_path)
+    manifest = read_manifest(manifest_path, verify=True)   # every bag against its SHA-256
     root = pathlib.Path(manifest['root'])
     layouts = {entry['id']: entry for entry in manifest['layouts']}
     out = []
