@@ -22,12 +22,14 @@ from demo_recorder.bag import (
     POSE_TYPE,
     STEP_PERIOD_NS,
     BagWriter,
+    WriteError,
     bag_sha256,
     write_episode_bag,
 )
 from demo_recorder.loader import read_poses
 from drone_sim.arena import ARENA, Event, Layout, headings
 from drone_sim.episode import Episode
+from drone_sim.errors import MicrlError
 from drone_sim.ros_msgs import markers_layout, pose_msg
 
 LAYOUT = Layout(goal=(3.5, 10.5), obstacle=(0.6, 4.4))
@@ -196,3 +198,31 @@ def test_record_recover_command(tmp_path):
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert again.returncode == 2 and 'exists already' in again.stderr
     assert 'Traceback' not in again.stderr
+
+
+def test_a_failed_write_names_the_bag_and_keeps_the_flushed_part(tmp_path):
+    """ENOSPC mid-recording: WriteError 'BAG: cannot write: No space left on device' (an
+    OSError and a MicrlError), the writer aborts, and the bag holds what was flushed."""
+    import errno
+
+    path = tmp_path / 'full'
+    bag = BagWriter(path, flush_period_s=None).open()
+    poses = bag.add_topic(POSE_TOPIC, POSE_TYPE, [POSE_QOS])
+    for k in range(50):
+        bag.write(poses, k, serialize_message(pose_msg(1.0, 1.0, 1.0, k)))
+    bag.flush()
+
+    def disk_full(*_):
+        raise OSError(errno.ENOSPC, 'No space left on device')
+    bag._writer.storage.write = disk_full
+    with pytest.raises(WriteError) as info:
+        bag.write(poses, 50, serialize_message(pose_msg(1.0, 1.0, 1.0, 50)))
+    assert str(info.value) == f'{path}: cannot write: No space left on device'
+    assert isinstance(info.value, OSError) and isinstance(info.value, MicrlError)
+    assert bag.failed
+    with pytest.raises(WriteError, match='earlier write failed'):
+        bag.write(poses, 51, b'')
+    bag.flush()
+    bag.close()                                          # both no-ops now
+    with Reader(path) as r:
+        assert [t for _, t, _ in r.messages()] == list(range(50))

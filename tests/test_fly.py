@@ -52,3 +52,15 @@ def test_gui_without_a_display_is_a_clear_error(capsys, monkeypatch):
     monkeypatch.delenv('DISPLAY', raising=False)
     assert main(['--gui']) == 2
     assert 'needs a display' in capsys.readouterr().err
+
+
+def test_bad_arguments_print_no_pybullet_banner():
+    """The installed script checks its arguments before PyBullet loads: one stderr line only."""
+    for args, line in [(['--gusts', '2'], 'fly: gust_prob must lie in [0, 1], got 2.0'),
+                       (['--start', '30', '4.5'],
+                        'fly: start (30.000, 4.500, 1.000) lies outside the arena')]:
+        proc = subprocess.run([str(executable('drone_sim', 'fly')), *args], env=ros_env(),
+                              capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2
+        assert proc.stderr.splitlines() == [line], proc.stderr
+        assert proc.stdout == ''

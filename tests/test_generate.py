@@ -278,3 +278,88 @@ def test_eval_starts_generalize_spreads_only_the_evaluation_demonstrations(tmp_p
         generate(GenerateConfig(out=str(out), **cfg), progress=False)
     with pytest.raises(ValueError, match='eval-starts'):
         GenerateConfig(out=str(out), eval_starts='everywhere')
+
+
+def _tree(root: pathlib.Path) -> dict:
+    """Every path under root → its bytes (None for a directory)."""
+    return {str(p.relative_to(root)): (None if p.is_dir() else p.read_bytes())
+            for p in sorted(root.rglob('*'))}
+
+
+def _generate_cli(out, *extra, **kw):
+    return subprocess.run([sys.executable, str(executable('demo_recorder', 'generate')),
+                           '--out', str(out), '--train-tasks', '1', '--eval-demos', '1',
+                           '--test-tasks', '1', '--seed', '2', '--quiet', *extra],
+                          env=ros_env(), capture_output=True, text=True, timeout=120, **kw)
+
+
+def test_a_folder_without_a_manifest_is_refused_untouched(tmp_path):
+    out = tmp_path / 'mine'
+    (out / 'train_000' / 'train_000_tr').mkdir(parents=True)   # a bag path of the plan
+    (out / 'train_000' / 'train_000_tr' / 'notes.txt').write_text('my notes')
+    (out / 'photo.jpg').write_bytes(b'\xff\xd8')
+    before = _tree(out)
+    r = _generate_cli(out)
+    assert r.returncode == 2
+    assert r.stderr.splitlines() == [
+        f'generate: {out}: is not empty and holds no manifest.json of generate; not touching '
+        'it: choose a new or empty --out'], r.stderr
+    assert r.stdout == ''
+    assert _tree(out) == before
+    # an empty folder, or one that does not exist yet, is fine
+    (tmp_path / 'empty').mkdir()
+    for fresh in (tmp_path / 'empty', tmp_path / 'new' / 'ds'):
+        assert generate(GenerateConfig(out=str(fresh), **SMALL), progress=False)['complete']
+
+
+def test_with_its_manifest_only_listed_bags_are_replaced(dataset, tmp_path):
+    ds = tmp_path / 'ds'
+    shutil.copytree(dataset, ds)
+    paths = [b['path'] for b in read_manifest(ds)['bags']]
+    corrupted, foreign = paths[0], paths[3]
+    meta = ds / corrupted / 'metadata.yaml'
+    meta.write_text(meta.read_text() + '\n')            # listed, changed: would be redone
+    shutil.rmtree(ds / foreign)
+    (ds / foreign).mkdir()
+    (ds / foreign / 'mine.txt').write_text('not a bag')  # unlisted content at a bag path
+    before = _tree(ds)
+    with pytest.raises(ManifestError, match='exists and is not a bag that') as info:
+        generate(GenerateConfig(out=str(ds), **SMALL), progress=False)
+    assert str(info.value).startswith(f'{ds / foreign}: ')
+    assert _tree(ds) == before                          # all or nothing: not even the redo
+    r = subprocess.run([sys.executable, str(executable('demo_recorder', 'generate')),
+                        '--out', str(ds), '--quiet',
+                        *[f'--{k.replace("_", "-")}={v}' for k, v in SMALL.items()]],
+                       env=ros_env(), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and len(r.stderr.splitlines()) == 1, r.stderr
+    assert r.stderr.startswith(f'generate: {ds / foreign}: exists and is not a bag that')
+    assert _tree(ds) == before
+    shutil.rmtree(ds / foreign)                         # the user moves it away: resumes
+    m = json.loads((ds / 'manifest.json').read_text())
+    unlisted = m['bags'].pop(5)['path']                  # a bag that is there, but unlisted
+    (ds / 'manifest.json').write_text(json.dumps(m))
+    with pytest.raises(ManifestError, match=f'{unlisted}: exists and is not a bag that'):
+        generate(GenerateConfig(out=str(ds), **SMALL), progress=False)
+    shutil.copyfile(dataset / 'manifest.json', ds / 'manifest.json')
+    generate(GenerateConfig(out=str(ds), **SMALL), progress=False)
+    assert [b['sha256'] for b in read_manifest(ds, verify=True)['bags']] == \
+        [b['sha256'] for b in read_manifest(dataset)['bags']]
+
+
+def test_a_failed_write_names_the_file(tmp_path):
+    """A full disk, simulated by a file-size limit (EFBIG; Python ignores SIGXFSZ): one line
+    naming the bag being written, exit 2; a rerun with room finishes the dataset."""
+    import resource
+
+    def small_files():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (8192, resource.RLIM_INFINITY))
+
+    out = tmp_path / 'full'
+    r = _generate_cli(out, preexec_fn=small_files)
+    assert r.returncode == 2
+    bag = out / 'train_000' / 'train_000_tr.partial' / 'train_000_tr'
+    assert r.stderr.splitlines() == [f'generate: {bag}: cannot write: File too large'], r.stderr
+    r = _generate_cli(out)
+    assert r.returncode == 0, r.stderr
+    assert len(read_manifest(out, verify=True)['bags']) == 3
+    assert not list(out.glob('*/*.partial'))

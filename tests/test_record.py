@@ -1,4 +1,5 @@
-"""`record` as a real node over DDS: clean stop, SIGKILL mid-recording, no overwrite."""
+"""`record` as a real node over DDS: clean stop, SIGKILL mid-recording, no overwrite, the
+'recording' line only once subscribed, a full disk as one line."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -196,3 +198,82 @@ def read_rosbags_topics(bag):
         stamps = [ts.deserialize_cdr(d, c.msgtype).header.stamp.nanosec
                   for c, _, d in r.messages() if c.topic == POSE_TOPIC]
     return conns, stamps, None
+
+
+def read_log(proc) -> list[str]:
+    """Collect the recorder's output lines in a thread; returns the (growing) list."""
+    lines = []
+
+    def read():
+        for line in proc.stdout:
+            lines.append(line.rstrip('\n'))
+    threading.Thread(target=read, daemon=True).start()
+    return lines
+
+
+def wait_line(lines, phrase, proc, deadline_s=20.0) -> int:
+    """Index of the first output line containing phrase (fails if the recorder exits)."""
+    deadline = time.monotonic() + deadline_s
+    while True:
+        hits = [i for i, ln in enumerate(lines) if phrase in ln]
+        if hits:
+            return hits[0]
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f'no {phrase!r} line: {lines}')
+        time.sleep(0.001)
+
+
+def test_recording_line_means_the_next_message_is_kept(tmp_path, publisher):
+    """'recording /drone/pose' comes only once the subscription matched the publisher: the
+    very first pose published right after that line is in the bag."""
+    node, pub = publisher
+    out = tmp_path / 'ready'
+    proc = start_recorder(out, '--topics', POSE_TOPIC)
+    try:
+        lines = read_log(proc)
+        at = wait_line(lines, f']: recording {POSE_TOPIC}', proc)
+        n = publish_for(pub, 0.5)                   # pose 0 at once, no settling wait
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, lines
+    _, stamps, _ = read_rosbags_topics(out)
+    assert stamps == list(range(n))
+    waiting = wait_line(lines, 'waiting for publishers', proc)
+    assert waiting < at and len([ln for ln in lines if ']: recording' in ln]) == 1, lines
+
+
+def test_a_full_disk_ends_the_recording_with_one_line(tmp_path, publisher):
+    """A file-size limit (EFBIG, as ENOSPC would): record stops itself, exit 2, and the one
+    non-log line on stderr names the bag; no traceback."""
+    import resource
+
+    def small_files():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (32768, resource.RLIM_INFINITY))
+
+    node, pub = publisher
+    out = tmp_path / 'full'
+    proc = subprocess.Popen([sys.executable, str(executable('demo_recorder', 'record')),
+                             '--out', str(out), '--topics', POSE_TOPIC], env=ros_env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=small_files)
+    try:
+        wait_subscribed(pub, proc)
+        i = 0
+        deadline = time.monotonic() + 30
+        while proc.poll() is None and time.monotonic() < deadline:   # about 1 s of poses
+            i = publish_for(pub, 0.1, start=i)
+        err = proc.stderr.read()
+        proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 2, err
+    assert 'Traceback' not in err
+    errors = [ln for ln in err.splitlines() if not ln.startswith('[')]  # not log lines
+    assert errors == [f'record: {out}: cannot write: File too large'], err
+    assert 'closed' not in err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import subprocess
+import threading
 import time
 
 import numpy as np
@@ -19,7 +20,7 @@ from visualization_msgs.msg import MarkerArray
 
 from drone_sim.arena import ARENA, Layout
 from drone_sim.ros_msgs import markers_layout
-from drone_sim.sim_node import LATCHED, config_from_params, follow_step
+from drone_sim.sim_node import LATCHED, config_from_params, follow_step, path_problem
 
 pytestmark = pytest.mark.ros
 
@@ -36,6 +37,12 @@ def sim():
             '-p', f'start_x:={START[0]}', '-p', f'start_y:={START[1]}', '-p', 'rate:=20.0']
     proc = subprocess.Popen(args, env=ros_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
+    proc.log = []           # the sim's log lines so far, read by a thread
+
+    def read():
+        for line in proc.stdout:
+            proc.log.append(line.rstrip('\n'))
+    threading.Thread(target=read, daemon=True).start()
     try:
         yield proc
     finally:
@@ -80,9 +87,26 @@ class Driver:
             if pred():
                 return
             if self.proc.poll() is not None:
-                pytest.fail(f'sim exited ({self.proc.returncode}): {self.proc.stdout.read()}')
+                pytest.fail(f'sim exited ({self.proc.returncode}): {self.log_since(0)}')
             self.ex.spin_once(timeout_sec=0.05)
         pytest.fail(f'timed out after {timeout} s waiting for {what}')
+
+    def log_since(self, n: int, phrase: str = '') -> list[str]:
+        """The sim's log lines after the first n that contain phrase."""
+        return [ln for ln in self.proc.log[n:] if phrase in ln]
+
+    def send_path(self, points) -> None:
+        self.spin_until(lambda: self.path.get_subscription_count() > 0,
+                        what='the path subscription')
+        msg = Path()
+        msg.header.frame_id = 'map'
+        for x, y in points:
+            ps = PoseStamped()
+            ps.header.frame_id = 'map'
+            ps.pose.position.x, ps.pose.position.y = float(x), float(y)
+            ps.pose.position.z = ARENA.altitude
+            msg.poses.append(ps)
+        self.path.publish(msg)
 
     @property
     def pose(self) -> np.ndarray:
@@ -186,12 +210,65 @@ def test_a_planner_path_is_flown_in_heading_steps(drv):
     assert len(moves) >= 25 and drv.events[-1] == 'none'
 
 
+def test_a_path_leaving_the_arena_is_refused_with_one_warning(drv):
+    n_log, n = len(drv.proc.log), len(drv.poses)
+    drv.send_path([(3.5, 2.0), (1.0, 2.0), (-0.5, 2.0), (1.0, 3.0)])
+    drv.spin_until(lambda: drv.log_since(n_log, 'ignoring path'), what='the warning')
+    t0 = time.monotonic()
+    drv.spin_until(lambda: time.monotonic() - t0 > 1.0, what='a pause')
+    (warning,) = drv.log_since(n_log, 'ignoring path')
+    x_lo, x_hi, y_lo, y_hi = ARENA.free_bounds()
+    assert '[WARN]' in warning
+    assert 'waypoint 2 (-0.500, 2.000) lies outside the arena' in warning
+    assert f'x [{x_lo:.4f}, {x_hi:.4f}], y [{y_lo:.4f}, {y_hi:.4f}]' in warning
+    assert not drv.log_since(n_log, 'following a path')
+    for _, p in drv.poses[n:]:                        # refused whole: the drone stays put
+        np.testing.assert_allclose(p[:2], START)
+    assert drv.events[-1] == 'none'
+    drv.send_path([(3.5, 2.0), (3.5, 2.5)])            # the next good path is flown
+    drv.spin_until(lambda: np.linalg.norm(drv.pose[:2] - (3.5, 2.5)) <= ARENA.step / 2 + 1e-9,
+                   what='the end of the good path')
+    assert len(drv.log_since(n_log, 'following a path of 2 waypoints')) == 1
+
+
+def test_a_path_after_the_flight_ended_is_ignored(drv):
+    n_log = len(drv.proc.log)
+    drv.send_path([(3.5, 2.0), (3.5, 4.5)])            # through the obstacle
+    drv.spin_until(lambda: drv.events[-1] == 'obstacle', what='the crash')
+    drv.spin_until(lambda: drv.log_since(n_log, 'flight ended'), what="'flight ended'")
+    n_end = len(drv.proc.log)
+    stuck = drv.pose.copy()
+    drv.send_path([(3.5, 2.0), (1.0, 2.0)])
+    drv.spin_until(lambda: drv.log_since(n_end, 'ignoring path'), what='the warning')
+    t0 = time.monotonic()
+    drv.spin_until(lambda: time.monotonic() - t0 > 0.5, what='a pause')
+    (warning,) = drv.log_since(n_end, 'ignoring path')
+    assert 'flight ended (obstacle); call ~/reset' in warning
+    assert not drv.log_since(n_end, 'following a path')
+    np.testing.assert_array_equal(drv.pose, stuck)
+    drv.reset()
+
+
+def test_path_problem_names_the_first_bad_waypoint():
+    x_lo, x_hi, y_lo, y_hi = ARENA.free_bounds()
+    inside = np.array([[x_lo, y_lo], [x_hi, y_hi], [3.5, 6.0]])
+    assert path_problem(inside) is None and path_problem(np.zeros((0, 2))) is None
+    assert 'waypoint 1 (3.500, 12.500) lies outside' in path_problem(
+        np.array([[3.5, 2.0], [3.5, 12.5], [8.0, 1.0]]))
+    assert 'waypoint 0 (0.100, 2.000)' in path_problem(np.array([[0.1, 2.0]]))  # hull in wall
+    assert 'NaN or infinite' in path_problem(np.array([[3.5, 2.0], [np.nan, 1.0]]))
+
+
 def test_bad_parameters_exit_with_one_line():
     proc = subprocess.run([str(executable('drone_sim', 'sim')), '--ros-args', '-p',
                            'goal_x:=3.5'], env=ros_env(), capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2
     assert 'goal_y' in proc.stderr and 'Traceback' not in proc.stderr
+    # exactly one line: no 'pybullet build time' banner before it (pybullet loads lazily)
+    assert proc.stderr.strip().splitlines() == [
+        'sim: give both goal_x and goal_y (or neither, to sample the layout)'], proc.stderr
+    assert proc.stdout == ''
     proc = subprocess.run([str(executable('drone_sim', 'sim')), '--ros-args', '-p',
                            'start_x:=3.5', '-p', 'start_y:=5.0', '-p', 'obstacle_x:=2.0',
                            '-p', 'obstacle_y:=4.0', '-p', 'goal_x:=3.5', '-p', 'goal_y:=10.5'],

@@ -14,11 +14,16 @@ and mcap's reader both open, holding every message up to the last flush; calling
 ``flush`` at least once a second bounds the loss to one second of messages. (A kill during
 the few microseconds of a flush's own write can still leave a torn tail.)
 
+A failed write (a full disk, a file-size limit, a removed directory) raises ``WriteError``,
+one line naming the bag (``BAG: cannot write: No space left on device``), and aborts the
+writer: the bag keeps what the last flush made readable (``recover_bag`` salvages the rest).
+
 Only rosbags and rclpy's message serializer are used; nothing here starts a node.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import os
@@ -41,6 +46,7 @@ from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.typesys import Stores, get_typestore
 
 from drone_sim.arena import ARENA
+from drone_sim.errors import MicrlError
 from drone_sim.interfaces import MARKERS_TOPIC, MARKERS_TYPE, POSE_TOPIC, POSE_TYPE
 
 log = logging.getLogger(__name__)
@@ -85,6 +91,17 @@ POSE_QOS = make_qos(depth=100)
 LATCHED_QOS = make_qos(depth=1, transient_local=True)
 
 
+class WriteError(MicrlError, OSError):
+    """Writing a file failed (ENOSPC, EFBIG, EIO, ...); str() is one line naming the path."""
+
+
+def write_error(path, err: OSError) -> WriteError:
+    """The WriteError of ``err``, raised while writing ``path``: ``PATH: cannot write: why``."""
+    if isinstance(err, WriteError):
+        return err
+    return WriteError(f'{path}: cannot write: {err.strerror or err}')
+
+
 class BagWriter:
     """Streaming rosbag2 (v9, MCAP) writer that survives SIGKILL up to its last flush.
 
@@ -100,6 +117,7 @@ class BagWriter:
         if self.path.exists() or self.path.is_symlink():
             raise FileExistsError(f'{self.path}: exists already, not overwriting')
         self.flush_period_s = flush_period_s
+        self._failed = False
         self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
         for key, value in (custom_data or {}).items():
             self._writer.set_custom_data(key, str(value))
@@ -108,11 +126,31 @@ class BagWriter:
         self.count = 0
 
     @property
+    def failed(self) -> bool:
+        """True after a write raised WriteError (the writer is aborted)."""
+        return self._failed
+
+    @property
     def mcap_path(self) -> pathlib.Path:
         return self.path / f'{self.path.name}.mcap'
 
+    @contextlib.contextmanager
+    def _writing(self):
+        """Turn an OSError of the body into a WriteError naming the bag, aborting the writer
+        (its file is closed; later writes raise the same WriteError)."""
+        if self._failed:
+            raise write_error(self.path, OSError('an earlier write failed'))
+        try:
+            yield
+        except OSError as err:
+            self._failed = True
+            with contextlib.suppress(Exception):
+                self._writer.abort()
+            raise write_error(self.path, err) from err
+
     def open(self) -> BagWriter:
-        self._writer.open()
+        with self._writing():
+            self._writer.open()
         return self
 
     def add_topic(self, topic: str, msgtype: str, qos: Sequence[Qos] = ()) -> Connection:
@@ -122,7 +160,8 @@ class BagWriter:
 
     def write(self, connection: Connection, t_ns: int, data: bytes) -> None:
         """Append one CDR-serialised message with receive/log time t_ns (ns)."""
-        self._writer.write(connection, int(t_ns), data)
+        with self._writing():
+            self._writer.write(connection, int(t_ns), data)
         self.count += 1
         self._dirty = True
         if (self.flush_period_s is not None
@@ -135,13 +174,14 @@ class BagWriter:
         storage = self._writer.storage
         if storage is None:
             return
-        if self._dirty and storage.chunk.msgs:
-            storage.close_chunk()
-        tail = storage.bio.tell()
-        storage.bio.write(_PROVISIONAL_TAIL)
-        storage.bio.flush()
-        storage.bio.seek(tail)
-        self._write_provisional_metadata()
+        with self._writing():
+            if self._dirty and storage.chunk.msgs:
+                storage.close_chunk()
+            tail = storage.bio.tell()
+            storage.bio.write(_PROVISIONAL_TAIL)
+            storage.bio.flush()
+            storage.bio.seek(tail)
+            self._write_provisional_metadata()
         self._dirty = False
 
     def _write_provisional_metadata(self) -> None:
@@ -174,7 +214,8 @@ class BagWriter:
     def close(self) -> None:
         """Write the MCAP summary and the final metadata.yaml (rosbags' own close)."""
         if self._writer.storage is not None:
-            self._writer.close()
+            with self._writing():
+                self._writer.close()
 
     def __enter__(self) -> BagWriter:
         return self.open()

@@ -23,12 +23,19 @@ come from ``SeedSequence([seed, 2, layout_index, demo_index, attempt])``; a flig
 not reach the goal is retried with the next attempt (the manifest stores the seed used).
 Everything is a function of the seed: the same seed gives the same bag bytes.
 
-Resumable: each bag is written to ``<bag>.partial`` and renamed when complete; its manifest
-entry (with its SHA-256) is appended at once to ``DIR/progress.jsonl`` and the manifest is
+Resumable: each bag is written to ``<bag>.partial``, its manifest entry (with its SHA-256)
+appended to ``DIR/progress.jsonl``, and then it is renamed into place; the manifest is
 rewritten every few seconds with ``complete: false``. A rerun with the same arguments keeps
 every bag whose checksum matches the manifest or journal and redoes the rest; the journal
 is removed when the dataset is complete. A directory holding a dataset of other arguments
 is refused.
+
+Never deletes what it did not write: ``DIR`` must be new, empty, or hold a manifest of
+generate's own; a non-empty directory without one is refused (one line, exit 2), and so is
+anything at a bag's path that is not a bag the manifest or journal lists (a user's folder
+at ``train_000/train_000_tr``, say: anything but the bag's ``metadata.yaml`` and ``.mcap``).
+Only listed bags (checksum mismatch: redone) and ``.partial`` folders of this dataset are
+ever removed. A failed write (a full disk) is one line naming the file.
 
 Manifest ``DIR/manifest.json`` (format version 1)::
 
@@ -63,9 +70,9 @@ import time
 
 import numpy as np
 
-from demo_recorder.bag import bag_sha256, write_episode_bag
+from demo_recorder.bag import bag_sha256, write_episode_bag, write_error
 from drone_sim.arena import ARENA, Layout, LayoutError, sample_generalize_start, sample_layout
-from drone_sim.errors import MicrlError
+from drone_sim.errors import MicrlError, report
 from drone_sim.interfaces import MODES
 
 log = logging.getLogger(__name__)
@@ -211,16 +218,29 @@ def _run_job(args) -> dict:
     tmp_bag = partial / final.name
     write_episode_bag(tmp_bag, ep, custom_data={'micrl_layout': job.layout_id,
                                                 'micrl_role': job.role})
+    entry = {'path': job.path, 'layout': job.layout_id, 'role': job.role, 'seed': int(seed),
+             'event': str(ep.event), 'steps': int(len(ep.actions)),
+             'sha256': bag_sha256(tmp_bag)}
+    # Journal first, then rename: a bag at its final path is always listed (so a rerun may
+    # replace it), even after a kill between the two. One short append per line (O_APPEND),
+    # so worker processes never interleave.
+    journal = pathlib.Path(root) / JOURNAL
+    try:
+        with journal.open('a') as f:
+            f.write(json.dumps(entry) + '\n')
+    except OSError as err:
+        raise write_error(journal, err) from err
     os.replace(tmp_bag, final)
     partial.rmdir()
-    return {'path': job.path, 'layout': job.layout_id, 'role': job.role, 'seed': int(seed),
-            'event': str(ep.event), 'steps': int(len(ep.actions)),
-            'sha256': bag_sha256(final)}
+    return entry
 
 
 def _write_json(path: pathlib.Path, data: dict) -> None:
     tmp = path.with_name(path.name + '.tmp')
-    tmp.write_text(json.dumps(data, indent=1) + '\n')
+    try:
+        tmp.write_text(json.dumps(data, indent=1) + '\n')
+    except OSError as err:
+        raise write_error(tmp, err) from err
     os.replace(tmp, path)
 
 
@@ -245,19 +265,28 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
                                        'choose another --out')
         known = {b['path']: b for b in old['bags']}
         known.update(_read_journal(root / JOURNAL))
+    elif any(p.name != MANIFEST + '.tmp' for p in root.iterdir()):
+        raise ManifestError(root, f'is not empty and holds no {MANIFEST} of generate; not '
+                                  'touching it: choose a new or empty --out')
     layouts = plan_layouts(cfg)
     jobs = plan_bags(cfg, layouts)
-    done, todo = {}, []
+    done, todo, redo = {}, [], []
     for job in jobs:
         final = root / job.path
         entry = known.get(job.path)
-        if final.is_dir() and entry is not None and bag_sha256(final) == entry['sha256']:
+        ours = entry is not None and _is_bag_dir(final)
+        if ours and bag_sha256(final) == entry['sha256']:
             done[job.path] = entry
             continue
-        if final.exists():
-            log.info('%s: incomplete or checksum mismatch; redoing', final)
-            shutil.rmtree(final)
+        if ours:
+            redo.append(final)
+        elif final.exists() or final.is_symlink():
+            raise ManifestError(final, f'exists and is not a bag that {mpath} lists; not '
+                                       'overwriting it: move it away or choose another --out')
         todo.append(job)
+    for final in redo:          # only after every path was checked: all or nothing
+        log.info('%s: incomplete or checksum mismatch; redoing', final)
+        shutil.rmtree(final)
     log.info('%d bags kept, %d to write', len(done), len(todo))
 
     def manifest(complete: bool) -> dict:
@@ -281,12 +310,9 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
         # script without a __main__ guard (e.g. the venv's `micrl`) would run again in each.
         pool = mp.get_context('fork').Pool(cfg.jobs, _worker_init, (cfg.mode, cfg.n_headings))
         results = pool.imap_unordered(_run_job, args, chunksize=4)
-    journal = (root / JOURNAL).open('a')
     try:
-        for entry in results:
+        for entry in results:       # each one already journalled by _run_job
             done[entry['path']] = entry
-            journal.write(json.dumps(entry) + '\n')
-            journal.flush()
             bar.update(1)
             if time.monotonic() - last > _MANIFEST_PERIOD_S:
                 _write_json(mpath, manifest(False))
@@ -297,12 +323,19 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
             pool.terminate()
         elif _ENV is not None:
             _ENV.close()
-        journal.close()
         final = manifest(len(done) == len(jobs))
         _write_json(mpath, final)
         if final['complete']:
-            (root / JOURNAL).unlink()
+            (root / JOURNAL).unlink(missing_ok=True)
     return final
+
+
+def _is_bag_dir(path: pathlib.Path) -> bool:
+    """True when path is a real directory holding nothing but a bag's two files (what
+    write_episode_bag writes); anything else there is not generate's to delete."""
+    if path.is_symlink() or not path.is_dir():
+        return False
+    return {p.name for p in path.iterdir()} <= {'metadata.yaml', f'{path.name}.mcap'}
 
 
 def _read_journal(path: pathlib.Path) -> dict:
@@ -416,8 +449,7 @@ def main(argv=None) -> int:
         t0 = time.monotonic()
         m = generate(cfg, progress=not ns.quiet)
     except (ValueError, RuntimeError, OSError) as err:
-        print(f'generate: {err}', file=sys.stderr)
-        return 2
+        return report('generate', err, 2)
     size = sum(f.stat().st_size for f in pathlib.Path(cfg.out).rglob('*') if f.is_file())
     print(f'generate: {len(m["bags"])} bags, {len(m["layouts"])} layouts in {cfg.out} '
           f'({size / 1e6:.1f} MB, {time.monotonic() - t0:.1f} s, step {ARENA.step} m)')

@@ -9,7 +9,12 @@ reliable when every publisher is), and messages are stored as the raw CDR bytes 
 (no decode/encode). The offered QoS of the publishers is stored with each topic so a latched
 topic replays latched. The bag is flushed every ``flush_period`` seconds (default 0.5), so
 a recorder killed with SIGKILL loses at most that much. An existing output path is never
-overwritten: one line on stderr and exit code 2.
+overwritten: one line on stderr and exit code 2. A write that fails (a full disk) ends the
+recording with one line naming the bag and exit code 2.
+
+Log: 'waiting for publishers' at the start; then, per topic, 'recording TOPIC ...' only once
+its subscription exists and has matched a publisher (at the discovery tick after the one that
+created it), so what is published after that line is in the bag.
 
 Parameters (override with --ros-args -p name:=value): output, topics, flush_period,
 qos_depth, duration (s from the first subscription; 0 = until interrupted).
@@ -35,7 +40,14 @@ from rosbags.interfaces import (
     QosTime,
 )
 
-from demo_recorder.bag import MARKERS_TOPIC, POSE_TOPIC, BagWriter, recover_bag, typestore
+from demo_recorder.bag import (
+    MARKERS_TOPIC,
+    POSE_TOPIC,
+    BagWriter,
+    WriteError,
+    recover_bag,
+    typestore,
+)
 from drone_sim.nodes import run_node
 
 
@@ -110,15 +122,25 @@ class Recorder(Node):
             duration=float(self.declare_parameter('duration', d.duration).value))
         self.bag = BagWriter(self.config.output, flush_period_s=self.config.flush_period).open()
         self.subscriptions_by_topic = {}
+        self._announced = set()     # topics whose 'recording' line was logged
         self.connections = {}
         self.counts = {t: 0 for t in self.config.topics}
         self._skipped = set()
         self._start = None          # set at the first subscription; duration counts from it
         self.create_timer(0.1, self._discover)
         self.create_timer(self.config.flush_period, self.bag.flush)
+        self.get_logger().info(f'writing {self.config.output}; waiting for publishers of '
+                               f'{", ".join(self.config.topics)}')
         self._discover()
-        self.get_logger().info(f'recording {", ".join(self.config.topics)} to '
-                               f'{self.config.output}')
+
+    def _announce(self) -> None:
+        """Log 'recording TOPIC' for each subscription made at an earlier tick that has
+        matched a publisher: only from then on is a published message sure to be stored."""
+        for topic, sub in self.subscriptions_by_topic.items():
+            if topic not in self._announced and sub.get_publisher_count() > 0:
+                self._announced.add(topic)
+                self.get_logger().info(f'recording {topic} [{self.connections[topic].msgtype}]'
+                                       f' to {self.config.output}')
 
     def _discover(self) -> None:
         if self.config.duration > 0.0 and self._start is not None:
@@ -127,6 +149,7 @@ class Recorder(Node):
                 self.get_logger().info(f'duration {self.config.duration} s reached')
                 self.context.try_shutdown()
                 return
+        self._announce()
         types = dict(self.get_topic_names_and_types())
         for topic in self.config.topics:
             if topic in self.subscriptions_by_topic or topic in self._skipped:
@@ -149,8 +172,8 @@ class Recorder(Node):
                 self._start = self.get_clock().now()
             self.subscriptions_by_topic[topic] = self.create_subscription(
                 message_class(msgtype), topic, self._callback(topic, conn), qos, raw=True)
-            self.get_logger().info(f'subscribed {topic} [{msgtype}] '
-                                   f'{qos.durability.name.lower()}')
+            self.get_logger().debug(f'subscribed {topic} [{msgtype}] '
+                                    f'{qos.durability.name.lower()}')
 
     def _callback(self, topic, conn):
         clock = self.get_clock()
@@ -161,11 +184,15 @@ class Recorder(Node):
         return write
 
     def destroy_node(self) -> None:
-        self.bag.close()
-        counts = ', '.join(f'{t} {n}' for t, n in self.counts.items())
-        # After a signal the context is gone: log without the node's /rosout publisher.
-        rclpy.logging.get_logger('recorder.close').info(f'closed {self.config.output}: {counts}')
-        super().destroy_node()
+        try:
+            self.bag.close()    # a no-op after a failed write (WriteError: the writer aborted)
+            if not self.bag.failed:
+                counts = ', '.join(f'{t} {n}' for t, n in self.counts.items())
+                # After a signal the context is gone: log without the node's /rosout publisher.
+                rclpy.logging.get_logger('recorder.close').info(
+                    f'closed {self.config.output}: {counts}')
+        finally:
+            super().destroy_node()
 
 
 def parse_args(argv):
@@ -191,7 +218,7 @@ def main(args=None) -> int:
     if ns.recover:
         try:
             n = recover_bag(ns.recover, ns.out)
-        except (FileExistsError, FileNotFoundError) as err:
+        except (FileExistsError, FileNotFoundError, WriteError) as err:
             print(f'record: {err}', file=sys.stderr)
             return 2
         print(f'record: recovered {n} messages from {ns.recover} into {ns.out}')

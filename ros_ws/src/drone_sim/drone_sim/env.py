@@ -34,7 +34,6 @@ import os
 import sys
 
 import numpy as np
-import pybullet as pb
 
 from drone_sim.arena import (
     ARENA,
@@ -69,6 +68,45 @@ Z_GAINS = (40.0, 12.0)
 #: A dynamic gust pushes for this long (s); the hull then coasts under velocity hold.
 GUST_TIME = 0.1
 GRAVITY = 9.81
+
+#: The pybullet module, imported by the first ``DroneEnv`` (``_pybullet``), not on import of
+#: this module, so a command that fails on bad input never loads it.
+pb = None
+
+
+def _pybullet():
+    """Import pybullet on first use (see ``pb``) with file descriptor 2 on /dev/null: its
+    import writes a 'pybullet build time: ...' banner there, which would precede a command's
+    one-line error (and be repeated by every worker process). Returns the module."""
+    global pb
+    if pb is None:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 2)
+            os.close(devnull)
+            import pybullet
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        pb = pybullet
+    return pb
+
+
+def check_start(start) -> np.ndarray:
+    """A start (x, y) or (x, y, z) as the pose (3,) (z defaults to the flight altitude);
+    ValueError when it is not finite or lies outside the arena. Needs no physics (the
+    contact check is ``DroneEnv.reset``'s)."""
+    p = np.asarray(start, dtype=float).reshape(-1)
+    if p.shape == (2,):
+        p = np.array([p[0], p[1], ARENA.altitude])
+    if p.shape != (3,) or not np.isfinite(p).all():
+        raise ValueError(f'start must be finite (x, y) or (x, y, z), got {start!r}')
+    half_z = ARENA.drone_size[2] / 2
+    if not (ARENA.inside(p[0], p[1]) and half_z < p[2] < ARENA.wall_height - half_z):
+        raise ValueError(f'start ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) lies outside the arena')
+    return p
 
 
 @dataclasses.dataclass(frozen=True)
@@ -122,6 +160,7 @@ class DroneEnv:
                 and not os.environ.get('DISPLAY'):
             # PyBullet would exit the whole process on 'cannot connect to X server'
             raise RuntimeError('the PyBullet GUI needs a display, and DISPLAY is not set')
+        _pybullet()
         self._cid = pb.connect(pb.GUI if self.config.gui else pb.DIRECT)
         if self._cid < 0:
             raise RuntimeError('could not connect to PyBullet')
@@ -259,15 +298,8 @@ class DroneEnv:
         self._place_layout(layout)
         if start is None:
             start = sample_start(self._rng)
-        p = np.asarray(start, dtype=float).reshape(-1)
-        if p.shape == (2,):
-            p = np.array([p[0], p[1], ARENA.altitude])
-        if p.shape != (3,) or not np.isfinite(p).all():
-            raise ValueError(f'start must be finite (x, y) or (x, y, z), got {start!r}')
+        p = check_start(start)
         where = f'({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f})'
-        half_z = ARENA.drone_size[2] / 2
-        if not (ARENA.inside(p[0], p[1]) and half_z < p[2] < ARENA.wall_height - half_z):
-            raise ValueError(f'start {where} lies outside the arena')
         self._place_drone(p)
         pb.resetBaseVelocity(self.drone_id, [0, 0, 0], [0, 0, 0], physicsClientId=self._cid)
         d, what = self.clearance(CONTACT_TOL)

@@ -4,7 +4,8 @@
         [--start X Y] [--gui]
 
 Prints the layout, the number of steps, the terminal event and the path length. Exit
-status 0 when the flight reached the goal, 1 when it did not, 2 on bad arguments.
+status 0 when the flight reached the goal, 1 when it did not, 2 on bad arguments (one line on
+stderr; arguments are checked before PyBullet is loaded, so no banner precedes it).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import time
 import numpy as np
 
 from drone_sim.arena import SUPPORTED_N_HEADINGS, sample_layout
-from drone_sim.env import DroneEnv, SimConfig, fly
+from drone_sim.env import DroneEnv, SimConfig, check_start, fly
 from drone_sim.expert import ExpertPilot
 from drone_sim.interfaces import MODES
 
@@ -43,6 +44,8 @@ def main(argv=None) -> int:
     try:
         cfg = SimConfig(mode=args.mode, n_headings=args.headings, gust_prob=args.gusts,
                         gui=args.gui)
+        if args.start is not None:
+            check_start(args.start)
     except ValueError as e:
         print(f'fly: {e}', file=sys.stderr)
         return 2

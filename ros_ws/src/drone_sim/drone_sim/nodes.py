@@ -7,7 +7,9 @@ a ``drone_sim.errors.MicrlError`` (its ``exit_code``) or one of ``errors`` (exit
 as one line ``prog: message`` on stderr (``errors.report``); then spin until Ctrl-C or an
 external shutdown, destroy the node, ``try_shutdown``. ``spin`` replaces ``rclpy.spin`` for
 nodes that decide when they are done (``adapt --once``) and returns the exit code; a node
-interrupted while its ``failed`` attribute is true exits 1.
+interrupted while its ``failed`` attribute is true exits 1. A ``MicrlError`` raised while
+spinning (a callback's full disk under ``record``) or by ``destroy_node`` is reported the same
+way, once, never as a traceback.
 """
 
 from __future__ import annotations
@@ -26,12 +28,18 @@ def run_node(prog: str, factory, ros_args=None, errors=(ValueError,), spin=None)
     except (MicrlError, *errors) as err:
         rclpy.try_shutdown()
         return report(prog, err)
-    code = 0
+    code, reported = 0, False
     try:
         code = spin(node) if spin is not None else rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 1 if getattr(node, 'failed', False) else 0
+    except MicrlError as err:
+        code, reported = report(prog, err), True
     finally:
-        node.destroy_node()
+        try:
+            node.destroy_node()
+        except MicrlError as err:
+            if not reported:
+                code = report(prog, err)
         rclpy.try_shutdown()
     return int(code or 0)

@@ -14,6 +14,13 @@ Topics (design.md, 'ROS interfaces'):
 After a terminal event the drone does not move (headings and paths are ignored, with a
 warning) until ``~/reset``.
 
+A path with a waypoint outside the free arena (``ARENA.free_bounds()``: drone-centre
+positions whose hull touches no wall) is refused whole, not clipped: one warning names the
+first such waypoint and the bounds, and the drone keeps whatever it was doing (hovering, or
+the previous path). Flying toward such a waypoint could only end in a wall, and a clipped
+path would be one the planner never made. A path with NaN or infinite waypoints is refused
+the same way.
+
 Parameters: goal_x, goal_y, obstacle_x, obstacle_y (the layout; when the goal is not given,
 the layout is sampled from layout_seed), start_x, start_y (default: drawn from the start
 distribution), mode (kinematic|dynamic), rate (Hz), gust_prob, seed, n_headings.
@@ -117,6 +124,20 @@ def config_from_params(params: dict) -> SimNodeConfig:
                          n_headings=int(p.get('n_headings', DEFAULT_N_HEADINGS)))
 
 
+def path_problem(waypoints: np.ndarray) -> str | None:
+    """Why a path (N, 2) cannot be flown, or None: a non-finite waypoint, or one outside the
+    free arena (``ARENA.free_bounds()``), naming the first such waypoint and the bounds."""
+    x_lo, x_hi, y_lo, y_hi = ARENA.free_bounds()
+    eps = 1e-9  # rounding of a planner's on-the-bound waypoints
+    for i, (x, y) in enumerate(waypoints):
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return f'waypoint {i} ({x}, {y}) is NaN or infinite'
+        if not (x_lo - eps <= x <= x_hi + eps and y_lo - eps <= y <= y_hi + eps):
+            return (f'waypoint {i} ({x:.3f}, {y:.3f}) lies outside the arena: the drone centre '
+                    f'must stay in x [{x_lo:.4f}, {x_hi:.4f}], y [{y_lo:.4f}, {y_hi:.4f}] m')
+    return None
+
+
 def follow_step(pose, waypoints: np.ndarray, k: int, heading_set: np.ndarray):
     """Next heading toward waypoint k of a path; returns (k', heading index or None).
 
@@ -202,10 +223,15 @@ class SimNode(Node):
             self.get_logger().warning(f'ignoring heading: {e}')
 
     def on_path(self, msg: Path) -> None:
+        if self.env.event.terminal:
+            self.get_logger().warning(f'ignoring path: flight ended ({self.env.event.value});'
+                                      ' call ~/reset')
+            return
         pts = np.array([[ps.pose.position.x, ps.pose.position.y] for ps in msg.poses],
                        dtype=float).reshape(-1, 2)
-        if not np.isfinite(pts).all():
-            self.get_logger().warning('ignoring path with NaN or infinite waypoints')
+        problem = path_problem(pts)
+        if problem is not None:
+            self.get_logger().warning(f'ignoring path of {len(pts)} waypoints: {problem}')
             return
         self._path, self._k = pts, 0
         self.get_logger().info(f'following a path of {len(pts)} waypoints')
