@@ -229,3 +229,26 @@ def test_ctrl_c_saves_a_resumable_checkpoint(dataset, tmp_path):
     assert main(['--data', str(dataset), '--out', str(out), '--resume', str(out),
                  '--iterations', str(done + 1)] + FAST) == 0
     assert Prior.load(out).metadata['iterations'] == done + 1
+
+
+def test_full_disk_keeps_the_last_checkpoint(dataset, tmp_path):
+    """A full disk (a file-size limit: EFBIG) while saving: one line naming the checkpoint,
+    exit 2, no temporary file, the earlier checkpoint intact and loadable."""
+    import resource
+    import subprocess
+    import sys
+
+    out = tmp_path / 'p.pt'
+    assert main(['--data', str(dataset), '--out', str(out), '--iterations', '1'] + FAST) == 0
+    before = out.read_bytes()
+
+    def small_files():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (len(before) // 2, resource.RLIM_INFINITY))
+
+    r = subprocess.run([sys.executable, '-m', 'micrl_planner.train', '--data', str(dataset),
+                        '--out', str(out), '--resume', str(out), '--iterations', '2'] + FAST,
+                       capture_output=True, text=True, timeout=300, preexec_fn=small_files)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines() == [f'train: {out}: cannot write (File too large)']
+    assert out.read_bytes() == before and not list(tmp_path.glob('*.tmp'))
+    assert Prior.load(out).metadata['iterations'] == 1

@@ -52,7 +52,9 @@ def save_checkpoint(path, tensors: dict, metadata: dict, n_headings: int) -> pat
     """Write tensors (name -> Tensor) and JSON-serialisable metadata to ``path``.
 
     The arena geometry, heading set, package and torch versions are added to the metadata.
-    Writes to a temporary file first, then renames, so a crash never leaves half a prior.
+    Writes to a temporary file first, then renames, so a crash never leaves half a prior;
+    a write that fails (a full disk) removes the temporary file, keeps an earlier ``path``
+    and raises CheckpointError naming ``path``.
     """
     path = pathlib.Path(path)
     meta = dict(metadata)
@@ -69,8 +71,12 @@ def save_checkpoint(path, tensors: dict, metadata: dict, n_headings: int) -> pat
     buf = io.BytesIO()   # a buffer, so the archive's inner name never depends on the file's
     torch.save(payload, buf)
     tmp = path.with_name(path.name + '.tmp')
-    tmp.write_bytes(buf.getvalue())
-    tmp.replace(path)
+    try:
+        tmp.write_bytes(buf.getvalue())
+        tmp.replace(path)
+    except OSError as exc:        # a full disk: no half-written file left, the old one kept
+        tmp.unlink(missing_ok=True)
+        raise CheckpointError(f'{path}: cannot write ({exc.strerror or exc})') from None
     return path
 
 

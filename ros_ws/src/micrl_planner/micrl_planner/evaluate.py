@@ -121,6 +121,16 @@ def load_priors(specs, n_headings: int) -> dict:
 
 
 def main(argv=None) -> int:
+    """Console script; Ctrl-C: one line, exit 130, no results file (``--cache`` keeps every
+    model adapted so far, so a rerun with it resumes where this one stopped adapting)."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        print('evaluate: interrupted; no results written', file=sys.stderr)
+        return 130
+
+
+def _main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.WARNING)
     try:
@@ -146,13 +156,18 @@ def main(argv=None) -> int:
                                        progress=not args.quiet, cache=args.cache)
     except (MicrlError, OSError, ValueError) as exc:
         return report('evaluate', exc)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    print(table_markdown(results))       # first: a failed write below still shows the run
     tmp_out = out.with_name(out.name + '.tmp')
-    tmp_out.write_text(json.dumps(results))
-    tmp_out.replace(out)
-    if args.plots:
-        save_plots(results, tasks, models, pathlib.Path(args.plots))
-    print(table_markdown(results))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp_out.write_text(json.dumps(results))
+        tmp_out.replace(out)
+        if args.plots:
+            save_plots(results, tasks, models, pathlib.Path(args.plots))
+    except OSError as exc:
+        tmp_out.unlink(missing_ok=True)
+        return report('evaluate', OSError(f'{exc.filename or out}: cannot write '
+                                          f'({exc.strerror or exc})'))
     print(f'\nresults: {out}' + (f'   plots: {args.plots}/' if args.plots else ''))
     if args.check:
         return check(results)

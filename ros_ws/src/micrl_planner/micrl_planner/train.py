@@ -284,9 +284,21 @@ def _main(argv=None) -> int:
                    extra_meta={'dataset': dataset.digest, 'dataset_source': dataset.source,
                                'iterations': trainer.iteration, 'curve': curve})
         if curve:
-            save_curve(curve, curve_png, f'{args.method} on {dataset.source}')
+            try:
+                save_curve(curve, curve_png, f'{args.method} on {dataset.source}')
+            except OSError as exc:
+                raise ck.CheckpointError(f'{curve_png}: cannot write '
+                                         f'({exc.strerror or exc})') from None
 
+    try:
+        return _loop(args, trainer, curve, counter, save, out)
+    except ck.CheckpointError as exc:        # a full disk: the last good checkpoint is kept
+        return _fail(str(exc))
+
+
+def _loop(args, trainer, curve, counter, save, out) -> int:
     from tqdm import tqdm
+
     t0 = time.perf_counter()
     bar = tqdm(total=args.iterations, initial=min(trainer.iteration, args.iterations),
                desc=f'train {args.method}', file=sys.stderr, disable=args.no_progress)
