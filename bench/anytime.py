@@ -25,20 +25,9 @@ import sys
 import tempfile
 
 import numpy as np
-from scipy import stats
 
 from micrl_planner import evaluate as ev
 from micrl_planner.methods import Prior
-
-
-def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
-    """Mean of a − b and its 95 % t-interval over layouts."""
-    d = a - b
-    m = float(d.mean())
-    if len(d) < 2 or d.std(ddof=1) == 0:
-        return m, m, m
-    h = float(stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d)))
-    return m, m - h, m + h
 
 
 def run(args) -> dict:
@@ -88,9 +77,9 @@ def report(out: dict, ref: str = 'micrl') -> str:
             d = dc = '—'
             rr = out['rows'].get(ref, {}).get(b)
             if name != ref and rr is not None:
-                m, lo, hi = paired(np.asarray(rr['sr']), np.asarray(r['sr']))
+                m, lo, hi = ev.paired(np.asarray(rr['sr']), np.asarray(r['sr']))
                 d = f'{m:+.3f} [{lo:+.3f}, {hi:+.3f}]'
-                m, lo, hi = paired(np.asarray(rr['cvr']), np.asarray(r['cvr']))
+                m, lo, hi = ev.paired(np.asarray(rr['cvr']), np.asarray(r['cvr']))
                 dc = f'{m:+.3f} [{lo:+.3f}, {hi:+.3f}]'
             lines.append(f"| {b} | {name} | {r['sr_mean']:.2f} ± {r['sr_std']:.2f} | "
                          f"{r['cvr_mean']:.2f} ± {r['cvr_std']:.2f} | {r['solver_calls']:.0f} | "

@@ -193,3 +193,48 @@ def test_tampered_test_bag_refused(tmp_path):
                        '--rollouts', '1', timeout=120)
     assert bad.returncode == 2 and 'does not match its sha256' in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_roc_auc_is_the_pairwise_rank_statistic():
+    import numpy as np
+
+    from micrl_planner.evaluation.constraint import roc_auc
+
+    rng = np.random.default_rng(0)
+    pos, neg = rng.integers(0, 5, 30).astype(float), rng.integers(0, 5, 40).astype(float)
+    pairs = np.mean([(p > n) + 0.5 * (p == n) for p in pos for n in neg])
+    assert abs(roc_auc(pos, neg) - pairs) < 1e-12
+    assert roc_auc([2.0, 3.0], [0.0, 1.0]) == 1.0 and roc_auc([1.0], [1.0]) == 0.5
+
+
+def test_constraint_scores_of_a_cost_that_is_the_obstacle():
+    """A cost network fitted to the obstacle (high inside the hull-grown box, low outside)
+    scores AUC ≈ 1 and forbids almost no free cell; the networks' initial cost ≈ 0.5 / 0."""
+    import numpy as np
+    import torch
+
+    from drone_sim.arena import Layout
+    from micrl_planner.evaluation.constraint import constrained_cells, constraint_scores
+    from micrl_planner.methods import AdaptedModel, build_model, default_config
+
+    layout = Layout(goal=(5.0, 10.5), obstacle=(1.0, 4.5))
+    cfg = default_config(fourier=4)
+    theta, omega = build_model(cfg).initial()
+    init = AdaptedModel.from_params('micrl', cfg, theta, omega, layout.goal_box(), 0)
+    s0 = constraint_scores(init, layout)
+    assert s0['free_forbidden'] == 0.0 and 0.2 < s0['auc'] < 0.8
+    lat = init.model.lattice
+    inside = torch.as_tensor(constrained_cells(lat.xs, lat.ys, layout).reshape(-1))
+    eta = omega.clone().requires_grad_(True)
+    opt = torch.optim.Adam([eta], lr=1e-2)
+    F = init.model.F
+    for _ in range(150):
+        c = init.model.c(eta, F).mean(dim=1)
+        loss = ((c - 50.0 * inside) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    fitted = AdaptedModel.from_params('micrl', cfg, theta, eta.detach(), layout.goal_box(), 0)
+    s1 = constraint_scores(fitted, layout)
+    assert s1['auc'] > 0.95 and s1['free_forbidden'] < 0.05, s1
+    assert np.isfinite(s1['auc'])

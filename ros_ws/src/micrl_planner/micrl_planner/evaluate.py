@@ -22,7 +22,9 @@ results.json (format_version 1)::
     {"format_version": 1, "protocol": str, "mode": str, "gust_prob": float, "seed": int,
      "rollouts": int, "tasks": int, "budget": int | null,
      "methods": {name: {"sr_mean", "sr_std", "cvr_mean", "cvr_std",
-                        "greedy_sr", "greedy_cvr", "solver_calls", "adapt_s"}},
+                        "greedy_sr", "greedy_cvr", "solver_calls", "adapt_s",
+                        "constraint_auc", "constraint_auc_std", "constraint_auc_tasks",
+                        "free_forbidden"}},
      "published": {name: {"sr": [mean, std], "cvr": [mean, std]}},
      "episodes": [{"method", "task", "layout": {"goal": [x, y], "obstacle": [x, y]},
                    "kind": "rollout" | "greedy", "start": [x, y, z],
@@ -30,6 +32,8 @@ results.json (format_version 1)::
 
 SR and CVR of a method are the mean ± std over test layouts of each layout's rate over its R
 stochastic rollouts (greedy episodes are reported on their own as greedy_sr / greedy_cvr).
+constraint_auc (mean, std, per layout) and free_forbidden score each adapted cost map as the
+constraint (``evaluation.constraint``; null for the expert).
 
 ``--cache DIR`` keeps every adapted model (θ', η', solver calls, adaptation time) in DIR as a
 safe checkpoint keyed by method, demonstrations, prior, budget and seed; a later run of

@@ -4,7 +4,8 @@
     tasks      TestTask, tasks_from_manifest / tasks_from_seed / with_extra_demos, starts
     cache      adapt_cached: the adapted-model cache
     protocol   run_protocol(cfg, tasks, adapters) and evaluate(cfg, tasks, priors)
-    report     table_markdown, save_plots, check (the CI gate)
+    report     table_markdown, save_plots, check (the CI gate), paired (95 % interval)
+    constraint constraint_scores: the learned cost scored as the constraint (ROC AUC)
 """
 
 from micrl_planner.evaluation.cache import adapt_cached
@@ -30,7 +31,7 @@ from micrl_planner.evaluation.protocol import (
     run_protocol,
     summarise,
 )
-from micrl_planner.evaluation.report import check, save_plots, table_markdown
+from micrl_planner.evaluation.report import check, paired, save_plots, table_markdown
 from micrl_planner.evaluation.tasks import (
     TEST_SEED_OFFSET,
     TestTask,
@@ -42,6 +43,6 @@ from micrl_planner.evaluation.tasks import (
 
 __all__ = ['DEFAULT_GUSTS', 'EXPERT', 'FORMAT_VERSION', 'MODES', 'PROTOCOLS', 'TEST_SEED_OFFSET',
            'EvalConfig', 'EvaluateError', 'TestTask', 'adapt_cached', 'check', 'episode_record',
-           'evaluate', 'fly_expert', 'fly_policy', 'label', 'published', 'rates', 'rollout_seeds',
-           'row_names', 'run_protocol', 'save_plots', 'starts', 'summarise', 'table_markdown',
-           'tasks_from_manifest', 'tasks_from_seed', 'with_extra_demos']
+           'evaluate', 'fly_expert', 'fly_policy', 'label', 'paired', 'published', 'rates',
+           'rollout_seeds', 'row_names', 'run_protocol', 'save_plots', 'starts', 'summarise',
+           'table_markdown', 'tasks_from_manifest', 'tasks_from_seed', 'with_extra_demos']

@@ -6,7 +6,9 @@
 An adapter is ``adapter(task_index, task) -> (model, seconds)`` with ``model.policy(states)``
 and ``model.solver_calls`` (``methods.AdaptedModel``); the row ``'expert'`` flies the expert
 and needs none. Per task: R stochastic rollouts from ``tasks.starts`` plus the greedy plan
-from the demonstration start, seeds shared by every row (paired comparisons).
+from the demonstration start, seeds shared by every row (paired comparisons). Every adapted
+model's cost map is scored as a constraint (``constraint.constraint_scores``: ROC AUC of
+obstacle against free cells, the share of free cells it forbids).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 from drone_sim.arena import Event
 from micrl_planner.evaluation.cache import adapt_cached
 from micrl_planner.evaluation.config import EXPERT, FORMAT_VERSION, EvalConfig, published
+from micrl_planner.evaluation.constraint import constraint_scores
 from micrl_planner.evaluation.tasks import TestTask, starts
 
 
@@ -86,9 +89,11 @@ def run_protocol(cfg: EvalConfig, tasks: list[TestTask], adapters: dict, progres
     from tqdm import tqdm
 
     from drone_sim.env import DroneEnv, SimConfig
+    from micrl_planner.prior import AdaptedModel
 
     episodes, models = [], {}
-    stats = {m: {'solver_calls': [], 'adapt_s': []} for m in adapters}
+    stats = {m: {'solver_calls': [], 'adapt_s': [], 'auc': [], 'free_forbidden': []}
+             for m in adapters}
     sim = SimConfig(mode=cfg.mode, n_headings=cfg.n_headings, gust_prob=cfg.gust_prob)
     bar = tqdm(total=len(tasks) * len(adapters), desc='evaluate', disable=not progress,
                file=sys.stderr)
@@ -109,6 +114,10 @@ def run_protocol(cfg: EvalConfig, tasks: list[TestTask], adapters: dict, progres
                 stats[row]['solver_calls'].append(model.solver_calls)
                 if keep_models:
                     models[(row, task.task_id)] = model
+                if isinstance(model, AdaptedModel):
+                    scores = constraint_scores(model, task.layout)
+                    stats[row]['auc'].append(scores['auc'])
+                    stats[row]['free_forbidden'].append(scores['free_forbidden'])
                 for k, s in enumerate(task_starts):
                     ep = fly_policy(env, task.layout, model.policy, s, seeds[k], greedy=False)
                     episodes.append(episode_record(row, task, ep, 'rollout', s))
@@ -124,6 +133,11 @@ def run_protocol(cfg: EvalConfig, tasks: list[TestTask], adapters: dict, progres
         calls, secs = stats[m]['solver_calls'], stats[m]['adapt_s']
         summary[m]['solver_calls'] = float(np.mean(calls)) if calls else 0.0
         summary[m]['adapt_s'] = float(np.mean(secs)) if secs else 0.0
+        auc, forbid = stats[m]['auc'], stats[m]['free_forbidden']
+        summary[m]['constraint_auc'] = float(np.mean(auc)) if auc else None
+        summary[m]['constraint_auc_std'] = float(np.std(auc)) if auc else None
+        summary[m]['constraint_auc_tasks'] = [float(v) for v in auc]
+        summary[m]['free_forbidden'] = float(np.mean(forbid)) if forbid else None
     return summary, episodes, models
 
 
