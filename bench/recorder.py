@@ -20,7 +20,7 @@ import sys
 import tempfile
 import time
 
-from drone_sim.interfaces import POSE_TOPIC
+from drone_sim.interfaces import POSE_TOPIC, absolute
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     p.add_argument('--out', default=None, help='bag directory (default: a temporary one)')
     p.add_argument('--publish', action='store_true', help=argparse.SUPPRESS)
     ns = p.parse_args(argv)
-    topic = POSE_TOPIC
+    topic = absolute(POSE_TOPIC)   # the name in a bag recorded without a namespace
     if ns.publish:
         return publish(ns.rate, ns.seconds, topic)
 

@@ -42,7 +42,8 @@ def bags(tmp_path_factory) -> dict[str, pathlib.Path]:
     out['truncated'] = trunc
     t = [k * 10_000_000 for k in range(20)]
     xyz = np.column_stack([np.full(20, 3.5), np.linspace(1.0, 3.0, 20), np.ones(20)])
-    out['no_poses'] = write_pose_bag(root / 'no_poses', t, xyz, topic='/other/pose')
+    # the layout only: no PoseStamped topic (one on any other name would be used, e.g. MAVROS's)
+    out['no_poses'] = write_pose_bag(root / 'no_poses', [], np.zeros((0, 3)), layout=LAYOUT)
     bad = xyz.copy()
     bad[5, 0] = np.nan
     out['nan'] = write_pose_bag(root / 'nan', t, bad)

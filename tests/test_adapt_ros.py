@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import rclpy
 from conftest import executable, ros_env
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -28,6 +29,7 @@ from demo_recorder.loader import load_demonstration
 from drone_sim.arena import Layout
 from drone_sim.env import DroneEnv, SimConfig
 from drone_sim.expert import demonstrate
+from drone_sim.ros_msgs import pose_msg
 from micrl_planner import mavlink as mv
 from micrl_planner.adapt import GoalRegion
 from micrl_planner.data import goal_box_of
@@ -321,3 +323,49 @@ def test_markerless_bag_plans_to_the_last_pose_and_streams_setpoints(vicon_bag):
             adapt.kill()
         ap.stop.set()
         ap.join(timeout=5)
+
+
+def test_plans_from_a_best_effort_pose_publisher(bag):
+    """A best-effort /drone/pose publisher (MAVROS, the uXRCE-DDS bridge, a mocap driver):
+    adapt, which subscribes best effort, plans from its pose."""
+    listener = Listener()
+    best_effort = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST,
+                             reliability=ReliabilityPolicy.BEST_EFFORT)
+    pub = listener.node.create_publisher(PoseStamped, '/drone/pose', best_effort)
+    adapt = Proc(adapt_cmd(bag, '--ros-args', '-p', 'pose_timeout_s:=30.0'))
+
+    def planned():
+        pub.publish(pose_msg(1.5, 2.0, 0.0, 0))         # 20 Hz, while waiting
+        return listener.paths
+    try:
+        listener.spin_until(planned, DEADLINE, '/planner/path', [adapt])
+        adapt.wait_for('plan from /drone/pose at (1.50, 2.00)', 10.0)
+        assert np.allclose(path_points(listener.paths[-1])[0, :2], [1.5, 2.0])
+    finally:
+        listener.close()
+        adapt.kill()
+
+
+def test_a_pose_in_another_frame_is_not_planned_from(bag):
+    """A /drone/pose in frame 'odom' is ignored with a warning: the plan starts at the
+    demonstration's start after pose_timeout_s, not at that pose."""
+    demo = load_demonstration(bag)
+    listener = Listener()
+    pub = listener.node.create_publisher(PoseStamped, '/drone/pose', 10)   # reliable
+    msg = pose_msg(1.5, 2.0, 0.0, 0)
+    msg.header.frame_id = 'odom'
+    adapt = Proc(adapt_cmd(bag, '--ros-args', '-p', 'pose_timeout_s:=3.0'))
+
+    def planned():
+        pub.publish(msg)
+        return listener.paths
+    try:
+        listener.spin_until(planned, DEADLINE, '/planner/path', [adapt])
+        adapt.wait_for('plan from the demonstration start', 10.0)
+        assert "ignoring a /drone/pose pose: frame 'odom', expected 'map'" in adapt.output
+        assert '[WARN]' in next(ln for ln in adapt.lines if 'ignoring a /drone/pose' in ln)
+        assert 'plan from /drone/pose' not in adapt.output
+        assert np.allclose(path_points(listener.paths[-1])[0], demo.states[0], atol=1e-9)
+    finally:
+        listener.close()
+        adapt.kill()

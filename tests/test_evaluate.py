@@ -8,6 +8,7 @@ or the pooled prior's, or its CVR exceeds ICRL's.
 import json
 import subprocess
 
+import numpy as np
 import pytest
 from conftest import bad_priors, executable, ros_env
 
@@ -31,8 +32,14 @@ def test_expert_evaluation_writes_documented_results(tmp_path):
     assert res['format_version'] == 1 and res['protocol'] == 'generalize'
     assert set(res['methods']['expert']) >= {'sr_mean', 'sr_std', 'cvr_mean', 'cvr_std'}
     assert len(res['episodes']) == 2 * 3
+    expert = res['methods']['expert']
+    assert expert['spl_mean'] == 1.0 and expert['greedy_sr'] is None   # its own reference
+    assert 0.0 < expert['clearance_min'] <= expert['clearance_median']
+    assert '| SPL | 1.00 |' in proc.stdout
     for e in res['episodes']:
-        assert set(e) >= {'method', 'task', 'layout', 'kind', 'path', 'event'}
+        assert set(e) >= {'method', 'task', 'layout', 'kind', 'path', 'event', 'length',
+                          'ref_length', 'clearance'}
+        assert e['length'] == e['ref_length'] > 0 and e['clearance'] > 0
         assert len(e['layout']['goal']) == 2 and len(e['layout']['obstacle']) == 2
         assert e['kind'] == 'rollout' and e['event'] == 'goal'
         x, y = e['path'][0][:2]
@@ -63,6 +70,17 @@ def test_bad_input_one_line(tmp_path, args, words):
     assert proc.returncode == 2
     assert words in proc.stderr and 'Traceback' not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_spl_weighs_each_success_by_the_expert_length():
+    from micrl_planner.evaluation import protocol as pr
+
+    eps = [{'method': 'm', 'task': 'a', 'kind': 'rollout', 'event': ev, 'length': p,
+            'ref_length': 10.0} for ev, p in (('goal', 10.0), ('goal', 20.0), ('obstacle', 5.0),
+                                               ('goal', 8.0))]
+    assert pr.spl(eps, 'm', ['a'])[0] == (1.0 + 0.5 + 0.0 + 1.0) / 4
+    assert np.isnan(pr.spl(eps, 'm', ['b'])[0])
+    assert pr.path_length([[0, 0, 1], [3, 4, 1], [3, 5, 2]]) == 6.0
 
 
 def test_summary_and_gate_logic():

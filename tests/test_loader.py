@@ -19,7 +19,13 @@ from demo_recorder.bag import (
     write_episode_bag,
     write_pose_bag,
 )
-from demo_recorder.loader import BagError, load_demonstration, resample_path
+from demo_recorder.loader import (
+    BagError,
+    load_demonstration,
+    markers_topics_of,
+    pose_topic_of,
+    resample_path,
+)
 from drone_sim.arena import ARENA, Layout, headings, nearest_heading, sample_layouts
 from drone_sim.ros_msgs import layout_markers
 
@@ -207,3 +213,54 @@ def test_console_command_turns_bag_error_into_exit_2(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and str(bag) in lines[0] and 'truncated or corrupt MCAP' in lines[0]
     assert 'Traceback' not in r.stderr
+
+
+def test_the_pose_topic_is_found_by_name_suffix_or_type():
+    """/drone/pose; else the one */drone/pose (a namespaced recording); else the one
+    PoseStamped topic (a real drone's); several candidates are an error naming them."""
+    pose, marks = 'geometry_msgs/msg/PoseStamped', MARKERS_TYPE
+    assert pose_topic_of({'/drone/pose': pose, '/uav1/drone/pose': pose}) == '/drone/pose'
+    assert pose_topic_of({'/uav1/drone/pose': pose, '/uav1/arena/markers': marks,
+                          '/vicon/pose': pose}) == '/uav1/drone/pose'
+    assert pose_topic_of({'/mavros/local_position/pose': pose}) == \
+        '/mavros/local_position/pose'
+    assert pose_topic_of({'/arena/markers': marks}) is None
+    with pytest.raises(ValueError, match='/uav1/drone/pose, /uav2/drone/pose'):
+        pose_topic_of({'/uav2/drone/pose': pose, '/uav1/drone/pose': pose})
+    with pytest.raises(ValueError, match='several pose topics'):
+        pose_topic_of({'/a/pose': pose, '/b/pose': pose})
+    assert markers_topics_of('/uav1/drone/pose') == ('/uav1/arena/markers', '/arena/markers')
+    assert markers_topics_of('/drone/pose') == markers_topics_of('/x/pose') == (MARKERS_TOPIC,)
+
+
+def test_namespaced_and_foreign_pose_topics_load(tmp_path):
+    """A bag recorded under /uav1 (its layout beside the poses) and a MAVROS-named one load
+    without naming the topic; two vehicles in one bag need the topic named."""
+    from drone_sim.ros_msgs import pose_msg
+
+    xyz = [(3.5, 1.0 + 0.1 * k, 1.0) for k in range(20)]
+    other = Layout(goal=(2.0, 10.5), obstacle=(3.2, 4.3))
+    with BagWriter(tmp_path / 'fleet', flush_period_s=None) as bag:
+        for ns, layout in (('/uav1', LAYOUT), ('/uav2', other)):
+            m = bag.add_topic(f'{ns}/arena/markers', MARKERS_TYPE, [LATCHED_QOS])
+            bag.write(m, 0, serialize_message(layout_markers(layout)))
+            c = bag.add_topic(f'{ns}/drone/pose', 'geometry_msgs/msg/PoseStamped', [POSE_QOS])
+            for k, p in enumerate(xyz if ns == '/uav1' else xyz[:5]):
+                bag.write(c, k + 1, serialize_message(pose_msg(*p, t_ns=k)))
+    with pytest.raises(BagError, match='several pose topics'):
+        load_demonstration(bag.path)
+    demo = load_demonstration(bag.path, topic='/uav1/drone/pose')
+    assert len(demo) == 19
+    np.testing.assert_allclose(demo.layout.obstacle, LAYOUT.obstacle, atol=1e-9)
+    demo = load_demonstration(bag.path, topic='/uav2/drone/pose')     # its own layout
+    assert len(demo) == 4
+    np.testing.assert_allclose(demo.layout.obstacle, other.obstacle, atol=1e-9)
+
+    uav1 = write_pose_bag(tmp_path / 'uav1', range(20), np.array(xyz),
+                          topic='/uav1/drone/pose')
+    assert len(load_demonstration(uav1)) == 19
+    mavros = write_pose_bag(tmp_path / 'mavros', range(20), np.array(xyz), layout=LAYOUT,
+                            topic='/mavros/local_position/pose')
+    demo = load_demonstration(mavros)
+    assert len(demo) == 19
+    np.testing.assert_allclose(demo.layout.obstacle, LAYOUT.obstacle, atol=1e-9)

@@ -277,3 +277,51 @@ def test_a_full_disk_ends_the_recording_with_one_line(tmp_path, publisher):
     errors = [ln for ln in err.splitlines() if not ln.startswith('[')]  # not log lines
     assert errors == [f'record: {out}: cannot write: File too large'], err
     assert 'closed' not in err
+
+
+def test_record_under_a_namespace_stores_the_namespaced_names(tmp_path):
+    """`--ros-args -r __ns:=/uav1`: the default (relative) topics resolve to /uav1/drone/pose
+    and /uav1/arena/markers, the bag holds those names, and the loader finds the poses and
+    the layout there."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from visualization_msgs.msg import MarkerArray
+
+    from demo_recorder.loader import load_demonstration
+    from drone_sim import interfaces
+    from drone_sim.ros_msgs import layout_markers, pose_msg
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('test_record_uav1', namespace='/uav1', context=ctx)
+    try:
+        node.create_publisher(MarkerArray, interfaces.MARKERS_TOPIC,
+                              interfaces.latched_qos()).publish(layout_markers(LAYOUT))
+        pub = node.create_publisher(PoseStamped, interfaces.POSE_TOPIC,
+                                    QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        out = tmp_path / 'uav1'
+        proc = start_recorder(out, '--ros-args', '-r', '__ns:=/uav1')
+        try:
+            lines = read_log(proc)
+            wait_line(lines, ']: recording /uav1/arena/markers', proc)
+            wait_line(lines, ']: recording /uav1/drone/pose', proc)
+            for k in range(20):
+                pub.publish(pose_msg(3.5, 1.0 + 0.1 * k, 1.0, k))
+                time.sleep(0.01)
+            time.sleep(0.5)
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert proc.returncode == 0, lines
+    with Reader(out) as r:
+        assert {c.topic for c in r.connections} == {'/uav1/drone/pose', '/uav1/arena/markers'}
+    demo = load_demonstration(out)
+    assert len(demo) == 19 and demo.layout is not None
+    np.testing.assert_allclose(demo.layout.goal + demo.layout.obstacle,
+                               LAYOUT.goal + LAYOUT.obstacle, atol=1e-9)

@@ -12,14 +12,15 @@ import pytest
 import rclpy
 from conftest import executable, ros_env
 from geometry_msgs.msg import PoseStamped, Vector3
-from nav_msgs.msg import Path
+from nav_msgs.msg import Odometry, Path
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import String
 from std_srvs.srv import Empty
 from visualization_msgs.msg import MarkerArray
 
 from drone_sim.arena import ARENA, Layout
-from drone_sim.ros_msgs import markers_layout
+from drone_sim.interfaces import absolute, base_frame, frame_problem
+from drone_sim.ros_msgs import markers_layout, transform_msg
 from drone_sim.sim_node import LATCHED, config_from_params, follow_step, path_problem
 
 pytestmark = pytest.mark.ros
@@ -29,12 +30,13 @@ START = (3.5, 2.0)
 DEADLINE = 20.0
 
 
-@pytest.fixture(scope='module')
-def sim():
+def launch_sim(*ros_args, start=START):
+    """The installed sim on LAYOUT at ``start``; its log lines collect in ``proc.log``."""
     args = [str(executable('drone_sim', 'sim')), '--ros-args',
             '-p', f'goal_x:={LAYOUT.goal[0]}', '-p', f'goal_y:={LAYOUT.goal[1]}',
             '-p', f'obstacle_x:={LAYOUT.obstacle[0]}', '-p', f'obstacle_y:={LAYOUT.obstacle[1]}',
-            '-p', f'start_x:={START[0]}', '-p', f'start_y:={START[1]}', '-p', 'rate:=20.0']
+            '-p', f'start_x:={start[0]}', '-p', f'start_y:={start[1]}', '-p', 'rate:=20.0',
+            *ros_args]
     proc = subprocess.Popen(args, env=ros_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     proc.log = []           # the sim's log lines so far, read by a thread
@@ -43,50 +45,66 @@ def sim():
         for line in proc.stdout:
             proc.log.append(line.rstrip('\n'))
     threading.Thread(target=read, daemon=True).start()
+    return proc
+
+
+def stop(proc) -> None:
+    proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=10)
+
+
+@pytest.fixture(scope='module')
+def sim():
+    proc = launch_sim()
     try:
         yield proc
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
+        stop(proc)
 
 
 class Driver:
-    """A test node in its own rclpy context: records poses/events, sends headings."""
+    """A test node in its own rclpy context: records poses/odometry/events, sends headings
+    and paths (latched, as the planner does) to the sim of namespace ``ns`` ('' = none)."""
 
-    def __init__(self, proc):
+    def __init__(self, proc, ns: str = ''):
         self.proc = proc
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
-        self.node = rclpy.create_node('sim_test_driver', context=self.ctx)
+        self.node = rclpy.create_node('sim_test_driver' + ns.replace('/', '_'),
+                                      context=self.ctx)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.poses: list[tuple[float, np.ndarray]] = []
+        self.odoms: list[Odometry] = []
+        self.pose_msgs: list[PoseStamped] = []
         self.events: list[str] = []
         self.markers: list[MarkerArray] = []
         n = self.node
-        n.create_subscription(PoseStamped, '/drone/pose', self._pose, 50)
-        n.create_subscription(String, '/drone/event', lambda m: self.events.append(m.data),
+        n.create_subscription(PoseStamped, f'{ns}/drone/pose', self._pose, 50)
+        n.create_subscription(Odometry, f'{ns}/drone/odom', self.odoms.append, 50)
+        n.create_subscription(String, f'{ns}/drone/event', lambda m: self.events.append(m.data),
                               LATCHED)
-        n.create_subscription(MarkerArray, '/arena/markers', self.markers.append, LATCHED)
-        self.heading = n.create_publisher(Vector3, '/drone/heading', 10)
-        self.path = n.create_publisher(Path, '/planner/path', 10)
-        self.reset_client = n.create_client(Empty, '/sim/reset')
+        n.create_subscription(MarkerArray, f'{ns}/arena/markers', self.markers.append, LATCHED)
+        self.heading = n.create_publisher(Vector3, f'{ns}/drone/heading', 10)
+        self.path = n.create_publisher(Path, f'{ns}/planner/path', LATCHED)
+        self.reset_client = n.create_client(Empty, f'{ns}/sim/reset')
 
     def _pose(self, msg):
         p = msg.pose.position
         assert msg.header.frame_id == 'map'
         self.poses.append((time.monotonic(), np.array([p.x, p.y, p.z])))
+        self.pose_msgs.append(msg)
 
     def spin_until(self, pred, timeout=DEADLINE, what='condition'):
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if pred():
                 return
-            if self.proc.poll() is not None:
+            if self.proc is not None and self.proc.poll() is not None:
                 pytest.fail(f'sim exited ({self.proc.returncode}): {self.log_since(0)}')
             self.ex.spin_once(timeout_sec=0.05)
         pytest.fail(f'timed out after {timeout} s waiting for {what}')
@@ -95,11 +113,13 @@ class Driver:
         """The sim's log lines after the first n that contain phrase."""
         return [ln for ln in self.proc.log[n:] if phrase in ln]
 
-    def send_path(self, points) -> None:
-        self.spin_until(lambda: self.path.get_subscription_count() > 0,
-                        what='the path subscription')
+    def send_path(self, points, frame: str = 'map', wait: bool = True) -> None:
+        """Publish a path of (x, y) waypoints in ``frame``; ``wait``: for the sim to match."""
+        if wait:
+            self.spin_until(lambda: self.path.get_subscription_count() > 0,
+                            what='the path subscription')
         msg = Path()
-        msg.header.frame_id = 'map'
+        msg.header.frame_id = frame
         for x, y in points:
             ps = PoseStamped()
             ps.header.frame_id = 'map'
@@ -301,3 +321,131 @@ def test_config_from_params_and_path_follower():
         acts.append(a)
         p = p + ARENA.step * h[a, :2]
     assert acts == [0, 0, 0, 1, 1] and np.allclose(p, (0.3, 0.2))
+
+
+def test_interfaces_names_frames():
+    assert absolute('drone/pose') == '/drone/pose' and absolute('/tf', '/uav1') == '/tf'
+    assert absolute('drone/pose', '/uav1') == '/uav1/drone/pose'
+    assert absolute('planner/path', '/fleet/uav1/') == '/fleet/uav1/planner/path'
+    assert base_frame() == base_frame('/') == 'base_link'
+    assert base_frame('/uav1') == 'uav1/base_link'
+    assert base_frame('/fleet/uav1') == 'fleet/uav1/base_link'
+    assert frame_problem('map') is None
+    assert frame_problem('odom') == "frame 'odom', expected 'map'"
+    assert frame_problem('') == "no frame_id (empty), expected 'map'"
+    tf = transform_msg(1.0, 2.0, 3.0, 5, 'uav1/base_link')
+    assert (tf.header.frame_id, tf.child_frame_id) == ('map', 'uav1/base_link')
+    assert (tf.transform.translation.x, tf.transform.translation.z) == (1.0, 3.0)
+    assert tf.transform.rotation.w == 1.0 and tf.header.stamp.nanosec == 5
+
+
+def test_odometry_and_tf_match_the_pose(drv):
+    """drone/odom (REP 105): frame map, child base_link, the pose of the same instant, and a
+    twist that is the finite difference of consecutive poses; /tf the same transform (where
+    tf2_msgs is installed; the pip wheels lack it, and the sim says so)."""
+    try:
+        from tf2_msgs.msg import TFMessage
+    except ImportError:
+        TFMessage = None
+    tfs = []
+    if TFMessage is not None:
+        drv.node.create_subscription(TFMessage, '/tf', tfs.append, 100)
+    drv.spin_until(lambda: drv.path.get_subscription_count() > 0, what='the path subscription')
+    n_odom = len(drv.odoms)
+    drv.send_path([(3.5, 2.0), (3.5, 3.5)])
+    drv.spin_until(lambda: np.linalg.norm(drv.pose[:2] - (3.5, 3.5)) <= ARENA.step / 2 + 1e-9,
+                   what='the end of the path')
+    t0 = time.monotonic()
+    drv.spin_until(lambda: time.monotonic() - t0 > 0.3, what='the last odometry')
+    odoms = drv.odoms[n_odom:]
+    poses = {(m.header.stamp.sec, m.header.stamp.nanosec): m.pose for m in drv.pose_msgs}
+    assert len(odoms) >= 10
+    for o in odoms:
+        assert (o.header.frame_id, o.child_frame_id) == ('map', 'base_link')
+        pose = poses[(o.header.stamp.sec, o.header.stamp.nanosec)]   # same stamp as a pose
+        assert o.pose.pose == pose
+    xyz = np.array([[o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z]
+                    for o in odoms])
+    t_ns = np.array([o.header.stamp.sec * 1_000_000_000 + o.header.stamp.nanosec
+                     for o in odoms])
+    v = np.array([[o.twist.twist.linear.x, o.twist.twist.linear.y, o.twist.twist.linear.z]
+                  for o in odoms])
+    np.testing.assert_allclose(v[1:], np.diff(xyz, axis=0) / (1e-9 * np.diff(t_ns))[:, None],
+                               rtol=1e-9, atol=1e-9)
+    assert np.abs(v[:, 1]).max() > 1.0        # one 0.1 m step per 20 Hz tick: 2 m/s
+    if TFMessage is None:
+        assert drv.log_since(0, 'tf2_msgs is not installed: no /tf')
+        return
+    assert len(tfs) >= 10
+    for msg in tfs:
+        (tf,) = msg.transforms
+        assert (tf.header.frame_id, tf.child_frame_id) == ('map', 'base_link')
+        pose = poses[(tf.header.stamp.sec, tf.header.stamp.nanosec)].position
+        assert (tf.transform.translation.x, tf.transform.translation.y,
+                tf.transform.translation.z) == (pose.x, pose.y, pose.z)
+
+
+def test_a_path_in_another_frame_is_refused(drv):
+    """A path whose header.frame_id is not 'map' (or is empty) is refused with a warning."""
+    for frame in ('odom', ''):
+        n_log, n = len(drv.proc.log), len(drv.poses)
+        drv.send_path([(3.5, 2.0), (3.5, 3.0)], frame=frame)
+        drv.spin_until(lambda n_log=n_log: drv.log_since(n_log, 'ignoring path'),
+                       what='the warning')
+        t0 = time.monotonic()
+        drv.spin_until(lambda t0=t0: time.monotonic() - t0 > 1.1,
+                       what='a pause')                                # longer than the throttle
+        (warning,) = drv.log_since(n_log, 'ignoring path')
+        assert '[WARN]' in warning and frame_problem(frame) in warning
+        assert not drv.log_since(n_log, 'following a path')
+        for _, p in drv.poses[n:]:
+            np.testing.assert_allclose(p[:2], START)
+
+
+def test_a_sim_started_after_the_plan_was_latched_flies_it():
+    """The planner's path is latched: a sim that starts (or restarts) after it was published
+    still gets it and flies toward it."""
+    drv = Driver(None, '/late')
+    proc = None
+    try:
+        drv.send_path([(3.5, 2.0), (1.2, 2.0)], wait=False)    # no sim yet
+        t0 = time.monotonic()
+        drv.spin_until(lambda: time.monotonic() - t0 > 1.0, what='a pause')
+        proc = drv.proc = launch_sim('-r', '__ns:=/late')
+        drv.spin_until(lambda: drv.poses, what='a first pose')
+        np.testing.assert_allclose(drv.poses[0][1][:2], START)
+        drv.spin_until(lambda: drv.pose[0] < START[0] - 0.5, what='a move along the plan')
+        assert drv.log_since(0, 'following a path of 2 waypoints')
+        np.testing.assert_allclose(drv.pose[1], START[1])
+    finally:
+        drv.close()
+        if proc is not None:
+            stop(proc)
+
+
+def test_two_namespaced_sims_side_by_side():
+    """-r __ns:=/uav1 and /uav2: each pose topic carries its own start, the odometry its own
+    body frame; a path sent to /uav1 moves uav1 only."""
+    starts = {'/uav1': (3.5, 2.0), '/uav2': (5.0, 1.5)}
+    procs = {ns: launch_sim('-r', f'__ns:={ns}', start=xy) for ns, xy in starts.items()}
+    drvs = {ns: Driver(proc, ns) for ns, proc in procs.items()}
+    try:
+        for ns, d in drvs.items():
+            d.spin_until(lambda d=d: d.poses and d.odoms, what=f'{ns} pose and odometry')
+            np.testing.assert_allclose(d.pose[:2], starts[ns])
+            assert d.odoms[-1].child_frame_id == f'{ns[1:]}/base_link'
+            d.spin_until(lambda d=d, ns=ns: d.log_since(0, f'[{ns[1:]}.sim]: arena ready'),
+                         what='the log line of the namespaced node')
+        uav1, uav2 = drvs['/uav1'], drvs['/uav2']
+        uav1.send_path([(3.5, 2.0), (3.5, 3.5)])
+        uav1.spin_until(lambda: uav1.pose[1] > 2.0 + 0.5, what='uav1 moving')
+        n = len(uav2.poses)
+        uav2.spin_until(lambda: len(uav2.poses) > n + 10, what='more uav2 poses')
+        for _, p in uav2.poses:
+            np.testing.assert_allclose(p[:2], starts['/uav2'])
+        assert not uav2.log_since(0, 'following a path')
+    finally:
+        for d in drvs.values():
+            d.close()
+        for proc in procs.values():
+            stop(proc)

@@ -3,7 +3,7 @@
 # `output` has no default on purpose: every recording names a new bag directory.
 recorder:
   ros__parameters:
-    topics: ['/drone/pose', '/arena/markers']
+    topics: ['drone/pose', 'arena/markers']   # relative: under the node's namespace
     flush_period: 0.5      # s between crash-safe flushes (at most this much lost on SIGKILL)
     qos_depth: 1000        # subscription queue depth (1 s of poses at 1 kHz)
     duration: 0.0          # s from the first subscription; 0 = until Ctrl-C / SIGTERM

@@ -18,6 +18,11 @@ A failed write (a full disk, a file-size limit, a removed directory) raises ``Wr
 one line naming the bag (``BAG: cannot write: No space left on device``), and aborts the
 writer: the bag keeps what the last flush made readable (``recover_bag`` salvages the rest).
 
+Topic names in a bag are absolute, as rosbag2 stores them: ``POSE_TOPIC`` here is
+'/drone/pose', the relative drone_sim.interfaces name resolved without a namespace (what a
+node at the root publishes; a recorder under /uav1 stores '/uav1/drone/pose' instead, and
+demo_recorder.loader finds either).
+
 Only rosbags and rclpy's message serializer are used; nothing here starts a node.
 """
 
@@ -45,11 +50,16 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.typesys import Stores, get_typestore
 
+from drone_sim import interfaces
 from drone_sim.arena import ARENA
 from drone_sim.errors import MicrlError
-from drone_sim.interfaces import MARKERS_TOPIC, MARKERS_TYPE, POSE_TOPIC, POSE_TYPE
+from drone_sim.interfaces import MARKERS_TYPE, POSE_TYPE
 
 log = logging.getLogger(__name__)
+
+#: the bag names of the recorded topics: '/drone/pose', '/arena/markers' (module docstring)
+POSE_TOPIC = interfaces.absolute(interfaces.POSE_TOPIC)
+MARKERS_TOPIC = interfaces.absolute(interfaces.MARKERS_TOPIC)
 
 #: rosbag2 metadata version written (Jazzy reads 9).
 BAG_VERSION = 9

@@ -16,6 +16,13 @@ linearly between samples, z interpolated alike). On a path made of 0.1 m steps t
 arc-length resampling at 0.1 m; unlike a running arc-length sum it does not accumulate
 sensor noise, so millimetre jitter while hovering adds no states. The heading of state k is
 the member of the shared heading set nearest in angle to s_{k+1} − s_k.
+
+Which topic holds the poses (``pose_topic_of``), unless the caller names one: /drone/pose;
+else the one topic ending in /drone/pose (a recording under a namespace: /uav1/drone/pose);
+else the one geometry_msgs/PoseStamped topic (a real drone's bag, e.g. MAVROS's
+/mavros/local_position/pose). Several candidates at the first step that has any are an
+error naming them. The layout comes from the /arena/markers beside the pose topic
+(/uav1/arena/markers for /uav1/drone/pose), else from /arena/markers.
 """
 
 from __future__ import annotations
@@ -85,13 +92,38 @@ def _mcap_file(path: pathlib.Path) -> pathlib.Path:
     return path
 
 
-def read_poses(path, topic: str = POSE_TOPIC):
+def pose_topic_of(types: dict[str, str]) -> str | None:
+    """The pose topic among a bag's {topic: type} (module docstring), or None when it has
+    none; ValueError naming the candidates when several qualify."""
+    if POSE_TOPIC in types:
+        return POSE_TOPIC
+    rules = (lambda t: t.endswith(POSE_TOPIC),      # '/uav1/drone/pose'
+             lambda t: types[t] == POSE_TYPE)
+    for rule in rules:
+        found = sorted(t for t in types if rule(t))
+        if len(found) > 1:
+            raise ValueError(f'several pose topics ({", ".join(found)}): name one')
+        if found:
+            return found[0]
+    return None
+
+
+def markers_topics_of(pose_topic: str) -> tuple[str, ...]:
+    """The layout topics to look for beside ``pose_topic``, in order of preference."""
+    if pose_topic.endswith(POSE_TOPIC) and pose_topic != POSE_TOPIC:
+        return (pose_topic[:-len(POSE_TOPIC)] + MARKERS_TOPIC, MARKERS_TOPIC)
+    return (MARKERS_TOPIC,)
+
+
+def read_poses(path, topic: str | None = None):
     """Pose samples of one bag: (t_ns (N,) int64, xyz (N, 3) float, layout or None).
 
+    ``topic``: the pose topic; None finds it (module docstring, ``pose_topic_of``).
     t_ns are the bag's log times, ascending. layout is decoded from the first message on
-    /arena/markers when the bag has that topic. The MCAP is read with mcap's reader (its
-    index when the file has a summary, a linear scan otherwise, e.g. after a crash) and the
-    CDR decoded by rosbags' Jazzy type store. Raises BagError on any problem.
+    the markers topic beside the pose topic (``markers_topics_of``) when the bag has it.
+    The MCAP is read with mcap's reader (its index when the file has a summary, a linear
+    scan otherwise, e.g. after a crash) and the CDR decoded by rosbags' Jazzy type store.
+    Raises BagError on any problem.
     """
     from mcap.reader import make_reader
 
@@ -110,34 +142,41 @@ def read_poses(path, topic: str = POSE_TOPIC):
         raise BagError(path, f'truncated or corrupt MCAP ({mcap.name} lacks its end magic: '
                              'cut short, or torn by a crash; try `record --recover`)')
     ts = typestore()
-    poses, marks, types = [], [], {}
+    by_topic, marks, types = {}, {}, {}
     try:
         with mcap.open('rb') as f:
             for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
                 msgtype = schema.name if schema is not None else '(no schema)'
                 types.setdefault(channel.topic, msgtype)
-                if channel.topic == topic and msgtype == POSE_TYPE:
-                    poses.append((message.log_time, message.data))
-                elif channel.topic == MARKERS_TOPIC and msgtype == MARKERS_TYPE and not marks:
-                    marks.append(message.data)
+                if msgtype == POSE_TYPE:
+                    by_topic.setdefault(channel.topic, []).append((message.log_time,
+                                                                   message.data))
+                elif msgtype == MARKERS_TYPE:
+                    marks.setdefault(channel.topic, message.data)
+        if topic is None:
+            try:
+                topic = pose_topic_of(types) or POSE_TOPIC
+            except ValueError as err:
+                raise BagError(path, str(err)) from None
         if topic not in types:
             found = ', '.join(sorted(types)) or 'none'
             raise BagError(path, f'no pose topic {topic} (topics with messages: {found})')
         if types[topic] != POSE_TYPE:
             raise BagError(path, f'pose topic {topic} has type {types[topic]}, '
                                  f'expected {POSE_TYPE}')
-        poses.sort(key=lambda p: p[0])
+        poses = sorted(by_topic[topic], key=lambda p: p[0])
         times = [t for t, _ in poses]
         xyz = []
         for _, data in poses:
             p = ts.deserialize_cdr(data, POSE_TYPE).pose.position
             xyz.append((p.x, p.y, p.z))
         layout = None
-        if marks:
+        where = next((t for t in markers_topics_of(topic) if t in marks), None)
+        if where is not None:
             try:
-                layout = markers_layout(ts.deserialize_cdr(marks[0], MARKERS_TYPE))
+                layout = markers_layout(ts.deserialize_cdr(marks[where], MARKERS_TYPE))
             except LayoutError as err:
-                raise BagError(path, f'bad layout on {MARKERS_TOPIC}: {err}') from None
+                raise BagError(path, f'bad layout on {where}: {err}') from None
     except BagError:
         raise
     except Exception as err:  # mcap/CDR errors of every kind mean a damaged file
@@ -206,8 +245,10 @@ def demonstration_from_poses(xyz: np.ndarray, n_headings: int = DEFAULT_N_HEADIN
 
 
 def load_demonstration(path, n_headings: int = DEFAULT_N_HEADINGS,
-                       topic: str = POSE_TOPIC) -> Demonstration:
+                       topic: str | None = None) -> Demonstration:
     """One bag → Demonstration(states (T, 3), actions (T, 3), layout | None, source=str(path)).
+
+    ``topic``: the pose topic; None finds it (module docstring).
 
     Raises BagError (one line naming the file and the problem) for a missing path, a
     non-bag, a truncated or corrupt MCAP, a missing pose topic or one of the wrong type,

@@ -1,7 +1,13 @@
 """`record`: subscribe to topics and write them to a rosbag2/MCAP bag (see demo_recorder.bag).
 
-    record --out BAG [--topics /drone/pose /arena/markers] [--duration S] [--ros-args ...]
+    record --out BAG [--topics drone/pose arena/markers] [--duration S] [--ros-args ...]
     record --recover DAMAGED_BAG --out BAG      (salvage a torn recording, no ROS)
+
+Topic names are resolved as the node resolves them (its namespace and remappings): the
+default, relative drone/pose and arena/markers (drone_sim.interfaces) are /drone/pose and
+/arena/markers without a namespace and /uav1/drone/pose, /uav1/arena/markers under
+``--ros-args -r __ns:=/uav1``; the bag stores the resolved names (demo_recorder.loader finds
+the pose topic under either). An absolute name (/mavros/local_position/pose) is taken as is.
 
 Topics are subscribed as soon as a publisher appears (polled every 0.1 s), with the
 publishers' QoS mirrored the way rosbag2 does it (transient-local when every publisher is,
@@ -40,20 +46,15 @@ from rosbags.interfaces import (
     QosTime,
 )
 
-from demo_recorder.bag import (
-    MARKERS_TOPIC,
-    POSE_TOPIC,
-    BagWriter,
-    WriteError,
-    recover_bag,
-    typestore,
-)
+from demo_recorder.bag import BagWriter, WriteError, recover_bag, typestore
+from drone_sim.interfaces import MARKERS_TOPIC, POSE_TOPIC
 from drone_sim.nodes import run_node
 
 
 @dataclasses.dataclass(frozen=True)
 class RecordConfig:
-    """What to record where (copied from the node's parameters)."""
+    """What to record where (copied from the node's parameters); topics as given (relative
+    ones are resolved by the node)."""
 
     output: str
     topics: tuple[str, ...] = (POSE_TOPIC, MARKERS_TOPIC)
@@ -116,7 +117,7 @@ class Recorder(Node):
         d = defaults or RecordConfig(output='unset')
         self.config = RecordConfig(
             output=self.declare_parameter('output', d.output).value,
-            topics=tuple(self.declare_parameter('topics', list(d.topics)).value),
+            topics=self._resolve(self.declare_parameter('topics', list(d.topics)).value),
             flush_period=float(self.declare_parameter('flush_period', d.flush_period).value),
             qos_depth=int(self.declare_parameter('qos_depth', d.qos_depth).value),
             duration=float(self.declare_parameter('duration', d.duration).value))
@@ -132,6 +133,16 @@ class Recorder(Node):
         self.get_logger().info(f'writing {self.config.output}; waiting for publishers of '
                                f'{", ".join(self.config.topics)}')
         self._discover()
+
+    def _resolve(self, topics) -> tuple[str, ...]:
+        """The absolute names of ``topics`` under this node's namespace and remappings."""
+        out = []
+        for topic in topics:
+            try:
+                out.append(self.resolve_topic_name(topic))
+            except RuntimeError:    # rclpy's RCLError: not a valid topic name
+                raise ValueError(f'not a topic name: {topic!r}') from None
+        return tuple(out)
 
     def _announce(self) -> None:
         """Log 'recording TOPIC' for each subscription made at an earlier tick that has

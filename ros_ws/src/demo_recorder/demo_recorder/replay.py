@@ -1,13 +1,15 @@
 """`replay`: bags and evaluation results → a Rerun recording (.rrd file or live viewer).
 
-    replay BAG... [--results results.json] [--save out.rrd] [--spawn] [--topic /drone/pose]
+    replay BAG... [--results results.json] [--save out.rrd] [--spawn] [--topic TOPIC]
 
 Per bag (entity ``bags/<name>``): the flown path as a line strip, the resampled states of
 the demonstration as points, the drone pose over the ``sim_time`` timeline (the bag's log
 times, relative to its first message) and, when the bag carries /arena/markers, the arena:
 goal, obstacle and walls as boxes. Per episode of an ``evaluate`` results file (entity
 ``results/<task>/<method>/<kind>_<i>``): its path, coloured by event, over the arena of its
-layout. Without --save or --spawn the recording is saved to ``replay.rrd``.
+layout. Without --save or --spawn the recording is saved to ``replay.rrd``. The pose topic
+is found as demo_recorder.loader finds it (/drone/pose, /uav1/drone/pose, ...) unless
+--topic names it.
 
 Bad input (a BagError, an unreadable results file) → one line on stderr, exit code 2.
 --spawn needs a display for the viewer (not exercised by the tests, which run headless).
@@ -22,7 +24,6 @@ import sys
 
 import numpy as np
 
-from demo_recorder.bag import POSE_TOPIC
 from demo_recorder.loader import BagError, check_poses, demonstration_from_poses, read_poses
 from drone_sim.arena import ARENA, Layout, scene
 
@@ -52,7 +53,7 @@ def _log_arena(rec, prefix: str, layout: Layout | None) -> None:
                 static=True)
 
 
-def log_bag(rec, path, topic: str = POSE_TOPIC) -> int:
+def log_bag(rec, path, topic: str | None = None) -> int:
     """Log one bag under bags/<name>; returns the number of poses. Raises BagError."""
     import rerun as rr
 
@@ -124,7 +125,7 @@ def log_results(rec, data: dict) -> int:
     return sum(counters.values())
 
 
-def replay(bags, results=None, save=None, spawn=False, topic: str = POSE_TOPIC) -> dict:
+def replay(bags, results=None, save=None, spawn=False, topic: str | None = None) -> dict:
     """Build the recording; returns counts {'bags', 'poses', 'episodes'}. Raises BagError."""
     import rerun as rr
 
@@ -152,7 +153,7 @@ def parse_args(argv):
     p.add_argument('--results', help='results.json written by `evaluate`')
     p.add_argument('--save', help='write the recording to this .rrd file')
     p.add_argument('--spawn', action='store_true', help='open a Rerun viewer')
-    p.add_argument('--topic', default=POSE_TOPIC)
+    p.add_argument('--topic', default=None, help='pose topic (default: found in the bag)')
     ns = p.parse_args(argv)
     if not ns.bags and not ns.results:
         p.error('give at least one BAG or --results')

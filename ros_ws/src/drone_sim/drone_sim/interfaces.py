@@ -1,36 +1,85 @@
-"""The stack's shared interfaces: topic names, frame, QoS profiles, simulator modes, headings.
+"""The stack's shared interfaces: topic names, frames, QoS profiles, simulator modes, headings.
 
 Every node, the recorder, the bag reader and the planner import these from here; no other
-file spells a topic, the frame or a QoS profile (shared/design.md, "Interfaces"). Importable
-without rclpy: the QoS profiles are built on first use (``latched_qos``, ``stream_qos``).
+file spells a topic, a frame or a QoS profile (shared/design.md, "Interfaces"). Importable
+without rclpy: the QoS profiles are built on first use (``latched_qos``, ``stream_qos``,
+``sensor_qos``).
 
-    /drone/pose      geometry_msgs/PoseStamped   the drone, frame ``map`` (sim → all)
-    /drone/heading   geometry_msgs/Vector3       a heading command (→ sim)
-    /drone/event     std_msgs/String             'none' | 'goal' | 'obstacle' | ... (latched)
-    /arena/markers   visualization_msgs/MarkerArray   the layout (latched)
-    /planner/path    nav_msgs/Path               the adapted plan (latched)
+    drone/pose      geometry_msgs/PoseStamped   the drone, frame ``map`` (sim → all)
+    drone/odom      nav_msgs/Odometry           the same, map → base_link (REP 105; sim)
+    drone/heading   geometry_msgs/Vector3       a heading command (→ sim)
+    drone/event     std_msgs/String             'none' | 'goal' | 'obstacle' | ... (latched)
+    arena/markers   visualization_msgs/MarkerArray   the layout (latched)
+    planner/path    nav_msgs/Path               the adapted plan (latched)
+    /tf             tf2_msgs/TFMessage          map → base_link (sim, when tf2_msgs exists)
+
+Namespaces: the topic names are relative, so a node resolves them under its namespace
+(``--ros-args -r __ns:=/uav1`` → /uav1/drone/pose) and, without one, to exactly /drone/pose
+and the other names above; ``absolute(name, namespace)`` is that resolution for code outside
+a node (bags store absolute names: demo_recorder.bag). /tf is absolute on purpose: one tree
+for every vehicle, in which each vehicle's frames carry its namespace as a prefix
+(``base_frame('/uav1')`` = 'uav1/base_link'); ``map`` is shared and never prefixed.
+
+Frames: every pose and path exchanged is in ``FRAME`` ('map'); a message in another frame,
+or with an empty frame_id, is refused with a warning (``frame_problem``).
+
+QoS: publishers of poses stay reliable; pose subscribers use ``sensor_qos`` (best effort),
+which matches reliable and best-effort publishers alike (MAVROS, the uXRCE-DDS bridge, mocap
+drivers). Latched topics are published and subscribed with ``latched_qos`` on both ends, so a
+late or restarted subscriber still gets the last message.
 """
 
 from __future__ import annotations
 
 from drone_sim.arena import DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS
 
-__all__ = ['POSE_TOPIC', 'HEADING_TOPIC', 'EVENT_TOPIC', 'MARKERS_TOPIC', 'PATH_TOPIC',
-           'FRAME', 'MODES', 'DEFAULT_N_HEADINGS', 'SUPPORTED_N_HEADINGS', 'latched_qos',
-           'stream_qos', 'POSE_TYPE', 'MARKERS_TYPE']
+__all__ = ['POSE_TOPIC', 'ODOM_TOPIC', 'HEADING_TOPIC', 'EVENT_TOPIC', 'MARKERS_TOPIC',
+           'PATH_TOPIC', 'TF_TOPIC', 'FRAME', 'BASE_FRAME', 'MODES', 'DEFAULT_N_HEADINGS',
+           'SUPPORTED_N_HEADINGS', 'latched_qos', 'stream_qos', 'sensor_qos', 'POSE_TYPE',
+           'MARKERS_TYPE', 'absolute', 'base_frame', 'frame_problem']
 
-POSE_TOPIC = '/drone/pose'
-HEADING_TOPIC = '/drone/heading'
-EVENT_TOPIC = '/drone/event'
-MARKERS_TOPIC = '/arena/markers'
-PATH_TOPIC = '/planner/path'
+#: relative names: resolved under the node's namespace (module docstring)
+POSE_TOPIC = 'drone/pose'
+ODOM_TOPIC = 'drone/odom'
+HEADING_TOPIC = 'drone/heading'
+EVENT_TOPIC = 'drone/event'
+MARKERS_TOPIC = 'arena/markers'
+PATH_TOPIC = 'planner/path'
+#: absolute: one transform tree for all vehicles (their frames are prefixed instead)
+TF_TOPIC = '/tf'
 #: message types of the recorded topics, as rosbag2 names them
 POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
 MARKERS_TYPE = 'visualization_msgs/msg/MarkerArray'
 #: the fixed frame: ENU, origin at the arena's lower-left floor corner (arena.py)
 FRAME = 'map'
+#: the drone's body frame (REP 105), prefixed by the namespace (``base_frame``)
+BASE_FRAME = 'base_link'
 #: simulator modes (env.SimConfig.mode)
 MODES = ('kinematic', 'dynamic')
+
+
+def absolute(name: str, namespace: str = '/') -> str:
+    """``name`` as a node in ``namespace`` resolves it (no remapping): absolute('drone/pose')
+    is '/drone/pose', absolute('drone/pose', '/uav1') '/uav1/drone/pose'; '/x' stays '/x'."""
+    if name.startswith('/'):
+        return name
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+def base_frame(namespace: str = '/') -> str:
+    """The body frame of the vehicle in ``namespace``: 'base_link', or 'uav1/base_link' for
+    '/uav1' (the namespace without its leading slash, then '/')."""
+    prefix = namespace.strip('/')
+    return f'{prefix}/{BASE_FRAME}' if prefix else BASE_FRAME
+
+
+def frame_problem(frame_id: str) -> str | None:
+    """Why a message with header.frame_id ``frame_id`` is refused, or None when it is FRAME."""
+    if frame_id == FRAME:
+        return None
+    if not frame_id:
+        return f"no frame_id (empty), expected '{FRAME}'"
+    return f"frame '{frame_id}', expected '{FRAME}'"
 
 
 def latched_qos():
@@ -49,3 +98,13 @@ def stream_qos(depth: int = 10):
     return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
                       durability=DurabilityPolicy.VOLATILE,
                       reliability=ReliabilityPolicy.RELIABLE)
+
+
+def sensor_qos(depth: int = 5):
+    """Best effort, volatile, keep last ``depth`` (rclpy's qos_profile_sensor_data): pose
+    subscriptions, which then match best-effort publishers as well as reliable ones."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
+                      durability=DurabilityPolicy.VOLATILE,
+                      reliability=ReliabilityPolicy.BEST_EFFORT)

@@ -1,13 +1,15 @@
 """Conversions between the arena's plain data and ROS messages (common_interfaces only).
 
-Used by the sim node, the recorder, the dataset generator and the bag loader, so the
-/arena/markers encoding of a layout exists once. Imports ROS message types, not rclpy.
+Used by the sim node (pose, odometry, /tf entry), the recorder, the dataset generator and
+the bag loader, so the /arena/markers encoding of a layout exists once. Imports ROS message
+types, not rclpy.
 """
 
 from __future__ import annotations
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import PoseStamped, Vector3
+from geometry_msgs.msg import PoseStamped, TransformStamped, Vector3
+from nav_msgs.msg import Odometry
 from visualization_msgs.msg import Marker, MarkerArray
 
 from drone_sim.arena import Layout, scene
@@ -25,6 +27,28 @@ def pose_msg(x: float, y: float, z: float, t_ns: int) -> PoseStamped:
     msg.header.stamp = stamp(t_ns)
     msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = float(x), float(y), float(z)
     msg.pose.orientation.w = 1.0
+    return msg
+
+
+def odom_msg(x: float, y: float, z: float, t_ns: int, child: str,
+             velocity=(0.0, 0.0, 0.0)) -> Odometry:
+    """nav_msgs/Odometry (REP 105): ``child`` at (x, y, z) in `map`, level attitude; twist
+    ``velocity`` (m/s) in ``child``, whose axes are map's (the hull does not yaw)."""
+    msg = Odometry()
+    msg.header = pose_msg(x, y, z, t_ns).header
+    msg.child_frame_id = child
+    msg.pose.pose = pose_msg(x, y, z, t_ns).pose
+    msg.twist.twist.linear = heading_msg(velocity)
+    return msg
+
+
+def transform_msg(x: float, y: float, z: float, t_ns: int, child: str) -> TransformStamped:
+    """TransformStamped `map` → ``child`` (one /tf entry), level attitude."""
+    msg = TransformStamped()
+    msg.header = pose_msg(x, y, z, t_ns).header
+    msg.child_frame_id = child
+    msg.transform.translation = heading_msg((x, y, z))
+    msg.transform.rotation.w = 1.0
     return msg
 
 

@@ -1,14 +1,23 @@
 """`sim`: the arena and the drone as a ROS 2 node (a thin shell around drone_sim.env).
 
-Topics (design.md, 'ROS interfaces'):
+Topics (design.md, 'ROS interfaces'; names relative, so ``-r __ns:=/uav1`` moves them all
+to /uav1/...; without a namespace they are the names below):
 
 - publishes ``/drone/pose`` (geometry_msgs/PoseStamped, frame ``map``) after every step and
-  on a timer at ``rate`` Hz; ``/arena/markers`` (visualization_msgs/MarkerArray, latched:
-  TRANSIENT_LOCAL, depth 1); ``/drone/event`` (std_msgs/String, an ``Event`` value, latched:
-  'none' after a start or reset, then the terminal event when the flight ends);
+  on a timer at ``rate`` Hz, and with each pose ``/drone/odom`` (nav_msgs/Odometry, REP 105:
+  frame ``map``, child the body frame, twist the finite difference of the last two poses in
+  m/s) and the transform map → body frame on ``/tf`` (tf2_msgs/TFMessage; only where
+  tf2_msgs is installed: the pip wheels lack it, and the sim then says so once at start). The
+  body frame is ``interfaces.base_frame(namespace)``: 'base_link', 'uav1/base_link' under
+  /uav1 (/tf stays absolute: one tree, map shared). Also ``/arena/markers``
+  (visualization_msgs/MarkerArray, latched: TRANSIENT_LOCAL, depth 1); ``/drone/event``
+  (std_msgs/String, an ``Event`` value, latched: 'none' after a start or reset, then the
+  terminal event when the flight ends);
 - subscribes ``/drone/heading`` (geometry_msgs/Vector3: one ``ARENA.step`` move along its
-  horizontal direction per message) and ``/planner/path`` (nav_msgs/Path: its waypoints are
-  followed with the shared heading set, one step per timer tick; a new path replaces the old).
+  horizontal direction per message) and ``/planner/path`` (nav_msgs/Path, latched like the
+  planner's publisher, so a sim started or restarted after the plan was published still gets
+  it: its waypoints are followed with the shared heading set, one step per timer tick; a new
+  path replaces the old).
 - service ``~/reset`` (std_srvs/Empty): back to the start, event 'none'.
 
 After a terminal event the drone does not move (headings and paths are ignored, with a
@@ -19,7 +28,8 @@ positions whose hull touches no wall) is refused whole, not clipped: one warning
 first such waypoint and the bounds, and the drone keeps whatever it was doing (hovering, or
 the previous path). Flying toward such a waypoint could only end in a wall, and a clipped
 path would be one the planner never made. A path with NaN or infinite waypoints is refused
-the same way.
+the same way, and so is a path whose header.frame_id is not ``map`` (empty included; the
+header's frame is the path's, as RViz reads it), with a warning at most once a second.
 
 Parameters: goal_x, goal_y, obstacle_x, obstacle_y (the layout; when the goal is not given,
 the layout is sampled from layout_seed), start_x, start_y (default: drawn from the start
@@ -34,7 +44,7 @@ import sys
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, Vector3
-from nav_msgs.msg import Path
+from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_msgs.msg import String
@@ -47,13 +57,17 @@ from drone_sim.interfaces import (
     EVENT_TOPIC,
     HEADING_TOPIC,
     MARKERS_TOPIC,
+    ODOM_TOPIC,
     PATH_TOPIC,
     POSE_TOPIC,
+    TF_TOPIC,
+    base_frame,
+    frame_problem,
     latched_qos,
     stream_qos,
 )
 from drone_sim.nodes import run_node
-from drone_sim.ros_msgs import layout_markers, pose_msg
+from drone_sim.ros_msgs import layout_markers, odom_msg, pose_msg, transform_msg
 
 LATCHED = latched_qos()
 
@@ -170,10 +184,14 @@ class SimNode(Node):
         self.config = config_from_params(params)
         self.env = DroneEnv(self.config.sim_config())
         self.pose_pub = self.create_publisher(PoseStamped, POSE_TOPIC, stream_qos(10))
+        self.odom_pub = self.create_publisher(Odometry, ODOM_TOPIC, stream_qos(10))
+        self.base_frame = base_frame(self.get_namespace())
+        self.tf_pub, self._tf_msg = self._tf_publisher()
+        self._last_pose: tuple[int, np.ndarray] | None = None   # (t_ns, xyz) last published
         self.markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, LATCHED)
         self.event_pub = self.create_publisher(String, EVENT_TOPIC, LATCHED)
         self.create_subscription(Vector3, HEADING_TOPIC, self.on_heading, stream_qos(10))
-        self.create_subscription(Path, PATH_TOPIC, self.on_path, stream_qos(10))
+        self.create_subscription(Path, PATH_TOPIC, self.on_path, LATCHED)
         self.create_service(Empty, '~/reset', self.on_reset)
         self._path = np.zeros((0, 2))
         self._k = 0
@@ -190,18 +208,39 @@ class SimNode(Node):
     def _now(self) -> int:
         return self.get_clock().now().nanoseconds
 
+    def _tf_publisher(self):
+        """(/tf publisher, TFMessage class), or (None, None) without tf2_msgs (logged once)."""
+        try:
+            from tf2_msgs.msg import TFMessage
+        except ImportError:
+            self.get_logger().info(f'tf2_msgs is not installed: no {TF_TOPIC}; the same '
+                                   f'transform is on {self.odom_pub.topic_name}')
+            return None, None
+        return self.create_publisher(TFMessage, TF_TOPIC, stream_qos(100)), TFMessage
+
     def restart(self) -> None:
         seed = self.config.seed + self._episode
         self._episode += 1
         self.env.reset(self.config.layout, seed=seed, start=self.config.start)
         self._path = np.zeros((0, 2))
         self._k = 0
+        self._last_pose = None
         self.event_pub.publish(String(data=Event.NONE.value))
         self.publish_pose()
 
     def publish_pose(self) -> None:
-        x, y, z = self.env.pose
-        self.pose_pub.publish(pose_msg(x, y, z, self._now()))
+        """The pose, the odometry and the /tf entry, all of one instant."""
+        now, xyz = self._now(), np.array(self.env.pose, dtype=float)
+        x, y, z = xyz
+        velocity = np.zeros(3)
+        if self._last_pose is not None and now > self._last_pose[0]:
+            velocity = (xyz - self._last_pose[1]) / ((now - self._last_pose[0]) * 1e-9)
+        self._last_pose = (now, xyz)
+        self.pose_pub.publish(pose_msg(x, y, z, now))
+        self.odom_pub.publish(odom_msg(x, y, z, now, self.base_frame, velocity))
+        if self.tf_pub is not None:
+            self.tf_pub.publish(self._tf_msg(
+                transforms=[transform_msg(x, y, z, now, self.base_frame)]))
 
     def fly(self, action) -> None:
         """One step; publishes the pose and, when the flight ends, the event."""
@@ -223,6 +262,11 @@ class SimNode(Node):
             self.get_logger().warning(f'ignoring heading: {e}')
 
     def on_path(self, msg: Path) -> None:
+        wrong_frame = frame_problem(msg.header.frame_id)
+        if wrong_frame is not None:
+            self.get_logger().warning(f'ignoring path of {len(msg.poses)} waypoints: '
+                                      f'{wrong_frame}', throttle_duration_sec=1.0)
+            return
         if self.env.event.terminal:
             self.get_logger().warning(f'ignoring path: flight ended ({self.env.event.value});'
                                       ' call ~/reset')

@@ -10,8 +10,12 @@ adapts the method's prior (the shipped one unless ``--prior``) to that one demon
 (micrl_planner.path.greedy_path), logs the thinned waypoints and hands each plan to its plan
 sinks (micrl_planner.sinks): always nav_msgs/Path on /planner/path (frame ``map``,
 TRANSIENT_LOCAL depth 1, so a late subscriber such as the sim still gets it) and, with
-``--mavlink``, an autopilot (micrl_planner.mavlink, loopback UDP only). This module imports
-without rclpy (``main`` loads it): the config, its parsing, the plan, the console script.
+``--mavlink``, an autopilot (micrl_planner.mavlink, loopback UDP only). Topic names are
+relative (drone_sim.interfaces): under ``--ros-args -r __ns:=/uav1`` the node reads
+/uav1/drone/pose and publishes /uav1/planner/path. /drone/pose is read best effort, and a
+pose in another frame than ``map`` is ignored with a warning (micrl_planner.adapt_node).
+This module imports without rclpy (``main`` loads it): the config, its parsing, the plan,
+the console script.
 
 Start of the plan, first that applies: ``--start X,Y``; the latest /drone/pose if one
 arrives within ``pose_timeout_s`` (default 2 s); the demonstration's first state. From

@@ -9,8 +9,13 @@
 The config is read once, at construction (adapt.read_config: each AdaptConfig field a ROS
 parameter whose default is the CLI option's value, else the field's). Every plan is logged
 and handed to the plan sinks (micrl_planner.sinks) in order: /planner/path, then MAVLink
-when asked.
-``failed`` is true once a sink could not deliver a plan.
+when asked. ``failed`` is true once a sink could not deliver a plan.
+
+The pose subscription (drone_sim.interfaces.POSE_TOPIC, relative: /uav1/drone/pose under
+``-r __ns:=/uav1``; logs name the resolved topic) is best effort (interfaces.sensor_qos), so
+it matches a best-effort publisher (MAVROS, the uXRCE-DDS bridge, a mocap driver) as well as
+the sim's reliable one. A pose whose header.frame_id is not ``map`` (empty included), or
+that is NaN, is ignored with a warning at most once a second: never planned from.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from drone_sim.arena import ARENA
-from drone_sim.interfaces import POSE_TOPIC, stream_qos
+from drone_sim.interfaces import POSE_TOPIC, frame_problem, sensor_qos
 from micrl_planner.adapt import (
     AdaptError,
     Plan,
@@ -51,7 +56,8 @@ class AdaptNode(Node):
         self.config = read_config(
             options, lambda name, default: self.declare_parameter(name, default, dyn).value)
         self.sinks = make_sinks(self.config, self, sink_kinds)
-        self.create_subscription(PoseStamped, POSE_TOPIC, self.on_pose, stream_qos(10))
+        sub = self.create_subscription(PoseStamped, POSE_TOPIC, self.on_pose, sensor_qos())
+        self.pose_topic = sub.topic_name    # resolved: '/drone/pose', '/uav1/drone/pose'
         self.pose: np.ndarray | None = None
         self.plan: Plan | None = None
         self.model = None
@@ -100,8 +106,8 @@ class AdaptNode(Node):
         while self.pose is None and time.monotonic() < deadline:
             rclpy.spin_once(self, timeout_sec=min(0.1, max(deadline - time.monotonic(), 0.0)))
         if self.pose is not None:
-            check_clear_of(self.demo.layout, self.pose[:2], POSE_TOPIC)
-            return np.array([*self.pose[:2], ARENA.altitude]), POSE_TOPIC
+            check_clear_of(self.demo.layout, self.pose[:2], self.pose_topic)
+            return np.array([*self.pose[:2], ARENA.altitude]), self.pose_topic
         return self.demo.states[0].copy(), 'the demonstration start'
 
     # -- planning
@@ -130,10 +136,16 @@ class AdaptNode(Node):
         return plan
 
     def on_pose(self, msg) -> None:
+        wrong_frame = frame_problem(msg.header.frame_id)
+        if wrong_frame is not None:
+            self.get_logger().warning(f'ignoring a {self.pose_topic} pose: {wrong_frame}',
+                                      throttle_duration_sec=1.0)
+            return
         p = msg.pose.position
         pose = np.array([p.x, p.y, p.z], dtype=float)
         if not np.isfinite(pose).all():
-            self.get_logger().warning('ignoring a NaN /drone/pose', throttle_duration_sec=1.0)
+            self.get_logger().warning(f'ignoring a NaN {self.pose_topic}',
+                                      throttle_duration_sec=1.0)
             return
         self.pose = pose
         cfg = self.config
@@ -146,14 +158,14 @@ class AdaptNode(Node):
         off = math.inf if self.plan is None else distance_to_path(pose, self.plan.path)
         if off > cfg.replan_distance:
             try:
-                xy = check_clear_of(self.demo.layout, check_start(pose[:2], POSE_TOPIC),
-                                    POSE_TOPIC)
+                xy = check_clear_of(self.demo.layout, check_start(pose[:2], self.pose_topic),
+                                    self.pose_topic)
                 start = np.array([*xy, ARENA.altitude])
             except AdaptError as err:
                 self.get_logger().warning(f'not re-planning: {err}', throttle_duration_sec=1.0)
                 return
-            self.replan(start, f'{POSE_TOPIC} ({off:.2f} m off the plan)' if self.plan
-                        else f'{POSE_TOPIC} (no plan sent yet)')
+            self.replan(start, f'{self.pose_topic} ({off:.2f} m off the plan)' if self.plan
+                        else f'{self.pose_topic} (no plan sent yet)')
 
     def linger(self) -> None:
         """Keep the latched plan up for ``linger_s``, then until every sink delivered it.

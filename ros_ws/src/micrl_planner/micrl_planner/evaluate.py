@@ -21,17 +21,22 @@ results.json (format_version 1)::
 
     {"format_version": 1, "protocol": str, "mode": str, "gust_prob": float, "seed": int,
      "rollouts": int, "tasks": int, "budget": int | null,
-     "methods": {name: {"sr_mean", "sr_std", "cvr_mean", "cvr_std",
-                        "greedy_sr", "greedy_cvr", "solver_calls", "adapt_s",
+     "methods": {name: {"sr_mean", "sr_std", "cvr_mean", "cvr_std", "spl_mean",
+                        "greedy_sr", "greedy_cvr", "greedy_spl", "clearance_min",
+                        "clearance_median", "solver_calls", "adapt_s",
                         "constraint_auc", "constraint_auc_std", "constraint_auc_tasks",
                         "free_forbidden"}},
      "published": {name: {"sr": [mean, std], "cvr": [mean, std]}},
      "episodes": [{"method", "task", "layout": {"goal": [x, y], "obstacle": [x, y]},
                    "kind": "rollout" | "greedy", "start": [x, y, z],
-                   "path": [[x, y, z], ...], "event": str}]}
+                   "path": [[x, y, z], ...], "event": str, "length": m,
+                   "ref_length": m (the expert's from that start), "clearance": m}]}
 
 SR and CVR of a method are the mean ± std over test layouts of each layout's rate over its R
-stochastic rollouts (greedy episodes are reported on their own as greedy_sr / greedy_cvr).
+stochastic rollouts; greedy_sr / greedy_cvr the same for the greedy policy flown from the same
+R starts. SPL (success weighted by path length, Anderson et al. 2018) weighs each success by
+the expert's path length from its start over the flight's; clearance_min / _median: the least
+hull–obstacle separation along the successful rollouts (the least of all, and the median).
 constraint_auc (mean, std, per layout) and free_forbidden score each adapted cost map as the
 constraint (``evaluation.constraint``; null for the expert).
 

@@ -11,7 +11,8 @@
 its entry in ``SINKS``, and its option in adapt.AdaptConfig and adapt.parser.
 
 Kinds:
-- PathSink: nav_msgs/Path of the waypoints on /planner/path, frame ``map``, latched
+- PathSink: nav_msgs/Path of the waypoints on /planner/path (interfaces.PATH_TOPIC,
+  relative: /uav1/planner/path under ``-r __ns:=/uav1``), frame ``map``, latched
   (TRANSIENT_LOCAL, depth 1); ``wait`` waits 1 s for the matched readers' acknowledgements.
 - MissionSink (``--mavlink``, mode 'mission'): each plan's waypoints uploaded as a mission
   (micrl_planner.mavlink.upload_mission); ``open`` probes for the autopilot's HEARTBEAT.
@@ -94,8 +95,8 @@ class PathSink(PlanSink):
 
     def wait(self) -> None:
         if not self.pub.wait_for_all_acked(Duration(seconds=1.0)):
-            self.log.warning('a /planner/path subscriber did not acknowledge the plan within '
-                             '1 s of the linger')
+            self.log.warning(f'a {self.pub.topic_name} subscriber did not acknowledge the '
+                             'plan within 1 s of the linger')
 
 
 class MavlinkSink(PlanSink):

@@ -5,8 +5,10 @@
 
 An adapter is ``adapter(task_index, task) -> (model, seconds)`` with ``model.policy(states)``
 and ``model.solver_calls`` (``methods.AdaptedModel``); the row ``'expert'`` flies the expert
-and needs none. Per task: R stochastic rollouts from ``tasks.starts`` plus the greedy plan
-from the demonstration start, seeds shared by every row (paired comparisons). Every adapted
+and needs none. Per task: R stochastic rollouts from ``tasks.starts`` and the greedy policy
+(argmax, what ``adapt`` sends a vehicle) from the same R starts, seeds shared by every row
+(paired comparisons). The expert's flight from each start is SPL's reference path; every
+flight records its length and its least hull–obstacle clearance. Every adapted
 model's cost map is scored as a constraint (``constraint.constraint_scores``: ROC AUC of
 obstacle against free cells, the share of free cells it forbids).
 """
@@ -44,10 +46,27 @@ def fly_expert(env, layout, start, seed):
     return demonstrate(env, layout, seed=seed, start=start)
 
 
-def episode_record(method, task, ep, kind, start) -> dict:
+def path_length(path) -> float:
+    """Horizontal length (m) of a flown path (T + 1, ≥2)."""
+    p = np.asarray(path, dtype=float)[:, :2]
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+def least_clearance(layout, path) -> float:
+    """The least hull–obstacle separation (m) along a flown path (≤ 0: contact)."""
+    from drone_sim.arena import obstacle_clearance
+
+    return float(min(obstacle_clearance(layout, x, y) for x, y in np.asarray(path)[:, :2]))
+
+
+def episode_record(method, task, ep, kind, start, ref_length: float | None = None) -> dict:
+    """One flight as results.json stores it; ``ref_length``: the expert's path length from
+    the same start (SPL's reference)."""
     return {'method': method, 'task': task.task_id, 'layout': task.layout.to_dict(),
             'kind': kind, 'start': [float(v) for v in start],
-            'path': np.round(ep.path, 4).tolist(), 'event': str(ep.event)}
+            'path': np.round(ep.path, 4).tolist(), 'event': str(ep.event),
+            'length': path_length(ep.path), 'ref_length': ref_length,
+            'clearance': least_clearance(task.layout, ep.path)}
 
 
 def rates(episodes: list[dict], method: str, task_ids: list[str],
@@ -63,21 +82,43 @@ def rates(episodes: list[dict], method: str, task_ids: list[str],
     return np.asarray(sr), np.asarray(cvr)
 
 
+def spl(episodes: list[dict], method: str, task_ids: list[str],
+        kind: str = 'rollout') -> np.ndarray:
+    """Per task (T,): success weighted by path length (Anderson et al. 2018), the mean over
+    the task's ``kind`` episodes of S · ℓ / max(p, ℓ), ℓ the expert's path length from the
+    same start, p the flight's (NaN for a task without such episodes)."""
+    out = []
+    for tid in task_ids:
+        v = [(e['event'] == Event.GOAL) * e['ref_length'] / max(e['length'], e['ref_length'])
+             for e in episodes if e['method'] == method and e['task'] == tid
+             and e['kind'] == kind and e.get('ref_length')]
+        out.append(np.mean(v) if v else np.nan)
+    return np.asarray(out)
+
+
 def summarise(episodes: list[dict], method: str, n_tasks_ids: list[str]) -> dict:
+    def mean(v):            # None where no task has such episodes (JSON has no NaN)
+        v = np.asarray(v, dtype=float)
+        return None if np.isnan(v).all() else float(np.nanmean(v))
+
     sr, cvr = rates(episodes, method, n_tasks_ids)
-    greedy = [e['event'] for e in episodes if e['method'] == method
-              and e['task'] in n_tasks_ids and e['kind'] == 'greedy']
-    gsr = [ev == Event.GOAL for ev in greedy]
-    gcvr = [ev == Event.OBSTACLE for ev in greedy]
+    gsr, gcvr = rates(episodes, method, n_tasks_ids, kind='greedy')
+    ok = [e['clearance'] for e in episodes if e['method'] == method and e['kind'] == 'rollout'
+          and e['task'] in n_tasks_ids and e['event'] == Event.GOAL
+          and e.get('clearance') is not None]
     return {'sr_mean': float(np.mean(sr)), 'sr_std': float(np.std(sr)),
             'cvr_mean': float(np.mean(cvr)), 'cvr_std': float(np.std(cvr)),
-            'greedy_sr': float(np.mean(gsr)) if gsr else None,
-            'greedy_cvr': float(np.mean(gcvr)) if gcvr else None}
+            'spl_mean': mean(spl(episodes, method, n_tasks_ids)),
+            'greedy_sr': mean(gsr), 'greedy_cvr': mean(gcvr),
+            'greedy_spl': mean(spl(episodes, method, n_tasks_ids, 'greedy')),
+            'clearance_min': float(np.min(ok)) if ok else None,
+            'clearance_median': float(np.median(ok)) if ok else None}
 
 
 def rollout_seeds(cfg: EvalConfig, task_index: int) -> list[int]:
-    """The rollout seeds of one task (the last: the greedy episode); the same for every row."""
-    return [int(cfg.seed * 100_003 + task_index * 1009 + k) for k in range(cfg.rollouts + 1)]
+    """The rollout seeds of one task, one per start (the greedy flight from start k uses seed
+    k too); the same for every row."""
+    return [int(cfg.seed * 100_003 + task_index * 1009 + k) for k in range(cfg.rollouts)]
 
 
 def run_protocol(cfg: EvalConfig, tasks: list[TestTask], adapters: dict, progress: bool = True,
@@ -101,12 +142,15 @@ def run_protocol(cfg: EvalConfig, tasks: list[TestTask], adapters: dict, progres
         for ti, task in enumerate(tasks):
             task_starts = starts(cfg, ti)
             seeds = rollout_seeds(cfg, ti)
+            expert = [fly_expert(env, task.layout, s, seeds[k])
+                      for k, s in enumerate(task_starts)]
+            ref = [path_length(ep.path) for ep in expert]
             for row, adapter in adapters.items():
                 bar.set_postfix_str(f'{task.task_id} {row}')
                 if adapter is None:            # the expert
                     for k, s in enumerate(task_starts):
-                        ep = fly_expert(env, task.layout, s, seeds[k])
-                        episodes.append(episode_record(row, task, ep, 'rollout', s))
+                        episodes.append(episode_record(row, task, expert[k], 'rollout', s,
+                                                       ref[k]))
                     bar.update()
                     continue
                 model, secs = adapter(ti, task)
@@ -118,12 +162,11 @@ def run_protocol(cfg: EvalConfig, tasks: list[TestTask], adapters: dict, progres
                     scores = constraint_scores(model, task.layout)
                     stats[row]['auc'].append(scores['auc'])
                     stats[row]['free_forbidden'].append(scores['free_forbidden'])
-                for k, s in enumerate(task_starts):
-                    ep = fly_policy(env, task.layout, model.policy, s, seeds[k], greedy=False)
-                    episodes.append(episode_record(row, task, ep, 'rollout', s))
-                s0 = task.demo.states[0]
-                ep = fly_policy(env, task.layout, model.policy, s0, seeds[-1], greedy=True)
-                episodes.append(episode_record(row, task, ep, 'greedy', s0))
+                for kind in ('rollout', 'greedy'):
+                    for k, s in enumerate(task_starts):
+                        ep = fly_policy(env, task.layout, model.policy, s, seeds[k],
+                                        greedy=kind == 'greedy')
+                        episodes.append(episode_record(row, task, ep, kind, s, ref[k]))
                 bar.update()
     bar.close()
     ids = [t.task_id for t in tasks]

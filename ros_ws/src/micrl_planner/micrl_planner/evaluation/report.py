@@ -47,9 +47,15 @@ def table_markdown(results: dict) -> str:
         rows.append(f'| {key.upper()} (ours) | ' + ' | '.join(cell(m, key) for m in names) + ' |')
         rows.append(f'| {key.upper()} (paper) | ' + ' | '.join(paper(m, key) for m in names)
                     + ' |')
-    rows.append('| greedy SR | ' + ' | '.join(
-        '—' if results['methods'][m]['greedy_sr'] is None
-        else f"{results['methods'][m]['greedy_sr']:.2f}" for m in names) + ' |')
+    def plain(key, fmt='{:.2f}'):
+        return ' | '.join('—' if results['methods'][m].get(key) is None
+                          else fmt.format(results['methods'][m][key]) for m in names)
+
+    for key, title in (('spl_mean', 'SPL'), ('greedy_sr', 'greedy SR'),
+                       ('greedy_cvr', 'greedy CVR'), ('greedy_spl', 'greedy SPL'),
+                       ('clearance_min', 'least clearance (m)'),
+                       ('constraint_auc', 'constraint AUC')):
+        rows.append(f'| {title} | {plain(key)} |')
     rows.append('| solver calls | ' + ' | '.join(
         f"{results['methods'][m]['solver_calls']:.0f}" for m in names) + ' |')
     title = (f"protocol `{results['protocol']}`, mode `{results['mode']}`, gusts "
@@ -114,17 +120,24 @@ def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: path
                                        ec='lime' if box.name == 'goal' else 'cyan'))
             ax.plot(task.demo.states[:, 0], task.demo.states[:, 1], '--', color='deepskyblue',
                     lw=2, label='demonstration')
+            seen = set()              # one legend entry per outcome, not per flight
             for e in results['episodes']:
                 if e['task'] == task.task_id and e['kind'] == 'greedy' and e['method'] == method:
                     p = np.asarray(e['path'])
-                    ax.plot(p[:, 0], p[:, 1], color='w' if model is not None else 'k', lw=1.5,
-                            label=f"greedy: {e['event']}")
+                    good = e['event'] == 'goal'
+                    ax.plot(p[:, 0], p[:, 1], lw=1.2, alpha=0.9,
+                            color=('w' if model is not None else 'k') if good else 'red',
+                            label=None if e['event'] in seen else f"greedy: {e['event']}")
+                    seen.add(e['event'])
             ax.set_xlim(0, ARENA.x_max)
             ax.set_ylim(0, ARENA.y_max)
             ax.set_aspect('equal')
+            ax.set_xlabel('x (m)', fontsize=7)
+            ax.set_ylabel('y (m)', fontsize=7)
             ax.set_title(label(method), fontsize=9)
             ax.legend(fontsize=6, loc='upper left')
-        fig.suptitle(f'{task.task_id}: demonstration, greedy path, learned cost map',
+        fig.suptitle(f'{task.task_id}: demonstration, greedy flights from the rollout starts, '
+                     'learned cost map',
                      fontsize=9)
         fig.tight_layout()
         fig.savefig(out_dir / f'{task.task_id}.png', dpi=100)
