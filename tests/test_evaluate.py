@@ -45,6 +45,7 @@ def test_expert_evaluation_writes_documented_results(tmp_path):
         x, y = e['path'][0][:2]
         assert 0.5 <= x <= 6.5 and 0.5 <= y <= 3.5  # generalize starts below the obstacle
     assert (tmp_path / 'plots' / 'table.png').stat().st_size > 1000
+    assert not (tmp_path / 'plots' / 'maps.npz').exists()       # the expert learns no map
     assert len(list((tmp_path / 'plots').glob('test_*.png'))) == 2
 
 
@@ -163,8 +164,13 @@ def test_prior_option(tmp_path):
     from micrl_planner.methods import DATA_DIR
 
     ok = run_evaluate(tmp_path, '--methods', 'micrl', '--tasks', '1', '--rollouts', '2',
-                      '--plots', '', '--prior', f'micrl={DATA_DIR / "micrl.pt"}')
+                      '--prior', f'micrl={DATA_DIR / "micrl.pt"}')
     assert ok.returncode == 0, ok.stderr
+    with np.load(tmp_path / 'plots' / 'maps.npz') as maps:     # for `replay --maps`
+        assert sorted(maps) == ['test_000|micrl|cost', 'test_000|micrl|extent',
+                                'test_000|micrl|reward']
+        assert maps['test_000|micrl|cost'].shape == (114, 64)
+        assert np.allclose(maps['test_000|micrl|extent'], [0.3, 6.7, 0.3, 11.7])
     for spec, words in (('micrl', 'METHOD=PATH'), ('icrl=x.pt', 'METHOD=PATH'),
                         (f'micrl={tmp_path / "none.pt"}', 'none.pt')):
         bad = run_evaluate(tmp_path, '--methods', 'micrl', '--prior', spec)

@@ -65,8 +65,26 @@ def table_markdown(results: dict) -> str:
     return title + '\n\n' + '\n'.join(rows)
 
 
+def save_maps(models: dict, path: pathlib.Path) -> pathlib.Path | None:
+    """The adapted maps of every (method, task) as one compressed NumPy archive (for
+    ``replay --maps``): arrays ``TASK|METHOD|cost`` and ``TASK|METHOD|reward`` (ny, nx) float32,
+    the mean over actions on the 0.1 m lattice (NaN where every move is blocked), and
+    ``TASK|METHOD|extent`` [x0, x1, y0, y1] (m, cell edges). None when there are no models."""
+    arrays = {}
+    for (method, task_id), model in models.items():
+        key = f'{task_id}|{method}'
+        arrays[f'{key}|cost'] = np.asarray(model.cost_map('mean'), dtype=np.float32)
+        arrays[f'{key}|reward'] = np.asarray(model.reward_map('mean'), dtype=np.float32)
+        arrays[f'{key}|extent'] = np.asarray(model.map_extent(), dtype=np.float64)
+    if not arrays:
+        return None
+    np.savez_compressed(path, **arrays)
+    return path
+
+
 def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: pathlib.Path):
-    """Bar chart of the table, and per layout the arena with demo, greedy paths, cost map."""
+    """Bar chart of the table, per layout the arena with demo, greedy paths, cost map, and
+    every adapted map in ``maps.npz`` (``save_maps``)."""
     import matplotlib
 
     matplotlib.use('Agg')
@@ -76,6 +94,7 @@ def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: path
     from drone_sim.arena import ARENA, scene
 
     out_dir.mkdir(parents=True, exist_ok=True)
+    save_maps(models, out_dir / 'maps.npz')
     names = list(results['methods'])
     fig, ax = plt.subplots(figsize=(8, 3.5))
     paper = published()
