@@ -108,9 +108,12 @@ def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: path
         ax.scatter(x + off, pub, marker='_', s=300, color='k',
                    label='paper' if k == 0 else None, zorder=3)
     ax.set_xticks(x, [label(m) for m in names])
-    ax.set_ylim(0, 1.05)
+    top = max(1.0, *(results['methods'][m][k + '_mean'] + results['methods'][m][k + '_std']
+                     for m in names for k in ('sr', 'cvr')))
+    ax.set_ylim(0, top + 0.05)                     # error bars never clipped
+    ax.set_ylabel('rate over rollouts (mean ± std over layouts)', fontsize=8)
     ax.set_title(f"SR / CVR, protocol {results['protocol']}, mode {results['mode']}")
-    ax.legend(fontsize=8, ncols=3)
+    ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
     fig.savefig(out_dir / 'table.png', dpi=110)
     plt.close(fig)
@@ -120,16 +123,22 @@ def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: path
         panels = learned or [EXPERT]
         fig, axes = plt.subplots(1, len(panels), figsize=(2.9 * len(panels), 4.4),
                                  squeeze=False)
+        # The mean over headings: a learned cost is often saturated (c ≈ C_c) for some
+        # heading everywhere, so its max shows nothing. One colour scale for every cost panel
+        # of the figure; Meta-IRL learns no cost: its reward, on a scale of its own.
+        costs = [np.asarray(m.cost_map('mean')) for m in
+                 (models.get((k, task.task_id)) for k in panels) if m is not None
+                 and m.model.use_cost]
+        scale = (dict(vmin=float(np.nanmin([np.nanmin(c) for c in costs])),
+                      vmax=float(np.nanmax([np.nanmax(c) for c in costs]))) if costs else {})
         for ax, method in zip(axes[0], panels, strict=True):
             model = models.get((method, task.task_id))
             if model is not None:
-                # The mean over headings: a learned cost is often saturated (c ≈ C_c) for
-                # some heading everywhere, so its max shows nothing. Meta-IRL learns no
-                # cost: show its reward instead.
-                grid, what = np.asarray(model.cost_map('mean')), 'mean_a c(s, a)'
+                grid, what, lim = np.asarray(model.cost_map('mean')), 'mean_a c(s, a)', scale
                 if not model.model.use_cost:
-                    grid, what = np.asarray(model.reward_map('mean')), 'mean_a r(s, a)'
-                im = ax.imshow(grid, origin='lower', extent=model.map_extent(), cmap='magma')
+                    grid, what, lim = np.asarray(model.reward_map('mean')), 'mean_a r(s, a)', {}
+                im = ax.imshow(grid, origin='lower', extent=model.map_extent(), cmap='magma',
+                               **lim)
                 bar = fig.colorbar(im, ax=ax, fraction=0.08, pad=0.02, format='%.3g')
                 bar.ax.tick_params(labelsize=6)
                 bar.set_label(what, fontsize=7)
