@@ -29,6 +29,15 @@ class JointTrainer(MetaTrainer):
     ``eval`` a Problem on D_eval (for the reported NLL only). Batches, optimiser state and
     resume are MetaTrainer's; only the step differs (no adaptation, no hyper-gradient)."""
 
+    def _pooled_terms(self, task, heldout: bool) -> tuple:
+        """One batch task: (∇_θ L (P_r,), ∇_ω G (P_c,), Φ, held-out NLL or NaN)."""
+        task.tr.reset()
+        task.eval.reset()
+        phi, gt, _ = task.tr.grads(self.theta, self.omega)
+        gw = task.tr.grad_eta(self.theta, self.omega)
+        held = task.eval.nll(self.theta, self.omega) if heldout else float('nan')
+        return gt, gw, phi, held
+
     def step(self, hyper=None, heldout: bool = True) -> dict:
         """One pooled step; 'heldout_nll' is −log π per step of each batch task's D_eval
         under the current (unadapted) priors, 'nll_eval' the pooled Φ; ``hyper`` is unused."""
@@ -36,14 +45,10 @@ class JointTrainer(MetaTrainer):
         g_w = torch.zeros_like(self.omega)
         losses, held = [], []
         idx = self.batch()
-        for i in idx:
-            task = self.tasks[i]
-            task.tr.reset()
-            task.eval.reset()
-            phi, gt, _ = task.tr.grads(self.theta, self.omega)
-            gw = task.tr.grad_eta(self.theta, self.omega)
+        for gt, gw, phi, h in self.task_rows(idx, lambda t: self._pooled_terms(t, heldout),
+                                             (self.theta, self.omega), floats=2):
             if heldout:
-                held.append(task.eval.nll(self.theta, self.omega))
+                held.append(h)
             g_t += gt
             g_w += gw
             losses.append(phi)

@@ -46,6 +46,16 @@ another protocol or mode on the same layouts flies the stored models instead of 
 again (adaptation does not depend on either). ``--prior METHOD=PATH`` replaces a shipped
 prior (e.g. one trained on fewer tasks).
 
+Several ranks (``micrl_planner.distributed``): ``--workers N`` on this machine, or one rank
+per process under torchrun (``torchrun --nnodes M --nproc-per-node N --rdzv-backend c10d
+--rdzv-endpoint HOST:PORT -m micrl_planner.evaluate ...``), one torch thread each. Every rank
+makes every test task (generated from the seed, or read from the manifest: the same on all),
+then adapts and flies its share, layout i on rank i mod N with the starts and seeds of index
+i; rank 0 gathers the episodes and per-method statistics and alone prints, writes
+results.json and draws the plots (from the maps the other ranks send). The results equal a
+single process's run at one torch thread, all but ``adapt_s`` (a time). ``--cache`` is safe:
+each rank stores other layouts' models, every file written atomically.
+
 The work is done by the package ``micrl_planner.evaluation`` (tasks, protocol, cache,
 report); this module is its command line and re-exports it for the benches.
 """
@@ -60,6 +70,7 @@ import sys
 import tempfile
 
 from drone_sim.errors import MicrlError, check_output, report
+from micrl_planner import distributed
 from micrl_planner.evaluation import *  # noqa: F403  (the benches' ``ev.`` namespace)
 from micrl_planner.evaluation import (
     DEFAULT_GUSTS,
@@ -103,6 +114,9 @@ def parse_args(argv):
                    help='use this prior checkpoint instead of the shipped one (repeatable)')
     p.add_argument('--cache', help='folder that stores adapted models for later runs')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.add_argument('--workers', type=int, default=1,
+                   help='ranks on this machine sharing the test layouts (torch.distributed, '
+                        'gloo, one torch thread each); under torchrun leave it out')
     return p.parse_args(argv)
 
 
@@ -129,42 +143,89 @@ def load_priors(specs, n_headings: int) -> dict:
     return out
 
 
+INTERRUPTED = 'evaluate: interrupted; no results written'
+
+
 def main(argv=None) -> int:
     """Console script; Ctrl-C: one line, exit 130, no results file (``--cache`` keeps every
     model adapted so far, so a rerun with it resumes where this one stopped adapting)."""
     try:
         return _main(argv)
     except KeyboardInterrupt:
-        print('evaluate: interrupted; no results written', file=sys.stderr)
+        print(INTERRUPTED, file=sys.stderr)
         return 130
+
+
+def _config(args) -> EvalConfig:
+    gusts = args.gusts
+    if gusts is None:
+        gusts = DEFAULT_GUSTS if (args.protocol != 'paper' and args.mode == 'dynamic') else 0.0
+    return EvalConfig(protocol=args.protocol,
+                      methods=tuple(m.strip() for m in args.methods.split(',') if m.strip()),
+                      tasks=args.tasks, rollouts=args.rollouts, mode=args.mode,
+                      gust_prob=gusts, seed=args.seed, demos=args.demos, budget=args.budget)
 
 
 def _main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.WARNING)
-    try:
-        gusts = args.gusts
-        if gusts is None:
-            gusts = DEFAULT_GUSTS if (args.protocol != 'paper' and args.mode == 'dynamic') else 0.0
-        cfg = EvalConfig(protocol=args.protocol,
-                         methods=tuple(m.strip() for m in args.methods.split(',') if m.strip()),
-                         tasks=args.tasks, rollouts=args.rollouts, mode=args.mode,
-                         gust_prob=gusts, seed=args.seed, demos=args.demos,
-                         budget=args.budget)
+    try:                    # bad input: one line, before any work (and before any rank starts)
+        distributed.check_workers(args.workers)
+        cfg = _config(args)
         out = check_output(args.out)
         if args.plots:
             check_output(args.plots, '--plots', directory=True)
         priors = load_priors(args.prior, cfg.n_headings)
-        with tempfile.TemporaryDirectory(prefix='micrl-eval-') as tmp:
-            if args.data:
-                tasks = tasks_from_manifest(args.data, cfg.tasks, cfg.n_headings)
-            else:
-                tasks = tasks_from_seed(cfg, pathlib.Path(tmp))
-            tasks = with_extra_demos(cfg, tasks, pathlib.Path(tmp))
-            results, models = evaluate(cfg, tasks, priors, keep_models=bool(args.plots),
-                                       progress=not args.quiet, cache=args.cache)
     except (MicrlError, OSError, ValueError) as exc:
         return report('evaluate', exc)
+    return distributed.run(_rank_main, args.workers, args, cfg, out, priors)
+
+
+def _rank_main(world: distributed.World, args, cfg: EvalConfig, out: pathlib.Path,
+               priors: dict) -> int:
+    """The evaluation on one rank of ``world``: every rank makes every task (the same,
+    from the seed or the manifest) and flies its share; rank 0 alone prints and writes."""
+    try:
+        return _evaluate(world, args, cfg, out, priors)
+    except KeyboardInterrupt:
+        if world.lead:
+            print(INTERRUPTED, file=sys.stderr)
+        return 130
+
+
+def _tasks(args, cfg: EvalConfig, tmp: pathlib.Path):
+    """The test tasks (with their extra demonstrations), or the one-line message of what is
+    wrong with the input."""
+    try:
+        if args.data:
+            tasks = tasks_from_manifest(args.data, cfg.tasks, cfg.n_headings)
+        else:
+            tasks = tasks_from_seed(cfg, tmp)
+        return with_extra_demos(cfg, tasks, tmp)
+    except (MicrlError, OSError, ValueError) as exc:
+        return exc
+
+
+def _evaluate(world: distributed.World, args, cfg: EvalConfig, out: pathlib.Path,
+              priors: dict) -> int:
+    with tempfile.TemporaryDirectory(prefix='micrl-eval-') as tmp:
+        tasks = _tasks(args, cfg, pathlib.Path(tmp))
+        bad = isinstance(tasks, Exception)
+        line = (str(tasks).splitlines() or [type(tasks).__name__])[0] if bad else None
+        errors = world.errors(line)         # ranks that met the same bad input: one line
+        if errors:
+            if world.lead:
+                for msg in errors:
+                    report('evaluate', RuntimeError(msg))
+            return int(getattr(tasks, 'exit_code', 2))
+        try:
+            results, models = evaluate(cfg, tasks, priors, keep_models=bool(args.plots),
+                                       progress=not args.quiet, cache=args.cache,
+                                       world=world)
+        except (MicrlError, OSError, ValueError) as exc:
+            return report('evaluate', exc)
+    if not world.lead:
+        return 0
     print(table_markdown(results))       # first: a failed write below still shows the run
     tmp_out = out.with_name(out.name + '.tmp')
     try:

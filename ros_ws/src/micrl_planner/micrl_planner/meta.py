@@ -27,17 +27,21 @@ products. No ROS, no arena: the lattice, solver and networks live behind ``Probl
       ∂F/∂ℓ += −u ⊙ g_k/rms(g_k),  ∂F/∂θ += −∇²_θη G(η(k))·w,  v ← v − ∇²_ηη G(η(k))·w,
   and ∂F/∂ω = v at k = 0. One solve per step on D_tr (K − 1 calls at test time), one on
   D_eval, and K − 1 Hessian–vector products that share each step's cached solve.
-- ``MetaTrainer``: Algorithm 1, task batches of size B, step sizes exposed in ``MetaConfig``.
+- ``MetaTrainer``: Algorithm 1, task batches of size B, step sizes exposed in ``MetaConfig``;
+  a batch's tasks shared over the ranks of a ``distributed.World``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
+
+from micrl_planner.distributed import World
 
 log = logging.getLogger(__name__)
 
@@ -281,7 +285,10 @@ class MetaTrainer:
 
     ``tasks`` is a sequence of MetaTask; the batch of iteration n is drawn without
     replacement by a NumPy generator seeded with (seed, n): same seed, same batches, and a
-    resumed run draws what the uninterrupted one would have drawn.
+    resumed run draws what the uninterrupted one would have drawn. With ``world`` set to a
+    group's ``distributed.World`` (``train --workers N`` / torchrun) every rank draws the
+    same batch, computes its share of the tasks and gets the others' rows (``task_rows``):
+    the parameters stay bit-identical to a single process's (at one thread count).
     """
 
     def __init__(self, tasks: Sequence[MetaTask], theta: torch.Tensor, omega: torch.Tensor,
@@ -300,14 +307,83 @@ class MetaTrainer:
             self.log_step = (log_step.detach().clone() if log_step is not None
                              else torch.full_like(self.omega, float(np.log(cfg.tau))))
             self.opt_l = _Adam(omega.numel(), cfg.lr_steps, omega.dtype)
+        self.world = World()   # train sets the group's: each rank computes its share
+        self.last_calls = 0    # solver calls of the last step, every rank's
+        self.comm_s = 0.0      # seconds the last step spent exchanging rows
 
     def batch(self) -> list[int]:
         b = min(self.cfg.batch, len(self.tasks))
         rng = np.random.default_rng([self.seed, self.iteration])
         return sorted(int(i) for i in rng.choice(len(self.tasks), size=b, replace=False))
 
+    def task_rows(self, idx: list[int], terms: Callable, like: tuple, floats: int) -> list:
+        """``terms(task)`` -> (tensors shaped as ``like``, then ``floats`` floats) of every
+        batch task ``idx``, in batch order. Under a World of several ranks each rank computes
+        its share (``World.mine``) and the rows are exchanged (``World.share_rows``): the
+        same values, hence the same sums in the caller's order, whatever the world size.
+        Sets ``last_calls`` (the batch's solver calls, every rank's) and ``comm_s``."""
+        world = self.world
+        if world.size == 1:
+            before = self._calls()
+            rows = [tuple(terms(self.tasks[i])) for i in idx]
+            self.last_calls, self.comm_s = self._calls() - before, 0.0
+            return rows
+        sizes = [t.numel() for t in like]
+        mine = {}
+        for j in world.mine(len(idx)):
+            before = self._calls()
+            out = terms(self.tasks[idx[j]])
+            mine[j] = torch.cat([*(t.detach().double().reshape(-1) for t in out[:len(like)]),
+                                 torch.tensor([*out[len(like):], self._calls() - before],
+                                              dtype=torch.float64)])
+        t0 = time.perf_counter()
+        table = world.share_rows(mine, len(idx), sum(sizes) + floats + 1)
+        self.comm_s = time.perf_counter() - t0
+        self.last_calls = int(table[:, -1].sum())
+        rows = []
+        for row in table:
+            parts = torch.split(row, [*sizes, floats + 1])
+            rows.append((*(p.to(t.dtype).reshape(t.shape)
+                           for p, t in zip(parts[:len(like)], like, strict=True)),
+                         *(float(v) for v in parts[-1][:-1])))
+        return rows
+
+    def _calls(self) -> int:
+        """Solver calls so far on the counters of the tasks' problems."""
+        counters = {id(p.counter): p.counter for t in self.tasks for p in (t.tr, t.eval, t.h)}
+        return sum(c.calls for c in counters.values())
+
+    def _task_terms(self, task: MetaTask, hyper: Callable | None, heldout: bool) -> tuple:
+        """One batch task of Algorithm 1: (∇_θ (P_r,), ∇_ω (P_c,), ∇_ℓ (P_c,), Φ, held-out
+        NLL (NaN without ``heldout``)), clipped as ``cfg.clip`` says."""
+        cfg = self.cfg
+        for prob in (task.tr, task.eval, task.h):
+            prob.reset()
+        held = float('nan')
+        if cfg.lower == 'msgd':
+            # F = L(θ, η(K−1); D_eval): the outer loss is also the held-out NLL of the
+            # model adapted on D_tr alone (its solve is cached: no extra call).
+            hg = unrolled_hyper_gradient(task.tr, task.eval, self.theta, self.omega,
+                                         self.log_step, cfg.K - 1)
+            if heldout:
+                held = task.eval.nll(self.theta, hg.eta)
+            gl = hg.g_log_step
+        else:
+            phi, eta_tr, _ = adapt_reward(task.tr, self.theta, self.omega, cfg)
+            if heldout:
+                held = task.eval.nll(phi, eta_tr)
+            hg = (hyper or hyper_gradient)(task.tr, task.eval, task.h, self.theta,
+                                           self.omega, phi, cfg)
+            gl = torch.zeros_like(self.omega)
+        gt, gw = hg.g_theta, hg.g_omega
+        if cfg.clip > 0:
+            n = float(torch.sqrt(gt.pow(2).sum() + gw.pow(2).sum() + gl.pow(2).sum()))
+            if n > cfg.clip:
+                gt, gw, gl = (g * (cfg.clip / n) for g in (gt, gw, gl))
+        return gt, gw, gl, hg.nll_eval, held
+
     def step(self, hyper: Callable | None = None, heldout: bool = True) -> dict:
-        """One iteration n of Algorithm 1.
+        """One iteration n of Algorithm 1 (the batch's tasks shared over ``world``'s ranks).
 
         Returns {'nll_eval': mean Φ(φ, η̂(φ, ω; D_eval); D_eval) over the batch (the
         meta-objective), 'heldout_nll': mean −log π per step of D_eval under the model
@@ -319,34 +395,15 @@ class MetaTrainer:
         g_w = torch.zeros_like(self.omega)
         g_l = torch.zeros_like(self.omega)
         nlls, held = [], []
-        for i in self.batch():
-            task = self.tasks[i]
-            for prob in (task.tr, task.eval, task.h):
-                prob.reset()
-            if cfg.lower == 'msgd':
-                # F = L(θ, η(K−1); D_eval): the outer loss is also the held-out NLL of the
-                # model adapted on D_tr alone (its solve is cached: no extra call).
-                hg = unrolled_hyper_gradient(task.tr, task.eval, self.theta, self.omega,
-                                             self.log_step, cfg.K - 1)
-                if heldout:
-                    held.append(task.eval.nll(self.theta, hg.eta))
-                gl = hg.g_log_step
-            else:
-                phi, eta_tr, _ = adapt_reward(task.tr, self.theta, self.omega, cfg)
-                if heldout:
-                    held.append(task.eval.nll(phi, eta_tr))
-                hg = (hyper or hyper_gradient)(task.tr, task.eval, task.h, self.theta,
-                                               self.omega, phi, cfg)
-                gl = torch.zeros_like(self.omega)
-            gt, gw = hg.g_theta, hg.g_omega
-            if cfg.clip > 0:
-                n = float(torch.sqrt(gt.pow(2).sum() + gw.pow(2).sum() + gl.pow(2).sum()))
-                if n > cfg.clip:
-                    gt, gw, gl = (g * (cfg.clip / n) for g in (gt, gw, gl))
+        rows = self.task_rows(self.batch(), lambda t: self._task_terms(t, hyper, heldout),
+                              (self.theta, self.omega, self.omega), floats=2)
+        for gt, gw, gl, nll, h in rows:
             g_t += gt
             g_w += gw
             g_l += gl
-            nlls.append(hg.nll_eval)
+            nlls.append(nll)
+            if heldout:
+                held.append(h)
         b = len(nlls)
         g_t, g_w, g_l = g_t / b, g_w / b, g_l / b
         if cfg.optimizer == 'adam':

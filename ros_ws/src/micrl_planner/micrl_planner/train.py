@@ -4,6 +4,7 @@
           [--seed 0] [--iterations N] [--resume CKPT] [--resolution 0.2] [--max-eval N]
           [--batch B] [--alpha A] [--lam L] [--K K] [--tau T] [--beta B] [--delta D]
           [--lr-theta LR] [--lr-omega LR] [--threads 2] [--curve PNG] [--save-every N]
+          [--workers N]
           [--lower gd|adam|msgd] [--lr-steps LR] [--refine-tau T] [--refine-lr-theta A]
           [--fourier N] [--reward-bound C_r]
 
@@ -25,6 +26,20 @@ Bad input: one line on stderr, exit 2, before any work: options, an ``--out`` th
 written, or one that exists and is not the ``--resume`` checkpoint (``--overwrite`` replaces
 it), a missing, malformed or tampered dataset (every bag checked against its SHA-256).
 Ctrl-C: the iteration under way finishes, the checkpoint is saved and the exit status is 130.
+
+Several ranks (``micrl_planner.distributed``): ``--workers N`` on this machine, or one rank
+per process under torchrun (``torchrun --nnodes M --nproc-per-node N --rdzv-backend c10d
+--rdzv-endpoint HOST:PORT -m micrl_planner.train ...``). Every rank loads the whole dataset
+and draws the same batches (the same seeded generator); batch task j is computed by rank
+j mod N, and the per-task hyper-gradients are exchanged by one gloo all_reduce a step (a
+zero-padded table: exact), then summed in batch order on every rank, so the checkpoint is
+bit-identical to a single process's at the same ``--threads``. Rank 0 alone writes the
+checkpoints and the curve and draws the progress bar; ``--resume`` works with any number of
+ranks. Each rank runs ``--threads`` torch threads (default 2 alone, 1 with several ranks).
+
+(About 400 lines, over the ~300 of issue 10: the option checks, the rank driver, the loop with
+its interrupt and full-disk handling, and the curve plot are the command's own; the learners
+live in ``meta`` and ``baselines``, the ranks in ``distributed``.)
 """
 
 from __future__ import annotations
@@ -43,6 +58,7 @@ import torch
 
 from drone_sim.errors import OutputError, check_output
 from micrl_planner import checkpoint as ck
+from micrl_planner import distributed
 from micrl_planner.data import DataError, Dataset, load_dataset
 from micrl_planner.icrl import CallCounter, IcrlConfig, Problem
 from micrl_planner.meta import MetaConfig, MetaTask
@@ -142,7 +158,11 @@ def parse(argv):
     p.add_argument('--icrl-lr', type=float, default=IcrlConfig().lr_theta,
                    help='step size (θ and η) of the ICRL fine-tuning a prior gets on a new '
                         'task (stored in the prior; used by icrl-pre at adaptation)')
-    p.add_argument('--threads', type=int, default=2)
+    p.add_argument('--threads', type=int, default=None,
+                   help='torch threads of each rank (default 2; 1 per rank with several)')
+    p.add_argument('--workers', type=int, default=1,
+                   help='ranks on this machine (torch.distributed, gloo), each computing its '
+                        'share of every batch; under torchrun leave it out')
     p.add_argument('--curve', help='learning-curve PNG (default: OUT with .png)')
     p.add_argument('--save-every', type=int, default=25)
     p.add_argument('--no-progress', action='store_true')
@@ -177,6 +197,9 @@ def _fail(msg: str) -> int:
     return 2
 
 
+INTERRUPTED = 'train: interrupted; nothing more written (an earlier save, if any, is intact)'
+
+
 def main(argv=None) -> int:
     """Console script. Ctrl-C: the running iteration finishes, the checkpoint is saved
     (resumable) and the exit status is 130; a second Ctrl-C (or one before training starts)
@@ -184,14 +207,14 @@ def main(argv=None) -> int:
     try:
         return _main(argv)
     except KeyboardInterrupt:
-        print('train: interrupted; nothing more written (an earlier save, if any, is intact)',
-              file=sys.stderr)
+        print(INTERRUPTED, file=sys.stderr)
         return 130
 
 
 def _main(argv=None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
     try:
+        distributed.check_workers(args.workers)
         mcfg = MetaConfig(alpha=args.alpha, lam=args.lam, K=args.K, tau=args.tau,
                           beta=args.beta, delta=args.delta, batch=args.batch,
                           lr_theta=args.lr_theta, lr_omega=args.lr_omega, clip=args.clip,
@@ -215,22 +238,38 @@ def _main(argv=None) -> int:
     if out.exists() and not same and not args.overwrite:
         return _fail(f'{out} exists (an earlier run?): continue it with --resume {out}, or '
                      f'pass --overwrite to replace it')
-    torch.set_num_threads(max(1, args.threads))
-    torch.manual_seed(args.seed)
+    return distributed.run(_rank_main, args.workers, args, mcfg, adapt, out)
+
+
+def _rank_main(world: distributed.World, args, mcfg: MetaConfig, adapt: dict,
+               out: pathlib.Path) -> int:
+    """Training on one rank of ``world`` (every rank holds the whole dataset and draws the
+    same batches; each computes its share of a batch; rank 0 writes and reports)."""
+    try:
+        return _train(world, args, mcfg, adapt, out)
+    except KeyboardInterrupt:
+        if world.lead:
+            print(INTERRUPTED, file=sys.stderr)
+        return 130
+
+
+def _setup(args, mcfg: MetaConfig, adapt: dict):
+    """(dataset, config, counter, trainer, curve) ready to train (resumed when asked), or
+    the one-line message of what is wrong with the input."""
     try:
         dataset = load_dataset(args.data, max_eval=args.max_eval,
                                max_train_tasks=args.max_tasks)
     except DataError as exc:
-        return _fail(str(exc))
+        return str(exc)
     if not dataset.train_tasks:
-        return _fail(f'{args.data}: no training tasks')
+        return f'{args.data}: no training tasks'
     try:
         config = default_config(resolution=args.resolution, gamma=args.gamma, seed=args.seed,
                                 meta=mcfg, icrl_cfg=IcrlConfig(lr_theta=args.icrl_lr,
                                                                tau=args.icrl_lr),
                                 fourier=args.fourier, reward_bound=args.reward_bound)
     except ValueError as exc:
-        return _fail(str(exc))
+        return str(exc)
     if adapt:
         config['adapt'] = adapt
     if args.refine_tau is not None:
@@ -243,16 +282,16 @@ def _main(argv=None) -> int:
     try:
         model, tasks = make_tasks(dataset, config, args.method, counter)
     except DataError as exc:
-        return _fail(str(exc))
+        return str(exc)
     theta, omega = model.initial()
     init_steps = None
     if args.init:
         try:
             init = Prior.load(args.init, config['n_headings'])
         except ck.CheckpointError as exc:
-            return _fail(str(exc))
+            return str(exc)
         if init.theta.shape != theta.shape or init.omega.shape != omega.shape:
-            return _fail(f'{args.init}: networks of another shape')
+            return f'{args.init}: networks of another shape'
         theta, omega = init.theta.to(theta.dtype), init.omega.to(omega.dtype)
         init_steps = init.log_step
         config['train']['init'] = {'path': str(args.init), 'method': init.method,
@@ -264,20 +303,40 @@ def _main(argv=None) -> int:
         try:
             tensors, meta = ck.load_checkpoint(args.resume, config['n_headings'])
         except ck.CheckpointError as exc:
-            return _fail(str(exc))
+            return str(exc)
         if meta.get('method') != args.method or meta.get('dataset') != dataset.digest:
-            return _fail(f'{args.resume}: made by another method or on another dataset')
+            return f'{args.resume}: made by another method or on another dataset'
         if meta.get('config', {}).get('meta') != config['meta']:
-            return _fail(f'{args.resume}: made with another configuration')
+            return f'{args.resume}: made with another configuration'
         try:
             trainer.load_state({k[6:]: v for k, v in tensors.items() if k.startswith('state.')})
         except KeyError as exc:
-            return _fail(f'{args.resume}: no resumable training state ({exc})')
+            return f'{args.resume}: no resumable training state ({exc})'
         curve = list(meta.get('curve', []))
         counter.calls = int(curve[-1]['solver_calls']) if curve else 0
+    return dataset, config, counter, trainer, curve
+
+
+def _train(world: distributed.World, args, mcfg: MetaConfig, adapt: dict,
+           out: pathlib.Path) -> int:
+    threads = args.threads if args.threads is not None else (2 if world.size == 1 else 1)
+    torch.set_num_threads(max(1, threads))
+    torch.manual_seed(args.seed)
+    ready = _setup(args, mcfg, adapt)
+    # every rank has read its input (and --resume) here, before rank 0 writes anything
+    errors = world.errors(ready if isinstance(ready, str) else None)
+    if errors:
+        if world.lead:
+            for msg in errors:
+                _fail(msg)
+        return 2
+    dataset, config, counter, trainer, curve = ready
+    trainer.world = world
     curve_png = pathlib.Path(args.curve) if args.curve else out.with_suffix('.png')
 
     def save():
+        if not world.lead:
+            return
         prior = Prior(args.method, trainer.theta, trainer.omega, config,
                       log_step=getattr(trainer, 'log_step', None))
         prior.save(out, extra_tensors={f'state.{k}': v for k, v in trainer.state().items()},
@@ -291,34 +350,39 @@ def _main(argv=None) -> int:
                                          f'({exc.strerror or exc})') from None
 
     try:
-        return _loop(args, trainer, curve, counter, save, out)
+        return _loop(args, trainer, curve, counter, save, out, world)
     except ck.CheckpointError as exc:        # a full disk: the last good checkpoint is kept
         return _fail(str(exc))
 
 
-def _loop(args, trainer, curve, counter, save, out) -> int:
+def _loop(args, trainer, curve, counter, save, out, world) -> int:
     from tqdm import tqdm
 
     t0 = time.perf_counter()
     bar = tqdm(total=args.iterations, initial=min(trainer.iteration, args.iterations),
-               desc=f'train {args.method}', file=sys.stderr, disable=args.no_progress)
+               desc=f'train {args.method}', file=sys.stderr,
+               disable=args.no_progress or not world.lead)
     with _StopOnInterrupt() as stop:
         while trainer.iteration < args.iterations:
+            calls = counter.calls
             out_step = trainer.step()
+            if world.size > 1:              # every rank's calls, not only this rank's
+                counter.calls = calls + trainer.last_calls
             rec = {'iteration': trainer.iteration, 'loss': out_step['nll_eval'],
                    'heldout_nll': out_step['heldout_nll'], 'solver_calls': counter.calls}
             curve.append(rec)
             bar.set_postfix(loss=f"{rec['loss']:.2f}", nll=f"{rec['heldout_nll']:.3f}")
             bar.update()
-            if not np.isfinite(rec['loss']):
+            if not np.isfinite(rec['loss']):     # the same loss on every rank
                 bar.close()
                 return _fail(f'training diverged at iteration {trainer.iteration} '
-                             f'(loss {rec["loss"]}); lower the step sizes')
-            if stop.requested:
+                             f'(loss {rec["loss"]}); lower the step sizes') if world.lead else 2
+            if world.any(stop.requested):
                 bar.close()
                 save()
-                print(f'train: interrupted; {out} holds iteration {trainer.iteration} '
-                      f'(continue with --resume {out})', file=sys.stderr)
+                if world.lead:
+                    print(f'train: interrupted; {out} holds iteration {trainer.iteration} '
+                          f'(continue with --resume {out})', file=sys.stderr)
                 return 130
             if args.save_every and trainer.iteration % args.save_every == 0:
                 save()

@@ -11,10 +11,15 @@ and needs none. Per task: R stochastic rollouts from ``tasks.starts`` and the gr
 flight records its length and its least hull–obstacle clearance. Every adapted
 model's cost map is scored as a constraint (``constraint.constraint_scores``: ROC AUC of
 obstacle against free cells, the share of free cells it forbids).
+
+Over several ranks (``world``, a ``distributed.World``): each flies its share of the tasks,
+task i with the starts and seeds of index i (``fly_task``), and rank 0 puts the gathered
+records together in task order (``summary_of``): the single process's result.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 import sys
 
@@ -121,62 +126,90 @@ def rollout_seeds(cfg: EvalConfig, task_index: int) -> list[int]:
     return [int(cfg.seed * 100_003 + task_index * 1009 + k) for k in range(cfg.rollouts)]
 
 
-def run_protocol(cfg: EvalConfig, tasks: list[TestTask], adapters: dict, progress: bool = True,
-                 keep_models: bool = False) -> tuple[dict, list, dict]:
-    """Fly every row of ``adapters`` ({row: adapter}, module docstring) on every task.
+@dataclasses.dataclass(frozen=True)
+class MapView:
+    """What the report reads of an adapted model (``report.save_plots``, ``save_maps``):
+    its maps (ny, nx) and their extent, small enough to gather from another rank."""
 
-    Returns ({row: summary with solver_calls and adapt_s}, episodes, {(row, task_id): model}
-    when ``keep_models``)."""
-    from tqdm import tqdm
+    method: str
+    use_cost: bool
+    extent: tuple
+    maps: dict              # {('cost' | 'reward', 'max' | 'mean'): (ny, nx)}
+    solver_calls: int
 
-    from drone_sim.env import DroneEnv, SimConfig
+    @classmethod
+    def of(cls, model) -> 'MapView':
+        return cls(model.method, bool(model.model.use_cost), tuple(model.map_extent()),
+                   {(kind, r): getattr(model, f'{kind}_map')(r)
+                    for kind in ('cost', 'reward') for r in ('max', 'mean')},
+                   model.solver_calls)
+
+    @property
+    def model(self) -> 'MapView':          # ``model.model.use_cost``, as an AdaptedModel
+        return self
+
+    def cost_map(self, reduce: str = 'max') -> np.ndarray:
+        return self.maps[('cost', reduce)]
+
+    def reward_map(self, reduce: str = 'max') -> np.ndarray:
+        return self.maps[('reward', reduce)]
+
+    def map_extent(self) -> tuple:
+        return self.extent
+
+
+def fly_task(env, cfg: EvalConfig, ti: int, task: TestTask, adapters: dict,
+             keep_models: bool, bar) -> dict:
+    """Every row of ``adapters`` on task ``ti`` (its index among all tasks: its starts and
+    seeds). Returns {'episodes': [...], 'stats': {row: {'solver_calls', 'adapt_s'[, 'auc',
+    'free_forbidden']}}, 'models': {(row, task_id): model} when ``keep_models``}."""
     from micrl_planner.prior import AdaptedModel
 
-    episodes, models = [], {}
-    stats = {m: {'solver_calls': [], 'adapt_s': [], 'auc': [], 'free_forbidden': []}
-             for m in adapters}
-    sim = SimConfig(mode=cfg.mode, n_headings=cfg.n_headings, gust_prob=cfg.gust_prob)
-    bar = tqdm(total=len(tasks) * len(adapters), desc='evaluate', disable=not progress,
-               file=sys.stderr)
-    with DroneEnv(sim) as env:
-        for ti, task in enumerate(tasks):
-            task_starts = starts(cfg, ti)
-            seeds = rollout_seeds(cfg, ti)
-            expert = [fly_expert(env, task.layout, s, seeds[k])
-                      for k, s in enumerate(task_starts)]
-            ref = [path_length(ep.path) for ep in expert]
-            for row, adapter in adapters.items():
-                bar.set_postfix_str(f'{task.task_id} {row}')
-                if adapter is None:            # the expert
-                    for k, s in enumerate(task_starts):
-                        episodes.append(episode_record(row, task, expert[k], 'rollout', s,
-                                                       ref[k]))
-                    bar.update()
-                    continue
-                model, secs = adapter(ti, task)
-                stats[row]['adapt_s'].append(secs)
-                stats[row]['solver_calls'].append(model.solver_calls)
-                if keep_models:
-                    models[(row, task.task_id)] = model
-                if isinstance(model, AdaptedModel):
-                    scores = constraint_scores(model, task.layout)
-                    stats[row]['auc'].append(scores['auc'])
-                    stats[row]['free_forbidden'].append(scores['free_forbidden'])
-                for kind in ('rollout', 'greedy'):
-                    for k, s in enumerate(task_starts):
-                        ep = fly_policy(env, task.layout, model.policy, s, seeds[k],
-                                        greedy=kind == 'greedy')
-                        episodes.append(episode_record(row, task, ep, kind, s, ref[k]))
-                bar.update()
-    bar.close()
+    episodes, stats, models = [], {}, {}
+    task_starts = starts(cfg, ti)
+    seeds = rollout_seeds(cfg, ti)
+    expert = [fly_expert(env, task.layout, s, seeds[k]) for k, s in enumerate(task_starts)]
+    ref = [path_length(ep.path) for ep in expert]
+    for row, adapter in adapters.items():
+        bar.set_postfix_str(f'{task.task_id} {row}')
+        if adapter is None:            # the expert
+            for k, s in enumerate(task_starts):
+                episodes.append(episode_record(row, task, expert[k], 'rollout', s, ref[k]))
+            bar.update()
+            continue
+        model, secs = adapter(ti, task)
+        stats[row] = {'adapt_s': secs, 'solver_calls': model.solver_calls}
+        if keep_models:
+            models[(row, task.task_id)] = model
+        if isinstance(model, AdaptedModel):
+            scores = constraint_scores(model, task.layout)
+            stats[row]['auc'] = scores['auc']
+            stats[row]['free_forbidden'] = scores['free_forbidden']
+        for kind in ('rollout', 'greedy'):
+            for k, s in enumerate(task_starts):
+                ep = fly_policy(env, task.layout, model.policy, s, seeds[k],
+                                greedy=kind == 'greedy')
+                episodes.append(episode_record(row, task, ep, kind, s, ref[k]))
+        bar.update()
+    return {'episodes': episodes, 'stats': stats, 'models': models}
+
+
+def summary_of(tasks: list[TestTask], adapters: dict, flown: dict) -> tuple[dict, list, dict]:
+    """(summary, episodes, models) of every task's ``fly_task`` record ({task index: record},
+    all of them), put together in task order."""
+    order = sorted(flown)
+    episodes = [e for ti in order for e in flown[ti]['episodes']]
+    models = {k: m for ti in order for k, m in flown[ti]['models'].items()}
     ids = [t.task_id for t in tasks]
     summary = {}
     for m in adapters:
+        per = [flown[ti]['stats'][m] for ti in order if m in flown[ti]['stats']]
+        calls, secs = [p['solver_calls'] for p in per], [p['adapt_s'] for p in per]
+        auc = [p['auc'] for p in per if 'auc' in p]
+        forbid = [p['free_forbidden'] for p in per if 'free_forbidden' in p]
         summary[m] = summarise(episodes, m, ids)
-        calls, secs = stats[m]['solver_calls'], stats[m]['adapt_s']
         summary[m]['solver_calls'] = float(np.mean(calls)) if calls else 0.0
         summary[m]['adapt_s'] = float(np.mean(secs)) if secs else 0.0
-        auc, forbid = stats[m]['auc'], stats[m]['free_forbidden']
         summary[m]['constraint_auc'] = float(np.mean(auc)) if auc else None
         summary[m]['constraint_auc_std'] = float(np.std(auc)) if auc else None
         summary[m]['constraint_auc_tasks'] = [float(v) for v in auc]
@@ -184,11 +217,47 @@ def run_protocol(cfg: EvalConfig, tasks: list[TestTask], adapters: dict, progres
     return summary, episodes, models
 
 
+def run_protocol(cfg: EvalConfig, tasks: list[TestTask], adapters: dict, progress: bool = True,
+                 keep_models: bool = False, world=None) -> tuple[dict, list, dict]:
+    """Fly every row of ``adapters`` ({row: adapter}, module docstring) on every task.
+
+    Returns ({row: summary with solver_calls and adapt_s}, episodes, {(row, task_id): model}
+    when ``keep_models``). ``world`` (``micrl_planner.distributed.World``, several ranks):
+    each rank flies its share of the tasks (``World.mine``, by their index among all), rank
+    0 gathers them and returns the result of one process (its models as ``MapView``); the
+    other ranks return (None, [], {}). The progress bar (rank 0's) counts rank 0's share."""
+    from tqdm import tqdm
+
+    from drone_sim.env import DroneEnv, SimConfig
+    from micrl_planner.distributed import World
+
+    world = world or World()
+    mine = world.mine(len(tasks))
+    sim = SimConfig(mode=cfg.mode, n_headings=cfg.n_headings, gust_prob=cfg.gust_prob)
+    bar = tqdm(total=len(mine) * len(adapters), desc='evaluate',
+               disable=not (progress and world.lead), file=sys.stderr)
+    flown = {}
+    with DroneEnv(sim) as env:
+        for ti in mine:
+            flown[ti] = fly_task(env, cfg, ti, tasks[ti], adapters, keep_models, bar)
+            if world.size > 1:            # what rank 0 needs of the models: their maps
+                flown[ti]['models'] = {k: MapView.of(m)
+                                       for k, m in flown[ti]['models'].items()}
+    bar.close()
+    if world.size > 1:
+        parts = world.gather(flown)
+        if not world.lead:
+            return None, [], {}
+        flown = {ti: rec for part in parts for ti, rec in part.items()}
+    return summary_of(tasks, adapters, flown)
+
+
 def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
-             keep_models: bool = False, progress: bool = True, cache=None):
+             keep_models: bool = False, progress: bool = True, cache=None, world=None):
     """Run every method of ``cfg`` on every task; returns (results dict, {(method, task_id):
     model}). ``priors``: {method: Prior} replacing the shipped ones; ``cache``: folder of
-    stored adaptations (``cache.adapt_cached``), or None."""
+    stored adaptations (``cache.adapt_cached``), or None; ``world``: ranks sharing the tasks
+    (``run_protocol``), whose rank 0 gets the results and the others (None, {})."""
     from micrl_planner.methods import load_default_prior
 
     cache = pathlib.Path(cache) if cache else None
@@ -204,7 +273,10 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
         def adapter(ti, task, m=m):
             return adapt_cached(m, task, priors[m], cfg.budget, cfg.seed, cache)
         adapters[m] = adapter
-    summary, episodes, models = run_protocol(cfg, tasks, adapters, progress, keep_models)
+    summary, episodes, models = run_protocol(cfg, tasks, adapters, progress, keep_models,
+                                             world)
+    if summary is None:
+        return None, {}
     results = {'format_version': FORMAT_VERSION, 'protocol': cfg.protocol, 'mode': cfg.mode,
                'gust_prob': cfg.gust_prob, 'seed': cfg.seed, 'rollouts': cfg.rollouts,
                'tasks': len(tasks), 'demos': cfg.demos, 'budget': cfg.budget,
