@@ -40,6 +40,18 @@ def executable(pkg: str, name: str) -> pathlib.Path:
     return path
 
 
+@pytest.fixture(scope='session')
+def tiny_dataset(tmp_path_factory) -> pathlib.Path:
+    """The manifest of a small generated dataset (2 training tasks with 2 D_eval demos, 1
+    test task, seed 3), made once per session; tests that change it copy it first."""
+    from demo_recorder.generate import main as generate
+
+    out = tmp_path_factory.mktemp('data')
+    assert generate(['--out', str(out), '--train-tasks', '2', '--eval-demos', '2',
+                     '--test-tasks', '1', '--seed', '3']) in (0, None)
+    return out / 'manifest.json'
+
+
 def bad_priors(folder: pathlib.Path) -> list[tuple[pathlib.Path, str]]:
     """(checkpoint, words its refusal names): the shipped M-ICRL prior with one defect each
     (tensors of the wrong shape, NaN, 1e30; another heading set; a directory), all of which

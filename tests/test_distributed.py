@@ -44,13 +44,9 @@ def without_times(results: dict) -> dict:
     return results
 
 
-@pytest.fixture(scope='module')
-def dataset(tmp_path_factory):
-    from demo_recorder.generate import main as generate
-    out = tmp_path_factory.mktemp('data')
-    assert generate(['--out', str(out), '--train-tasks', '2', '--eval-demos', '2',
-                     '--test-tasks', '1', '--seed', '3']) in (0, None)
-    return out / 'manifest.json'
+@pytest.fixture
+def dataset(tiny_dataset):
+    return tiny_dataset
 
 
 def test_world_shares_round_robin_and_checks_workers():

@@ -15,13 +15,9 @@ FAST = ['--resolution', '0.5', '--batch', '1', '--threads', '1', '--no-progress'
         '--save-every', '0']
 
 
-@pytest.fixture(scope='module')
-def dataset(tmp_path_factory):
-    from demo_recorder.generate import main as generate
-    out = tmp_path_factory.mktemp('data')
-    assert generate(['--out', str(out), '--train-tasks', '2', '--eval-demos', '2',
-                     '--test-tasks', '1', '--seed', '3']) in (0, None)
-    return out / 'manifest.json'
+@pytest.fixture
+def dataset(tiny_dataset):
+    return tiny_dataset
 
 
 @pytest.mark.parametrize('method', ['micrl', 'icrl-pre', 'meta-irl'])

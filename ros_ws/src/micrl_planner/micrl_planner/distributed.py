@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import functools
 import os
 import signal
 import socket
@@ -117,15 +118,26 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def run(fn: Callable[..., int], workers: int, *payload) -> int:
-    """``fn(world, *payload)`` on every rank (module docstring); the exit status."""
+def run(fn: Callable[..., int], workers: int, *payload, interrupted: str = '') -> int:
+    """``fn(world, *payload)`` on every rank (module docstring); the exit status. A Ctrl-C
+    that reaches ``fn`` on a rank ends it with 130, rank 0 printing ``interrupted``."""
     check_workers(workers)
+    fn = functools.partial(_guarded, fn, interrupted)      # picklable for spawn
     if launched_by_torchrun():
         return _in_group(fn, int(os.environ['RANK']), int(os.environ['WORLD_SIZE']),
                          'env://', payload)
     if workers > 1:
         return _spawn(fn, workers, payload)
     return fn(World(), *payload)
+
+
+def _guarded(fn, interrupted: str, world: World, *payload) -> int:
+    try:
+        return fn(world, *payload)
+    except KeyboardInterrupt:
+        if world.lead and interrupted:
+            print(interrupted, file=sys.stderr)
+        return 130
 
 
 def _in_group(fn, rank: int, size: int, init_method: str, payload) -> int:

@@ -178,19 +178,8 @@ def _main(argv=None) -> int:
         priors = load_priors(args.prior, cfg.n_headings)
     except (MicrlError, OSError, ValueError) as exc:
         return report('evaluate', exc)
-    return distributed.run(_rank_main, args.workers, args, cfg, out, priors)
-
-
-def _rank_main(world: distributed.World, args, cfg: EvalConfig, out: pathlib.Path,
-               priors: dict) -> int:
-    """The evaluation on one rank of ``world``: every rank makes every task (the same,
-    from the seed or the manifest) and flies its share; rank 0 alone prints and writes."""
-    try:
-        return _evaluate(world, args, cfg, out, priors)
-    except KeyboardInterrupt:
-        if world.lead:
-            print(INTERRUPTED, file=sys.stderr)
-        return 130
+    return distributed.run(_evaluate, args.workers, args, cfg, out, priors,
+                           interrupted=INTERRUPTED)
 
 
 def _tasks(args, cfg: EvalConfig, tmp: pathlib.Path):
@@ -208,6 +197,8 @@ def _tasks(args, cfg: EvalConfig, tmp: pathlib.Path):
 
 def _evaluate(world: distributed.World, args, cfg: EvalConfig, out: pathlib.Path,
               priors: dict) -> int:
+    """The evaluation on one rank of ``world``: every rank makes every task (the same,
+    from the seed or the manifest) and flies its share; rank 0 alone prints and writes."""
     with tempfile.TemporaryDirectory(prefix='micrl-eval-') as tmp:
         tasks = _tasks(args, cfg, pathlib.Path(tmp))
         bad = isinstance(tasks, Exception)

@@ -238,19 +238,8 @@ def _main(argv=None) -> int:
     if out.exists() and not same and not args.overwrite:
         return _fail(f'{out} exists (an earlier run?): continue it with --resume {out}, or '
                      f'pass --overwrite to replace it')
-    return distributed.run(_rank_main, args.workers, args, mcfg, adapt, out)
-
-
-def _rank_main(world: distributed.World, args, mcfg: MetaConfig, adapt: dict,
-               out: pathlib.Path) -> int:
-    """Training on one rank of ``world`` (every rank holds the whole dataset and draws the
-    same batches; each computes its share of a batch; rank 0 writes and reports)."""
-    try:
-        return _train(world, args, mcfg, adapt, out)
-    except KeyboardInterrupt:
-        if world.lead:
-            print(INTERRUPTED, file=sys.stderr)
-        return 130
+    return distributed.run(_train, args.workers, args, mcfg, adapt, out,
+                           interrupted=INTERRUPTED)
 
 
 def _setup(args, mcfg: MetaConfig, adapt: dict):
@@ -319,6 +308,8 @@ def _setup(args, mcfg: MetaConfig, adapt: dict):
 
 def _train(world: distributed.World, args, mcfg: MetaConfig, adapt: dict,
            out: pathlib.Path) -> int:
+    """Training on one rank of ``world`` (every rank holds the whole dataset and draws the
+    same batches; each computes its share of a batch; rank 0 writes and reports)."""
     threads = args.threads if args.threads is not None else (2 if world.size == 1 else 1)
     torch.set_num_threads(max(1, threads))
     torch.manual_seed(args.seed)

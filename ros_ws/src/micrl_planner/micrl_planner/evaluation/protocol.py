@@ -25,7 +25,7 @@ import sys
 
 import numpy as np
 
-from drone_sim.arena import Event
+from drone_sim.arena import Event, obstacle_clearance
 from micrl_planner.evaluation.cache import adapt_cached
 from micrl_planner.evaluation.config import EXPERT, FORMAT_VERSION, EvalConfig, published
 from micrl_planner.evaluation.constraint import constraint_scores
@@ -59,8 +59,6 @@ def path_length(path) -> float:
 
 def least_clearance(layout, path) -> float:
     """The least hull–obstacle separation (m) along a flown path (≤ 0: contact)."""
-    from drone_sim.arena import obstacle_clearance
-
     return float(min(obstacle_clearance(layout, x, y) for x, y in np.asarray(path)[:, :2]))
 
 
