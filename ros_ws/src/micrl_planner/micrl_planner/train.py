@@ -84,6 +84,12 @@ def make_tasks(dataset: Dataset, config: dict, method: str, counter: CallCounter
     return model, out
 
 
+def _dataset_name(source: str) -> str:
+    """The dataset's folder name for a plot title (no machine path): DIR of DIR/manifest.json."""
+    p = pathlib.PurePath(source)
+    return p.parent.name if p.name == 'manifest.json' else p.name
+
+
 def save_curve(curve: list[dict], path: pathlib.Path, title: str) -> None:
     import matplotlib
     matplotlib.use('Agg')
@@ -335,7 +341,7 @@ def _train(world: distributed.World, args, mcfg: MetaConfig, adapt: dict,
                                'iterations': trainer.iteration, 'curve': curve})
         if curve:
             try:
-                save_curve(curve, curve_png, f'{args.method} on {dataset.source}')
+                save_curve(curve, curve_png, f'{args.method} on {_dataset_name(dataset.source)}')
             except OSError as exc:
                 raise ck.CheckpointError(f'{curve_png}: cannot write '
                                          f'({exc.strerror or exc})') from None
