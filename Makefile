@@ -15,16 +15,27 @@ export MPLBACKEND := Agg
 
 SRC := $(shell find $(WS)/src -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
-.PHONY: all venv build demo test test-all lint bench clean
+.PHONY: all venv lock build demo test test-all test-sitl lint bench clean
 
 all: build
 
+# requirements.lock pins every package with its hashes (pip's hash-checking mode).
 venv: $(VENV)/.installed
-$(VENV)/.installed: requirements.txt
+$(VENV)/.installed: requirements.lock
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -r requirements.txt
+	$(PY) -m pip install -q --require-hashes -r requirements.lock
 	touch $@
+
+# Re-resolve requirements.txt into requirements.lock (after editing requirements.txt, or to
+# move to newer releases). TORCH_WHEELS: where torch's CPU build is found (a folder works too);
+# UV: the uv binary (the venv's own, pinned in the lock, or any other).
+TORCH_WHEELS ?= https://download.pytorch.org/whl/cpu/torch/
+UV ?= $(VENV)/bin/uv
+lock:
+	$(UV) pip compile requirements.txt -o requirements.lock --generate-hashes \
+	  --python-version 3.11 --find-links $(TORCH_WHEELS) --quiet
+	! grep -q '^nvidia-' requirements.lock || { echo 'requirements.lock: pulls nvidia-* (a CUDA torch)'; exit 1; }
 
 build: $(WS)/install/.built
 $(WS)/install/.built: $(VENV)/.installed $(SRC)
@@ -48,6 +59,10 @@ test: build lint
 
 test-all: build lint
 	$(VENV)/bin/pytest -q tests
+
+# Against ArduPilot's ArduCopter SITL (tests/test_sitl.py skips, saying why, without a build).
+test-sitl: build
+	$(VENV)/bin/pytest -q tests/test_sitl.py
 
 bench: build
 	for b in bench/*.py; do $(PY) $$b || exit 1; done

@@ -3,7 +3,7 @@
 #   docker run --rm micrl                      # make demo's job, headless
 #   docker run --rm -it micrl bash -c 'source ros_ws/install/setup.bash && ros2 run micrl_planner evaluate'
 # ROS (rclpy, common_interfaces, Fast DDS, the ros2 CLI) comes from the image's apt packages;
-# the venv adds the rest of requirements.txt (its ros-jazzy-* PyPI wheels are left out here).
+# the venv adds the rest of requirements.lock (its ros-* PyPI wheels are left out here).
 FROM ros:jazzy-ros-base
 
 SHELL ["/bin/bash", "-o", "pipefail", "-c"]
@@ -17,12 +17,17 @@ RUN apt-get update \
     && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /opt/micrl
-COPY requirements.txt ./
-# torch's CPU build (the default PyPI wheel pulls several GB of CUDA libraries).
+COPY requirements.lock ./
+# The pinned set of requirements.lock, less its ROS wheels (ros-*: the apt packages above
+# provide ROS) and torch, whose CPU build (the default PyPI wheel pulls several GB of CUDA
+# libraries) comes from PyTorch's index at the locked version; the lock's torch hash is
+# the Python 3.11 wheel's, so torch is installed first, by version, and then skipped.
 RUN python3 -m venv --system-site-packages .venv \
-    && grep -v '^ros-jazzy-' requirements.txt > /tmp/requirements-docker.txt \
-    && .venv/bin/pip install --no-cache-dir --extra-index-url https://download.pytorch.org/whl/cpu \
-       -r /tmp/requirements-docker.txt \
+    && awk '/^[^ #]/ { skip = /^(ros-|torch==)/ } !skip' requirements.lock \
+       > /tmp/requirements-docker.lock \
+    && .venv/bin/pip install --no-cache-dir --index-url https://download.pytorch.org/whl/cpu \
+       "torch==$(sed -n 's/^torch==\([^ ]*\).*/\1/p' requirements.lock)" \
+    && .venv/bin/pip install --no-cache-dir --require-hashes -r /tmp/requirements-docker.lock \
     && touch .venv/.installed
 
 COPY . .
