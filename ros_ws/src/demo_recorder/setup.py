@@ -24,7 +24,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'record = demo_recorder.record_node:main',
+            'record = demo_recorder.record_cli:main',
             'generate = demo_recorder.generate:main',
             'replay = demo_recorder.replay:main',
         ],

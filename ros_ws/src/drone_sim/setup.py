@@ -24,7 +24,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'sim = drone_sim.sim_node:main',
+            'sim = drone_sim.sim_cli:main',
             'fly = drone_sim.fly:main',
         ],
     },

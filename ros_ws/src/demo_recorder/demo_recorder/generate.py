@@ -58,7 +58,6 @@ frame), as in ``drone_sim.arena.Layout``. ``read_manifest`` validates all of it.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import logging
@@ -71,7 +70,16 @@ import time
 import numpy as np
 
 from demo_recorder.bag import bag_sha256, write_episode_bag, write_error
-from drone_sim.arena import ARENA, Layout, LayoutError, sample_generalize_start, sample_layout
+from drone_sim.arena import (
+    ARENA,
+    DEFAULT_N_HEADINGS,
+    SUPPORTED_N_HEADINGS,
+    Layout,
+    LayoutError,
+    sample_generalize_start,
+    sample_layout,
+)
+from drone_sim.cli import Parser
 from drone_sim.errors import MicrlError, report
 from drone_sim.interfaces import MODES
 
@@ -423,17 +431,26 @@ def read_manifest(path, allow_incomplete: bool = False, verify: bool = False) ->
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog='generate', description=__doc__.split('\n')[0])
+    p = Parser('generate', 'The expert flies sampled layouts: one rosbag2/MCAP bag per '
+               "demonstration, plus DIR/manifest.json\n(the paper's protocol; the same seed "
+               'gives the same bag bytes; an interrupted run resumes).',
+               example='generate --out data/paper --seed 0 --jobs 2')
     p.add_argument('--out', required=True, help='dataset directory (created or resumed)')
-    p.add_argument('--train-tasks', type=int, default=50)
-    p.add_argument('--eval-demos', type=int, default=50)
-    p.add_argument('--test-tasks', type=int, default=10)
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--mode', choices=MODES, default='kinematic')
-    p.add_argument('--n-headings', type=int, choices=(8, 16), default=8)
+    p.add_argument('--train-tasks', type=int, default=50,
+                   help='training layouts, each with one demonstration D_tr')
+    p.add_argument('--eval-demos', type=int, default=50,
+                   help='evaluation demonstrations D_eval per training layout')
+    p.add_argument('--test-tasks', type=int, default=10,
+                   help='test layouts, each with exactly one demonstration')
+    p.add_argument('--seed', type=int, default=0, help='seed of the layouts and the flights')
+    p.add_argument('--mode', choices=MODES, default='kinematic',
+                   help='kinematic: exact 0.1 m moves; dynamic: PyBullet physics at 240 Hz')
+    p.add_argument('--n-headings', type=int, choices=SUPPORTED_N_HEADINGS,
+                   default=DEFAULT_N_HEADINGS, help='size of the heading set')
     p.add_argument('--jobs', type=int, default=1, help='worker processes')
     p.add_argument('--eval-starts', choices=EVAL_STARTS, default='demo',
-                   help='where the evaluation demonstrations (D_eval) start')
+                   help='where the evaluation demonstrations (D_eval) start: the demonstration '
+                        'start distribution, or all over GENERALIZE_START_BOX')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     return p.parse_args(argv)
 

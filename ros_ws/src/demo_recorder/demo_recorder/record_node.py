@@ -28,8 +28,6 @@ qos_depth, duration (s from the first subscription; 0 = until interrupted).
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import importlib
 import sys
 
@@ -47,30 +45,8 @@ from rosbags.interfaces import (
 )
 
 from demo_recorder.bag import BagWriter, WriteError, recover_bag, typestore
-from drone_sim.interfaces import MARKERS_TOPIC, POSE_TOPIC
+from demo_recorder.record_cli import RecordConfig
 from drone_sim.nodes import run_node
-
-
-@dataclasses.dataclass(frozen=True)
-class RecordConfig:
-    """What to record where (copied from the node's parameters); topics as given (relative
-    ones are resolved by the node)."""
-
-    output: str
-    topics: tuple[str, ...] = (POSE_TOPIC, MARKERS_TOPIC)
-    flush_period: float = 0.5
-    qos_depth: int = 1000
-    duration: float = 0.0
-
-    def __post_init__(self):
-        if not self.output:
-            raise ValueError('parameter output (the bag directory to create) is required')
-        if not self.topics:
-            raise ValueError('parameter topics must name at least one topic')
-        if not 0.0 < self.flush_period <= 1.0:
-            raise ValueError(f'flush_period must be in (0, 1] s, got {self.flush_period}')
-        if self.qos_depth < 1:
-            raise ValueError(f'qos_depth must be ≥ 1, got {self.qos_depth}')
 
 
 def message_class(msgtype: str):
@@ -206,26 +182,9 @@ class Recorder(Node):
             super().destroy_node()
 
 
-def parse_args(argv):
-    p = argparse.ArgumentParser(prog='record', description=__doc__.split('\n')[0])
-    p.add_argument('--out', '-o', required=True, help='bag directory to create (must not exist)')
-    p.add_argument('--topics', nargs='+', default=list(RecordConfig.topics))
-    p.add_argument('--duration', type=float, default=0.0,
-                   help='seconds from the first subscription; 0 = until Ctrl-C')
-    p.add_argument('--flush-period', type=float, default=RecordConfig.flush_period)
-    p.add_argument('--qos-depth', type=int, default=RecordConfig.qos_depth)
-    p.add_argument('--recover', metavar='DAMAGED_BAG',
-                   help='no recording: copy the whole chunks of a torn bag into --out')
-    return p.parse_args(argv)
-
-
-def main(args=None) -> int:
-    argv = list(sys.argv[1:] if args is None else args)
-    ros_args = []
-    if '--ros-args' in argv:
-        i = argv.index('--ros-args')
-        argv, ros_args = argv[:i], argv[i:]
-    ns = parse_args(argv)
+def run(ns, ros_args) -> int:
+    """Record (or ``--recover``) as the parsed command line ``ns`` says; ``ros_args`` go to
+    rclpy. The console script is demo_recorder.record_cli.main, which parses first."""
     if ns.recover:
         try:
             n = recover_bag(ns.recover, ns.out)
@@ -245,4 +204,6 @@ def main(args=None) -> int:
 
 
 if __name__ == '__main__':
+    from demo_recorder.record_cli import main
+
     sys.exit(main())

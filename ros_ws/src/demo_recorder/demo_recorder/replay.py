@@ -36,7 +36,6 @@ one line on stderr, exit code 2. --spawn needs a display (not exercised by the t
 
 from __future__ import annotations
 
-import argparse
 import os
 import pathlib
 import shutil
@@ -66,6 +65,7 @@ from demo_recorder.replay_results import (
 )
 from drone_sim import interfaces
 from drone_sim.arena import ARENA, Layout, scene
+from drone_sim.cli import Parser
 from drone_sim.errors import MicrlError
 
 __all__ = ['arena_boxes', 'log_bag', 'read_plans', 'read_results', 'replay', 'main']
@@ -285,21 +285,26 @@ def replay(bags, results=None, save=None, spawn=False, topic: str | None = None,
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog='replay', description=__doc__.split('\n')[0])
-    p.add_argument('bags', nargs='*', help='rosbag2 directories or .mcap files')
+    p = Parser('replay', 'Bags and evaluation results -> a Rerun recording (.rrd file, '
+               'viewer or gRPC server):\nper bag the flight, the plan and the arena over '
+               "sim_time; per results file every method's\nflights and learned maps.",
+               usage='%(prog)s [BAG ...] [--results results.json] [options]',
+               example='replay data/paper/test_000/test_000_test --save out/test_000.rrd')
+    p.add_argument('bags', nargs='*', metavar='BAG', help='rosbag2 directories or .mcap files')
     p.add_argument('--results', help='results.json written by `evaluate`')
     p.add_argument('--maps', help='maps.npz of `evaluate --plots DIR` (default: '
                                   'plots/maps.npz or maps.npz beside results.json)')
     p.add_argument('--map-scale', default='log', choices=MAP_SCALES,
-                   help='colour scale shared by all cost maps (default log)')
-    p.add_argument('--save', help='write the recording to this .rrd file')
+                   help='colour scale shared by all cost maps')
+    p.add_argument('--save', help='write the recording to this .rrd file (default: '
+                                  'replay.rrd when neither --spawn nor --serve is given)')
     live = p.add_mutually_exclusive_group()
     live.add_argument('--spawn', action='store_true', help='open a Rerun viewer')
     live.add_argument('--serve', action='store_true',
                       help='host a gRPC server for viewers until Ctrl-C')
-    p.add_argument('--bind', default='127.0.0.1', help='address the viewer or server listens '
-                                                       'on (default 127.0.0.1)')
-    p.add_argument('--port', type=int, default=9876, help='its port (default 9876)')
+    p.add_argument('--bind', default='127.0.0.1',
+                   help='address the viewer or server listens on')
+    p.add_argument('--port', type=int, default=9876, help='its port')
     p.add_argument('--topic', default=None, help='pose topic (default: found in the bag)')
     ns = p.parse_args(argv)
     if not ns.bags and not ns.results:

@@ -10,28 +10,31 @@ stderr; arguments are checked before PyBullet is loaded, so no banner precedes i
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
 import numpy as np
 
 from drone_sim.arena import SUPPORTED_N_HEADINGS, sample_layout
+from drone_sim.cli import Parser
 from drone_sim.env import DroneEnv, SimConfig, check_start, fly
 from drone_sim.expert import ExpertPilot
 from drone_sim.interfaces import MODES
 
 
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog='fly', description='The expert pilot flies one sampled '
-                                'layout of the M-ICRL arena and prints the outcome.')
-    p.add_argument('--seed', type=int, default=0, help='layout and flight seed (default 0)')
-    p.add_argument('--mode', choices=MODES, default='kinematic')
+def parser() -> Parser:
+    p = Parser('fly', 'The expert pilot flies one sampled layout of the M-ICRL arena '
+               'headless and prints\nthe outcome (exit 0: reached the goal, 1: did not).',
+               example='fly --seed 3 --mode dynamic --gusts 0.2')
+    p.add_argument('--seed', type=int, default=0, help='layout and flight seed')
+    p.add_argument('--mode', choices=MODES, default='kinematic',
+                   help='kinematic: exact 0.1 m moves; dynamic: PyBullet physics at 240 Hz')
     p.add_argument('--gusts', type=float, default=0.0, metavar='P',
-                   help='chance per step of a lateral gust, in [0, 1] (default 0)')
-    p.add_argument('--headings', type=int, choices=SUPPORTED_N_HEADINGS, default=8)
+                   help='chance per step of a lateral gust, in [0, 1]')
+    p.add_argument('--headings', type=int, choices=SUPPORTED_N_HEADINGS, default=8,
+                   help='size of the heading set')
     p.add_argument('--start', type=float, nargs=2, metavar=('X', 'Y'),
-                   help='start position (default: the start distribution)')
+                   help='start position (default: drawn from the start distribution)')
     p.add_argument('--gui', action='store_true', help='show the PyBullet GUI')
     return p
 

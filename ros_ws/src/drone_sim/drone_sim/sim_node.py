@@ -31,9 +31,10 @@ path would be one the planner never made. A path with NaN or infinite waypoints 
 the same way, and so is a path whose header.frame_id is not ``map`` (empty included; the
 header's frame is the path's, as RViz reads it), with a warning at most once a second.
 
-Parameters: goal_x, goal_y, obstacle_x, obstacle_y (the layout; when the goal is not given,
-the layout is sampled from layout_seed), start_x, start_y (default: drawn from the start
-distribution), mode (kinematic|dynamic), rate (Hz), gust_prob, seed, n_headings.
+Parameters (``drone_sim.sim_cli.PARAMETERS``, shown by ``sim --help``): goal_x, goal_y,
+obstacle_x, obstacle_y (the layout; when the goal is not given, the layout is sampled from
+layout_seed), start_x, start_y (default: drawn from the start distribution), mode
+(kinematic|dynamic), rate (Hz), gust_prob, seed, n_headings.
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ from drone_sim.interfaces import (
 )
 from drone_sim.nodes import run_node
 from drone_sim.ros_msgs import layout_markers, odom_msg, pose_msg, transform_msg
+from drone_sim.sim_cli import PARAMETERS
 
 LATCHED = latched_qos()
 
@@ -175,12 +177,9 @@ class SimNode(Node):
 
     def __init__(self):
         super().__init__('sim')
-        nan = float('nan')
-        dyn = ParameterDescriptor(dynamic_typing=True)
-        names = {'goal_x': nan, 'goal_y': nan, 'obstacle_x': nan, 'obstacle_y': nan,
-                 'layout_seed': 0, 'start_x': nan, 'start_y': nan, 'mode': 'kinematic',
-                 'rate': 20.0, 'gust_prob': 0.0, 'seed': 0, 'n_headings': DEFAULT_N_HEADINGS}
-        params = {n: self.declare_parameter(n, d, dyn).value for n, d in names.items()}
+        params = {n: self.declare_parameter(
+            n, d, ParameterDescriptor(description=text, dynamic_typing=True)).value
+            for n, (d, text) in PARAMETERS.items()}
         self.config = config_from_params(params)
         self.env = DroneEnv(self.config.sim_config())
         self.pose_pub = self.create_publisher(PoseStamped, POSE_TOPIC, stream_qos(10))
@@ -300,10 +299,13 @@ class SimNode(Node):
         return super().destroy_node()
 
 
-def main(args=None) -> int:
-    """Console script; ``args`` (from ``micrl sim``) are the arguments after the command."""
-    return run_node('sim', SimNode, args)
+def run(ros_args=None) -> int:
+    """Spin the node with ``ros_args`` (``--ros-args ...``; the console script is
+    drone_sim.sim_cli.main, which parses the command line first)."""
+    return run_node('sim', SimNode, ros_args)
 
 
 if __name__ == '__main__':
+    from drone_sim.sim_cli import main
+
     sys.exit(main())

@@ -12,9 +12,9 @@ from drone_sim.errors import MicrlError, report
 
 #: command -> (package, 'module:function'); the same targets as the setup.py console scripts.
 COMMANDS = {
-    'sim': ('drone_sim', 'drone_sim.sim_node:main'),
+    'sim': ('drone_sim', 'drone_sim.sim_cli:main'),
     'fly': ('drone_sim', 'drone_sim.fly:main'),
-    'record': ('demo_recorder', 'demo_recorder.record_node:main'),
+    'record': ('demo_recorder', 'demo_recorder.record_cli:main'),
     'generate': ('demo_recorder', 'demo_recorder.generate:main'),
     'replay': ('demo_recorder', 'demo_recorder.replay:main'),
     'train': ('micrl_planner', 'micrl_planner.train:main'),
@@ -22,11 +22,27 @@ COMMANDS = {
     'evaluate': ('micrl_planner', 'micrl_planner.evaluate:main'),
     'demo': ('micrl_planner', 'micrl_planner.demo:main'),
 }
+#: command -> what it does, for ``micrl --help``
+SUMMARIES = {
+    'sim': 'the arena and the drone as a ROS 2 node (PyBullet)',
+    'fly': 'the expert flies one sampled layout headless and prints the outcome',
+    'record': 'topics -> a rosbag2/MCAP bag (crash-safe flushes)',
+    'generate': 'the expert flies sampled layouts -> a dataset of bags + manifest',
+    'replay': 'bags or evaluation results -> a Rerun recording or viewer',
+    'train': 'a dataset -> a meta-prior checkpoint (M-ICRL or a baseline)',
+    'adapt': 'one bag + a prior -> adapted reward/cost -> a plan to the sim or MAVLink',
+    'evaluate': 'headless episodes -> SR / CVR of every method and the expert',
+    'demo': 'the whole job end to end on the shipped defaults (make demo)',
+}
 
 
 def usage() -> str:
-    lines = ['usage: micrl <command> [args...]', '', 'commands:']
-    lines += [f'  {name:<10} ({pkg})' for name, (pkg, _) in COMMANDS.items()]
+    lines = ['usage: micrl <command> [args...]', '',
+             "The stack's commands without ROS's CLI: `micrl CMD` runs what "
+             '`ros2 run PKG CMD` runs.', '', 'commands:']
+    lines += [f'  {name:<9} {SUMMARIES[name]} ({pkg})' for name, (pkg, _) in COMMANDS.items()]
+    lines += ['', '`micrl <command> --help` shows its options and defaults.', '',
+              'example:', '  micrl fly --seed 3']
     return '\n'.join(lines)
 
 

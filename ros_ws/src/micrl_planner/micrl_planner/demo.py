@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 import sys
 import time
@@ -19,15 +18,20 @@ import time
 import numpy as np
 
 from drone_sim.arena import GENERALIZE_START_BOX, Event, sample_generalize_start, sample_layouts
+from drone_sim.cli import Parser
 from drone_sim.interfaces import MODES
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog='micrl demo', description=__doc__.split('\n')[0])
-    p.add_argument('--seed', type=int, default=0)
+    p = Parser('micrl demo', 'The main job end to end on the embedded defaults: one expert '
+               'demonstration -> a bag -> the\nshipped M-ICRL prior adapted to it -> flights '
+               'from seen and unseen starts -> a Rerun recording.',
+               example='micrl demo --seed 2 --mode dynamic')
+    p.add_argument('--seed', type=int, default=0, help='seed of the layout and the flights')
     p.add_argument('--out', default='out/demo', help='folder for the bag (a new one each run)')
     p.add_argument('--rollouts', type=int, default=10, help='rollouts from unseen starts')
-    p.add_argument('--mode', default='kinematic', choices=MODES)
+    p.add_argument('--mode', default='kinematic', choices=MODES,
+                   help='kinematic: exact 0.1 m moves; dynamic: PyBullet physics at 240 Hz')
     return p.parse_args(argv)
 
 

@@ -62,15 +62,15 @@ report); this module is its command line and re-exports it for the benches.
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import pathlib
 import sys
 import tempfile
+from typing import TYPE_CHECKING
 
+from drone_sim.cli import Parser
 from drone_sim.errors import MicrlError, check_output, report
-from micrl_planner import distributed
 from micrl_planner.evaluation import *  # noqa: F403  (the benches' ``ev.`` namespace)
 from micrl_planner.evaluation import (
     DEFAULT_GUSTS,
@@ -88,28 +88,42 @@ from micrl_planner.evaluation import (
     with_extra_demos,
 )
 
+if TYPE_CHECKING:
+    from micrl_planner import distributed  # imports torch: after parsing (fast --help)
+
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog='evaluate', description=__doc__.split('\n')[0])
-    p.add_argument('--data', help='manifest.json of a dataset; default: generate from --seed')
-    p.add_argument('--tasks', type=int, default=10, help='test layouts (default 10)')
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--methods', default=','.join(row_names()),
-                   help='comma-separated rows: registered methods and expert')
-    p.add_argument('--protocol', default='generalize', choices=PROTOCOLS)
-    p.add_argument('--rollouts', type=int, default=20)
-    p.add_argument('--mode', default='kinematic', choices=MODES)
+    p = Parser('evaluate', 'Headless episodes -> SR / CVR of the registered methods and the '
+               'expert, each adapted from\none demonstration per test layout; prints the '
+               "table beside the paper's and writes results.json.",
+               example='evaluate --data data/paper/manifest.json --protocol paper --out '
+                       'out/results.json')
+    p.add_argument('--data', help='manifest.json of a dataset (default: test layouts '
+                                  'generated from --seed)')
+    p.add_argument('--tasks', type=int, default=10, help='test layouts')
+    p.add_argument('--seed', type=int, default=0,
+                   help='seed of the generated layouts and of the rollouts')
+    p.add_argument('--methods', help='comma-separated rows: registered methods and expert '
+                                     '(default: every registered method, then expert)')
+    p.add_argument('--protocol', default='generalize', choices=PROTOCOLS,
+                   help='paper: starts from the demonstration start distribution (Table 1); '
+                        'generalize: starts all over the box below the obstacle')
+    p.add_argument('--rollouts', type=int, default=20,
+                   help='stochastic rollouts of each adapted policy per layout (plus the '
+                        'greedy plan)')
+    p.add_argument('--mode', default='kinematic', choices=MODES,
+                   help='kinematic: exact 0.1 m moves; dynamic: PyBullet physics at 240 Hz')
     p.add_argument('--gusts', type=float, default=None,
                    help=f'gust probability per step (default {DEFAULT_GUSTS} for generalize in '
                         'dynamic mode, else 0)')
-    p.add_argument('--out', default='results.json')
+    p.add_argument('--out', default='results.json', help='results file (JSON) to write')
     p.add_argument('--plots', default='plots', help='folder for the PNG plots ("" for none)')
     p.add_argument('--budget', type=int, default=None,
                    help='solver calls every method may spend adapting (default: its own)')
     p.add_argument('--check', action='store_true',
                    help='exit 1 unless M-ICRL SR >= ICRL SR and M-ICRL CVR <= ICRL CVR')
     p.add_argument('--demos', type=int, default=1,
-                   help='demonstrations per test layout the methods adapt from (default 1)')
+                   help='demonstrations per test layout the methods adapt from')
     p.add_argument('--prior', action='append', default=[], metavar='METHOD=PATH',
                    help='use this prior checkpoint instead of the shipped one (repeatable)')
     p.add_argument('--cache', help='folder that stores adapted models for later runs')
@@ -161,13 +175,16 @@ def _config(args) -> EvalConfig:
     if gusts is None:
         gusts = DEFAULT_GUSTS if (args.protocol != 'paper' and args.mode == 'dynamic') else 0.0
     return EvalConfig(protocol=args.protocol,
-                      methods=tuple(m.strip() for m in args.methods.split(',') if m.strip()),
+                      methods=tuple(m.strip() for m in (args.methods or ','.join(row_names()))
+                                    .split(',') if m.strip()),
                       tasks=args.tasks, rollouts=args.rollouts, mode=args.mode,
                       gust_prob=gusts, seed=args.seed, demos=args.demos, budget=args.budget)
 
 
 def _main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
+    from micrl_planner import distributed
+
     logging.basicConfig(level=logging.WARNING)
     try:                    # bad input: one line, before any work (and before any rank starts)
         distributed.check_workers(args.workers)

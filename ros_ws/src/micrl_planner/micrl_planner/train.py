@@ -44,7 +44,6 @@ live in ``meta`` and ``baselines``, the ranks in ``distributed``.)
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import logging
 import pathlib
@@ -56,6 +55,7 @@ import time
 import numpy as np
 import torch
 
+from drone_sim.cli import Parser
 from drone_sim.errors import OutputError, check_output
 from micrl_planner import checkpoint as ck
 from micrl_planner import distributed
@@ -115,38 +115,46 @@ def save_curve(curve: list[dict], path: pathlib.Path, title: str) -> None:
     plt.close(fig)
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        print(f'train: {message}', file=sys.stderr)
-        sys.exit(2)
-
-
 def parse(argv):
     d = MetaConfig()
-    p = _Parser(prog='train', description=__doc__.split('\n')[0])
+    p = Parser('train', 'A dataset of demonstrations -> a prior checkpoint (M-ICRL, '
+               'Algorithm 1, or a baseline);\nresumable, bit-identical for one seed.',
+               example='train --data data/paper/manifest.json --method micrl --out '
+                       'out/micrl.pt --iterations 300')
     p.add_argument('--data', required=True, help='dataset manifest (DIR/manifest.json or DIR)')
-    p.add_argument('--method', default='micrl', choices=names(trainable=True))
+    p.add_argument('--method', default='micrl', choices=names(trainable=True),
+                   help='micrl: M-ICRL; icrl-pre: joint pre-training; meta-irl: MAML on the '
+                        'MaxEnt-IRL reward')
     p.add_argument('--out', required=True, help='checkpoint to write (.pt)')
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--iterations', type=int, default=300)
+    p.add_argument('--seed', type=int, default=0, help='seed of the batches and the networks')
+    p.add_argument('--iterations', type=int, default=300, help='meta-iterations')
     p.add_argument('--resume', help='checkpoint of an earlier run to continue')
     p.add_argument('--overwrite', action='store_true',
                    help='replace an existing --out (refused otherwise, unless it is --resume)')
     p.add_argument('--init', help="prior whose θ, ω initialise this run (Algorithm 1's "
                                   'θ(0), ω(0)), e.g. an icrl-pre prior')
     p.add_argument('--resolution', type=float, default=0.2, help='training lattice (m)')
-    p.add_argument('--gamma', type=float, default=0.99)
+    p.add_argument('--gamma', type=float, default=0.99, help='discount factor γ')
     p.add_argument('--reward-bound', type=float, default=None,
                    help='C_r: the reward lies in (-C_r, -3) (default: networks.reward_config)')
     p.add_argument('--fourier', type=int, default=0,
                    help="octaves of the networks' positional encoding of (x, y) (0 = none)")
     p.add_argument('--max-eval', type=int, default=None, help='D_eval demos kept per task')
     p.add_argument('--max-tasks', type=int, default=None, help='training tasks kept')
-    for name in ('alpha', 'lam', 'tau', 'beta', 'delta', 'lr_theta', 'lr_omega', 'clip'):
-        p.add_argument('--' + name.replace('_', '-'), type=float, default=getattr(d, name))
-    p.add_argument('--K', type=int, default=d.K)
+    meanings = {'alpha': 'reward adaptation step α (φ = θ − α ∂L/∂θ, eq. 2)',
+                'lam': 'proximal weight λ of the lower level (eq. 3)',
+                'tau': 'lower-level step size τ', 'beta': 'Algorithm 3 step size β',
+                'delta': 'perturbation δ of Algorithm 2 (eqs. 6-7)',
+                'lr_theta': 'meta step size of θ (Algorithm 1, line 8)',
+                'lr_omega': 'meta step size of ω (Algorithm 1, line 8)',
+                'clip': "largest norm of a task's hyper-gradient (0 = no clipping)"}
+    for name, meaning in meanings.items():
+        p.add_argument('--' + name.replace('_', '-'), type=float, default=getattr(d, name),
+                       help=meaning)
+    p.add_argument('--K', type=int, default=d.K,
+                   help='iterations K: the lower level and Algorithm 3 each run K − 1 steps')
     p.add_argument('--lower', choices=('gd', 'adam', 'msgd'), default=d.lower,
-                   help='lower-level steps during meta-training (default gd, eq. 3; msgd: '
+                   help='lower-level steps during meta-training (gd: eq. 3; msgd: '
                         'learned per-parameter steps from --tau, used unchanged at test time)')
     p.add_argument('--lr-steps', type=float, default=d.lr_steps,
                    help='msgd: meta step size of the log step sizes')
@@ -160,7 +168,7 @@ def parse(argv):
     p.add_argument('--adapt-lam', type=float, help='... its proximal weight (default --lam)')
     p.add_argument('--adapt-lower', choices=('gd', 'adam'),
                    help='... its lower-level steps (default --lower)')
-    p.add_argument('--batch', type=int, default=d.batch)
+    p.add_argument('--batch', type=int, default=d.batch, help='tasks per meta-iteration B')
     p.add_argument('--icrl-lr', type=float, default=IcrlConfig().lr_theta,
                    help='step size (θ and η) of the ICRL fine-tuning a prior gets on a new '
                         'task (stored in the prior; used by icrl-pre at adaptation)')
@@ -170,8 +178,9 @@ def parse(argv):
                    help='ranks on this machine (torch.distributed, gloo), each computing its '
                         'share of every batch; under torchrun leave it out')
     p.add_argument('--curve', help='learning-curve PNG (default: OUT with .png)')
-    p.add_argument('--save-every', type=int, default=25)
-    p.add_argument('--no-progress', action='store_true')
+    p.add_argument('--save-every', type=int, default=25,
+                   help='write the checkpoint every N iterations')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return p.parse_args(argv)
 
 
