@@ -14,6 +14,7 @@ from rosbags.interfaces import QosDurability
 from rosbags.rosbag2 import Reader
 
 from demo_recorder.bag import (
+    GENERATED_EPOCH_NS,
     LATCHED_QOS,
     MARKERS_TOPIC,
     MARKERS_TYPE,
@@ -74,7 +75,8 @@ def test_episode_bag_read_back_by_rosbags_and_mcap(tmp_path):
             poses.append((p.x, p.y, p.z))
             stamps.append((t, msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec))
     np.testing.assert_allclose(poses, ep.path, atol=1e-12)
-    assert [t for t, _ in stamps] == [k * STEP_PERIOD_NS for k in range(len(ep.path))]
+    assert [t for t, _ in stamps] == [GENERATED_EPOCH_NS + k * STEP_PERIOD_NS
+                                      for k in range(len(ep.path))]
     assert all(t == s for t, s in stamps)
 
     msgs = mcap_messages(bag / 'demo.mcap')
@@ -92,6 +94,56 @@ def test_episode_bag_read_back_by_rosbags_and_mcap(tmp_path):
     layout = markers_layout(by_topic[MARKERS_TOPIC][0][2])
     np.testing.assert_allclose(layout.goal + layout.obstacle, LAYOUT.goal + LAYOUT.obstacle,
                                atol=1e-12)
+
+
+def ros_type_hash(msgtype: str) -> str:
+    """The RIHS01 hash ROS's own generator (rosidl) wrote for a type, in its share folder
+    (under AMENT_PREFIX_PATH, or the venv where the ROS wheels put it)."""
+    import json
+    import os
+    import pathlib
+    import sys
+
+    pkg, kind, name = msgtype.split('/')
+    prefixes = [*filter(None, os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)),
+                sys.prefix]
+    path = next(f for p in prefixes
+                if (f := pathlib.Path(p, 'share', pkg, kind, f'{name}.json')).is_file())
+    desc = json.loads(path.read_text())
+    return next(h['hash_string'] for h in desc['type_hashes'] if h['type_name'] == msgtype)
+
+
+def test_bag_says_jazzy_carries_type_hashes_and_starts_at_the_epoch(tmp_path):
+    """What rosbag2 on Jazzy writes: ros_distro jazzy, each MCAP channel's topic_type_hash
+    (equal to rosidl's own hash of the type); generated stamps from the fixed 2024 epoch."""
+    import datetime
+
+    bag = write_episode_bag(tmp_path / 'demo', synthetic_episode())
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['ros_distro'] == 'jazzy'
+    start = meta['starting_time']['nanoseconds_since_epoch']
+    assert start == GENERATED_EPOCH_NS
+    assert datetime.datetime.fromtimestamp(start / 1e9, datetime.UTC).isoformat() == \
+        '2024-01-01T00:00:00+00:00'
+    hashes = {t['topic_metadata']['type']: t['topic_metadata']['type_description_hash']
+              for t in meta['topics_with_message_count']}
+    with open(bag / 'demo.mcap', 'rb') as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        embedded = [m for m in reader.iter_metadata() if m.name == 'rosbag2']
+    channels = list(summary.channels.values())
+    assert {c.topic for c in channels} == {POSE_TOPIC, MARKERS_TOPIC}
+    for c in channels:
+        msgtype = summary.schemas[c.schema_id].name
+        assert c.metadata['topic_type_hash'] == ros_type_hash(msgtype) == hashes[msgtype]
+        assert c.metadata['topic_type_hash'].startswith('RIHS01_')
+        assert 'offered_qos_profiles' in c.metadata
+    assert summary.statistics.message_start_time == GENERATED_EPOCH_NS
+    inner = yaml.safe_load(embedded[0].metadata['serialized_metadata'])
+    assert inner['ros_distro'] == 'jazzy'
+    with Reader(bag) as r:
+        assert r.start_time == GENERATED_EPOCH_NS
+        assert {c.msgtype: c.digest for c in r.connections} == hashes
 
 
 def test_same_episode_same_bytes(tmp_path):

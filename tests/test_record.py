@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 from conftest import executable, ros_env
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -105,6 +106,7 @@ def read_mcap(bag):
 def test_record_clean_stop_keeps_everything(tmp_path, publisher):
     node, pub = publisher
     out = tmp_path / 'clean'
+    before_ns = time.time_ns()
     proc = start_recorder(out)
     try:
         wait_subscribed(pub, proc)
@@ -129,6 +131,9 @@ def test_record_clean_stop_keeps_everything(tmp_path, publisher):
     by_topic = read_mcap(out)
     assert [m.header.stamp.nanosec for m in by_topic[POSE_TOPIC]] == stamps
     assert len(by_topic[MARKERS_TOPIC]) == 1
+    meta = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['ros_distro'] == 'jazzy'      # real receive times, not 1970 or a fixed epoch
+    assert before_ns <= meta['starting_time']['nanoseconds_since_epoch'] <= time.time_ns()
 
 
 def test_record_sigkill_loses_at_most_one_second(tmp_path, publisher):

@@ -2,7 +2,9 @@
 
 A bag is a rosbag2 directory (version 9) holding ``metadata.yaml`` and ``<name>.mcap``,
 storage ``mcap``, ``cdr`` messages with ``ros2msg`` schemas and the offered QoS of every
-topic in both the metadata and the MCAP channel metadata, so latched topics replay latched.
+topic in both the metadata and the MCAP channel metadata, so latched topics replay latched;
+each channel also carries its type's RIHS01 ``topic_type_hash`` and metadata.yaml says
+``ros_distro: jazzy``, as rosbag2 on Jazzy writes them.
 The bytes are produced by rosbags' rosbag2 ``Writer`` (a maintained writer, not a hand-made
 format); this module only adds periodic durability on top of it:
 
@@ -35,6 +37,7 @@ import os
 import pathlib
 import time
 from collections.abc import Iterable, Sequence
+from io import BytesIO
 
 import yaml
 from rosbags.interfaces import (
@@ -48,6 +51,8 @@ from rosbags.interfaces import (
 )
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9
+from rosbags.rosbag2.storage_mcap import Channel as McapChannel
+from rosbags.rosbag2.storage_mcap import McapWriter, write_channel, write_string
 from rosbags.typesys import Stores, get_typestore
 
 from drone_sim import interfaces
@@ -63,8 +68,16 @@ MARKERS_TOPIC = interfaces.absolute(interfaces.MARKERS_TOPIC)
 
 #: rosbag2 metadata version written (Jazzy reads 9).
 BAG_VERSION = 9
+#: ``ros_distro`` in metadata.yaml: the distribution whose message definitions and RIHS01
+#: type hashes the bags carry (rosbags' Jazzy type store).
+ROS_DISTRO = 'jazzy'
 #: Sim-time period of one expert step in generated bags: one 0.1 m step per 0.1 s (1 m/s).
 STEP_PERIOD_NS = 100_000_000
+#: Time of the first message of a generated bag (``write_episode_bag``): a fixed epoch,
+#: 2024-01-01T00:00:00Z, so that one seed gives the same bytes on every run and the bag does
+#: not start in 1970 (tools that show wall-clock dates show this one). ``record`` stamps
+#: with the node's clock instead (real time, or /clock under use_sim_time).
+GENERATED_EPOCH_NS = 1_704_067_200 * 1_000_000_000
 
 _MAGIC = b'\x89MCAP0\r\n'
 # DataEnd (op 0x0F, crc 0) + Footer (op 0x02, summary_start 0, summary_offset_start 0, crc 0).
@@ -82,6 +95,44 @@ def typestore():
     if _TYPESTORE is None:
         _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
     return _TYPESTORE
+
+
+def _say_jazzy(metadata_yaml: str) -> str:
+    """rosbags' metadata text with ros_distro set to ROS_DISTRO (rosbags writes 'rosbags')."""
+    return metadata_yaml.replace('ros_distro: rosbags', f'ros_distro: {ROS_DISTRO}')
+
+
+class _McapStorage(McapWriter):
+    """rosbags' MCAP storage plus what rosbag2 (Jazzy) writes there and rosbags leaves out:
+    each channel's ``topic_type_hash`` (the type's RIHS01 hash, beside offered_qos_profiles)
+    and ros_distro in the embedded rosbag2 metadata."""
+
+    def add_connection(self, connection: Connection, offered_qos_profiles: str) -> None:
+        metadata = BytesIO()
+        for key, value in (('offered_qos_profiles', offered_qos_profiles),
+                           ('topic_type_hash', connection.digest)):
+            write_string(metadata, key)
+            write_string(metadata, value)
+        self.channels.append(McapChannel(connection.id, connection.msgtype, connection.topic,
+                                         connection.ext.serialization_format,
+                                         metadata.getvalue()))
+        self.channel_stats[connection.id] = 0
+        write_channel(self.chunk.bio, self.channels[-1], self.schemas)
+
+    def close(self, version: int, metadata: str) -> None:
+        super().close(version, _say_jazzy(metadata))
+
+
+class _Writer(Writer):
+    """rosbags' rosbag2 Writer with _McapStorage and ``ros_distro: jazzy`` in metadata.yaml."""
+
+    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _McapStorage}
+
+    def close(self) -> None:
+        super().close()
+        tmp = self.metapath.with_suffix('.yaml.tmp')
+        tmp.write_text(_say_jazzy(self.metapath.read_text('utf8')), 'utf8')
+        os.replace(tmp, self.metapath)
 
 
 def make_qos(depth: int = 100, reliable: bool = True, transient_local: bool = False,
@@ -128,7 +179,8 @@ class BagWriter:
             raise FileExistsError(f'{self.path}: exists already, not overwriting')
         self.flush_period_s = flush_period_s
         self._failed = False
-        self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        self._writer = _Writer(self.path, version=BAG_VERSION,
+                               storage_plugin=StoragePlugin.MCAP)
         for key, value in (custom_data or {}).items():
             self._writer.set_custom_data(key, str(value))
         self._last_flush = time.monotonic()
@@ -214,7 +266,7 @@ class BagWriter:
             'compression_format': '', 'compression_mode': '',
             'files': [{'path': name, 'starting_time': {'nanoseconds_since_epoch': start},
                        'duration': {'nanoseconds': duration}, 'message_count': count}],
-            'custom_data': w.custom_data or None, 'ros_distro': 'rosbags',
+            'custom_data': w.custom_data or None, 'ros_distro': ROS_DISTRO,
         }
         text = yaml.safe_dump({'rosbag2_bagfile_information': info}, default_flow_style=False)
         tmp = self.path / 'metadata.yaml.tmp'
@@ -251,14 +303,15 @@ def canonical_cdr(msg, msgtype: str) -> bytes:
     return bytes(ts.serialize_cdr(ts.deserialize_cdr(serialize_message(msg), msgtype), msgtype))
 
 
-def write_episode_bag(path, episode, t0_ns: int = 0, period_ns: int = STEP_PERIOD_NS,
+def write_episode_bag(path, episode, t0_ns: int = GENERATED_EPOCH_NS,
+                      period_ns: int = STEP_PERIOD_NS,
                       custom_data: dict[str, str] | None = None) -> pathlib.Path:
     """Write one Episode as a bag: the latched layout markers, then one pose per path point.
 
     episode.path (T + 1, 3) becomes T + 1 PoseStamped messages on /drone/pose stamped
     t0_ns + k · period_ns (sim time: one 0.1 m step per period, default 0.1 s), preceded by
-    the MarkerArray of episode.layout on /arena/markers at t0_ns. Same episode → same bytes
-    (see canonical_cdr).
+    the MarkerArray of episode.layout on /arena/markers at t0_ns (default
+    GENERATED_EPOCH_NS, a fixed date). Same episode → same bytes (see canonical_cdr).
     Returns the bag directory.
     """
     from drone_sim.ros_msgs import layout_markers, pose_msg
