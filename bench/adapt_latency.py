@@ -107,7 +107,7 @@ def main(argv=None) -> int:
     stop = threading.Event()
     th = threading.Thread(target=autopilot, args=(port, stop), daemon=True)
     th.start()
-    cfg = mv.MavlinkConfig(url=f'udpout:127.0.0.1:{port}')
+    cfg = mv.MavlinkConfig(url=f'udpout:127.0.0.1:{port}', fence=False)  # mission only
     ups = []
     mv.probe(cfg)  # warm-up: the autopilot thread's start and pymavlink's dialect import
     for _ in range(args.repeats):

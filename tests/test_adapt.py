@@ -102,8 +102,12 @@ def test_goal_region_of_a_markerless_demo_is_the_square_past_the_last_pose(bags)
 def test_config_checks_its_fields():
     with pytest.raises(ad.AdaptError, match='unknown method'):
         ad.AdaptConfig(bag='b', method='bc')
-    with pytest.raises(ad.AdaptError, match='127.0.0.1'):
-        ad.AdaptConfig(bag='b', mavlink='udpout:192.168.1.2:14550')
+    with pytest.raises(ad.AdaptError, match='--mavlink udp:1.2.3.4: MAVLink URL must be'):
+        ad.AdaptConfig(bag='b', mavlink='udp:1.2.3.4')
+    with pytest.raises(ad.AdaptError, match='--origin-lat must lie in'):
+        ad.AdaptConfig(bag='b', origin_lat=91.0)
+    assert ad.AdaptConfig(bag='b', mavlink='tcp:192.168.1.2:5760').mavlink_config().origin \
+        == ad.AdaptConfig(bag='b').origin()
     with pytest.raises(ad.AdaptError, match='pose_timeout_s'):
         ad.AdaptConfig(bag='b', pose_timeout_s=float('nan'))
     assert ad.coerce('once', 'true', False) is True
@@ -113,7 +117,8 @@ def test_config_checks_its_fields():
 
 
 def test_config_is_read_once_from_options_then_parameters():
-    """Each field a parameter; its default the option given, else AdaptConfig's own."""
+    """Each field a parameter; its default the option given, else AdaptConfig's own; an
+    option given on the command line wins over the parameter (a params file, -p)."""
     options = vars(ad.parser().parse_args(['b.mcap', '--start', '1.5,2', '--budget', '3',
                                            '--mavlink-mode', 'setpoints']))
     assert ad.read_config({'bag': 'b.mcap'}) == ad.AdaptConfig(bag='b.mcap')
@@ -127,7 +132,7 @@ def test_config_is_read_once_from_options_then_parameters():
     assert set(asked) == {f.name for f in dataclasses.fields(ad.AdaptConfig)}
     assert asked['start'] == '1.5,2' and asked['budget'] == 3 and asked['seed'] == 0
     assert asked['pose_timeout_s'] == ad.AdaptConfig.pose_timeout_s
-    assert (cfg.start, cfg.budget, cfg.linger_s, cfg.once) == ((1.5, 2.0), 7, 0.5, True)
+    assert (cfg.start, cfg.budget, cfg.linger_s, cfg.once) == ((1.5, 2.0), 3, 0.5, True)
     assert cfg.mavlink_mode == 'setpoints' and cfg.method == ad.AdaptConfig.method
     with pytest.raises(ad.AdaptError, match='linger_s must be float'):
         ad.read_config(options, lambda name, default: 'x' if name == 'linger_s' else default)
@@ -168,7 +173,10 @@ def test_bad_bag_exits_2_with_one_line(bags, case, words):
     (['--start', '0.9,4.3'], ['--start', "into the bag's obstacle"]),   # hull, not centre
     (['--budget', '99999999999999999999999'], ['budget must lie in [0, 100000]']),
     (['--method', 'bc'], ['invalid choice']),
-    (['--mavlink', 'udpout:10.1.1.1:14550'], ['only 127.0.0.1']),
+    (['--mavlink', 'udpout:127.0.0.1'], ['MAVLink URL must be']),
+    (['--origin-lat', 'north'], ['origin-lat must be a finite number']),
+    (['--origin-lon', '200'], ['--origin-lon must lie in [-180, 180]']),
+    (['--ros-args', '-p', 'origin_yaw:=nan'], ['--origin-yaw must be a finite number']),
     (['--ros-args', '-p', 'replan_distance:=abc'], ['replan_distance must be float']),
 ])
 def test_bad_options_exit_2_with_one_line(bags, args, words):
@@ -257,3 +265,44 @@ def test_prior_of_another_method_or_for_icrl_exits_2(bags, tmp_path):
                            'prior trained for icrl-pre, not micrl', '--method icrl-pre')
     assert_one_line_exit_2(run_adapt(bags['good'], '--once', '--method', 'icrl', '--prior',
                                      path), 'icrl learns from no prior')
+
+
+def test_help_shows_defaults_an_example_and_answers_fast():
+    """`adapt --help`: usage, every option with a help text and its default, an example;
+    parsed before rclpy or torch is imported, so it answers in under 0.5 s."""
+    import time
+
+    times, res = [], None
+    for _ in range(3):
+        t0 = time.perf_counter()
+        res = run_adapt('--help')
+        times.append(time.perf_counter() - t0)
+    assert res.returncode == 0 and res.stderr == ''
+    out = res.stdout
+    assert out.startswith('usage: adapt BAG') and 'example:\n  adapt ' in out
+    for option, default in [('--method', 'micrl'), ('--mavlink-mode', 'mission'),
+                            ('--origin-lat', '47.3977'), ('--origin-lon', '8.5456'),
+                            ('--origin-alt', '488'), ('--origin-yaw', '0'), ('--seed', '0')]:
+        assert option in out and f'(default: {default}' in ' '.join(out.split()), option
+    actions = [a for a in ad.parser()._actions if a.dest != 'help']
+    assert all(a.help for a in actions)
+    assert all(f.name in ' '.join(out.split()).replace('-', '_') for f in
+               dataclasses.fields(ad.AdaptConfig))   # every parameter is named
+    assert min(times) < 0.5, times
+
+
+def test_ros_args_are_split_off_without_rclpy():
+    own, ros = ad.split_ros_args(['b', '--once', '--ros-args', '-p', 'x:=1', '--', '--seed',
+                                  '3', '--ros-args', '--params-file', 'f.yaml'])
+    assert own == ['b', '--once', '--seed', '3']
+    assert ros == ['--ros-args', '-p', 'x:=1', '--', '--ros-args', '--params-file', 'f.yaml']
+
+
+def test_shipped_params_file_holds_every_parameter_at_its_default():
+    import yaml
+
+    path = pathlib.Path(__file__).parents[1] / 'ros_ws/src/micrl_planner/config/adapt.yaml'
+    params = yaml.safe_load(path.read_text())['/**/adapt']['ros__parameters']
+    fields = {f.name: f.default for f in dataclasses.fields(ad.AdaptConfig)}
+    assert set(params) == set(fields) - {'bag'}
+    assert all(params[k] == ('' if k == 'start' else fields[k]) for k in params), params

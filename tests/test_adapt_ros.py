@@ -9,6 +9,7 @@ killed in `finally`.
 from __future__ import annotations
 
 import pathlib
+import socket
 import subprocess
 import threading
 import time
@@ -249,24 +250,31 @@ def test_replans_when_the_drone_is_far_from_the_plan(bag):
 
 
 def test_once_with_mavlink_uploads_the_published_waypoints(bag):
-    """--once --start --mavlink: a test autopilot gets the waypoints in NED (eq. M1/M2)."""
-    port = free_port()
-    ap = Autopilot(f'udpin:127.0.0.1:{port}', deadline_s=DEADLINE)
+    """--once --start --mavlink over TCP to a vehicle in ArduPilot's manner: the fence and
+    the global-frame mission from the --origin-* given convert back to the plan (0.05 m)."""
+    port = free_port(socket.SOCK_STREAM)
+    ap = Autopilot(f'tcpin:127.0.0.1:{port}', not_ready_s=1.0, deadline_s=DEADLINE)
     ap.start()
+    origin = mv.GeoOrigin(lat=51.4779, lon=-0.0015, alt=45.0, yaw=20.0)
     listener = Listener()
     adapt = None
     try:
         adapt = Proc(adapt_cmd(bag, '--once', '--start', '1.5,2.0',
-                               '--mavlink', f'udpout:127.0.0.1:{port}'))
+                               '--mavlink', f'tcp:127.0.0.1:{port}',
+                               '--origin-lat', origin.lat, '--origin-lon', origin.lon,
+                               '--origin-alt', origin.alt, '--origin-yaw', origin.yaw))
         listener.spin_until(lambda: listener.paths, DEADLINE, '/planner/path', [adapt])
         pts = path_points(listener.paths[0])
         assert np.allclose(pts[0, :2], [1.5, 2.0])
         assert adapt.p.wait(timeout=DEADLINE) == 0, adapt.output
         assert ap.acked
-        got = np.array([mv.item_position(m.frame, m.x, m.y, m.z)
-                        for m in (ap.items[k] for k in sorted(ap.items))])
-        assert all(ap.items[k].frame == mv.MAV_FRAME_LOCAL_NED for k in ap.items)
-        assert got.shape == pts.shape and np.allclose(got, pts, atol=1e-4)
+        mission = ap.stored[mv.MAV_MISSION_TYPE_MISSION]
+        assert mission[0].frame == mv.MAV_FRAME_GLOBAL_INT     # home first, for ArduPilot
+        assert all(it.frame == mv.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT for it in mission[1:])
+        got = mv.item_positions(mission[1:], origin)
+        assert got.shape == pts.shape and np.abs(got - pts).max() < 0.05
+        fence = mv.item_positions(ap.stored[mv.MAV_MISSION_TYPE_FENCE], origin)
+        assert np.abs(fence[:, :2] - mv.fence_polygon()).max() < 0.05
         adapt.wait_for('accepted by system 1', 10.0)
     finally:
         listener.close()
@@ -369,3 +377,31 @@ def test_a_pose_in_another_frame_is_not_planned_from(bag):
     finally:
         listener.close()
         adapt.kill()
+
+
+def test_params_file_takes_effect_and_an_option_wins_over_it(bag, tmp_path):
+    """The installed config/adapt.yaml, then a file of one's own: its once and start are
+    used (the node exits after one plan), except where the command line gave the option."""
+    import yaml
+    from conftest import INSTALL
+
+    shipped = INSTALL / 'micrl_planner/share/micrl_planner/config/adapt.yaml'
+    assert shipped.exists(), 'run `make build` first'
+    mine = tmp_path / 'mine.yaml'
+    mine.write_text(yaml.safe_dump({'/**/adapt': {'ros__parameters': {
+        'once': True, 'start': '1.5,2.0', 'linger_s': 5.0, 'pose_timeout_s': 0.2}}}))
+    listener = Listener()
+    procs = []
+    try:
+        for extra, start in [((), (1.5, 2.0)), (('--start', '2.5,2.0'), (2.5, 2.0))]:
+            listener.paths.clear()
+            adapt = Proc([executable('micrl_planner', 'adapt'), bag, *extra, '--ros-args',
+                          '--params-file', shipped, '--params-file', mine])
+            procs.append(adapt)
+            listener.spin_until(lambda: listener.paths, DEADLINE, '/planner/path', [adapt])
+            assert np.allclose(path_points(listener.paths[-1])[0, :2], start)
+            assert adapt.p.wait(timeout=DEADLINE) == 0, adapt.output  # once: from the file
+    finally:
+        listener.close()
+        for p in procs:
+            p.kill()

@@ -14,7 +14,7 @@ import pytest
 import rclpy
 from nav_msgs.msg import Path
 from rclpy.executors import SingleThreadedExecutor
-from test_mavlink import Autopilot, free_port, run_with
+from test_mavlink import Autopilot, free_port, received_positions, run_with
 
 from demo_recorder.bag import write_episode_bag
 from drone_sim.arena import Layout
@@ -121,12 +121,13 @@ def test_mission_sink_probes_then_uploads_each_plan(ros):
         sink.open()
         for wps in (WAYPOINTS, WAYPOINTS[::-1]):
             sink.send(plan_along(wps))  # returns on the MISSION_ACK: every item is stored
-            got = np.array([mv.item_position(m.frame, m.x, m.y, m.z)
-                            for m in (ap.items[k] for k in sorted(ap.items))])
-            assert not sink.failed and np.allclose(got, wps, atol=1e-4)
+            assert not sink.failed
+            assert np.abs(received_positions(ap) - wps).max() < 0.05
+            fence = ap.stored[mv.MAV_MISSION_TYPE_FENCE]
+            assert np.abs(mv.item_positions(fence)[:, :2] - mv.fence_polygon()).max() < 0.05
 
     run_with(ap, run)
-    assert ap.counts_seen == 2 and not sink.failed
+    assert ap.counts_seen == 4 and not sink.failed   # a fence and a mission per plan
 
 
 def test_silent_autopilot_fails_open_within_its_deadline(ros):
@@ -143,7 +144,7 @@ def test_silent_autopilot_fails_open_within_its_deadline(ros):
 
 def test_rejected_mission_marks_the_sink_failed(ros):
     port = free_port()
-    ap = Autopilot(f'udpin:127.0.0.1:{port}', ack=4, deadline_s=DEADLINE)  # NO_SPACE
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', ack=2, deadline_s=DEADLINE)  # UNSUPPORTED_FRAME
     sink = MissionSink(mavlink_config(port), ros.node)
     run_with(ap, lambda: sink.send(plan_along(WAYPOINTS)))  # logged, not raised
     assert sink.failed

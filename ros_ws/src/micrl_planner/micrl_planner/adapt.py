@@ -1,8 +1,10 @@
 """`adapt`: one demonstration bag + a prior → adapted reward/cost → waypoints to sim or MAVLink.
 
     adapt BAG [--prior PATH] [--method micrl|icrl|icrl-pre|meta-irl] [--start X,Y]
-              [--mavlink URL] [--mavlink-mode mission|setpoints] [--mavlink-frame ned|enu]
-              [--once] [--seed N] [--budget N] [--ros-args ...]
+              [--mavlink URL] [--mavlink-mode mission|setpoints] [--no-fence]
+              [--origin-lat DEG] [--origin-lon DEG] [--origin-alt M] [--origin-yaw DEG]
+              [--once] [--seed N] [--budget N]
+              [--ros-args --params-file share/micrl_planner/config/adapt.yaml -p NAME:=VALUE]
 
 The node 'adapt' (micrl_planner.adapt_node.AdaptNode) loads the bag (demo_recorder.loader),
 adapts the method's prior (the shipped one unless ``--prior``) to that one demonstration
@@ -10,7 +12,7 @@ adapts the method's prior (the shipped one unless ``--prior``) to that one demon
 (micrl_planner.path.greedy_path), logs the thinned waypoints and hands each plan to its plan
 sinks (micrl_planner.sinks): always nav_msgs/Path on /planner/path (frame ``map``,
 TRANSIENT_LOCAL depth 1, so a late subscriber such as the sim still gets it) and, with
-``--mavlink``, an autopilot (micrl_planner.mavlink, loopback UDP only). Topic names are
+``--mavlink``, an autopilot (micrl_planner.mavlink: UDP, TCP or serial). Topic names are
 relative (drone_sim.interfaces): under ``--ros-args -r __ns:=/uav1`` the node reads
 /uav1/drone/pose and publishes /uav1/planner/path. /drone/pose is read best effort, and a
 pose in another frame than ``map`` is ignored with a warning (micrl_planner.adapt_node).
@@ -33,12 +35,22 @@ With ``--once`` it publishes one plan, keeps it latched for ``linger_s`` (subscr
 being discovered take it then) and until the matched subscribers acknowledged it (and a
 setpoint stream ended), and exits.
 
-Parameters: every field of the frozen AdaptConfig, read once at the node's start
-(``read_config``): a CLI option under its name (dashes → underscores; ``start`` is the
-string 'X,Y'; ``--ros-args -p name:=value`` overrides the option), plus pose_timeout_s
-(2.0), replan_distance (0.5 m), replan_period_s (1.0), linger_s (2.0), tolerance (0.05 m,
-the waypoint thinning of path.thin), mavlink_timeout_s (5.0, the HEARTBEAT deadline),
-mavlink_rate_hz (10.0) and n_headings (8). The defaults are AdaptConfig's.
+Parameters: every field of the frozen AdaptConfig is a ROS parameter of the node, read
+once at its start (``read_config``), first that applies: the CLI option of the same name
+(dashes → underscores; ``start`` is the string 'X,Y'), the parameter (``--ros-args
+--params-file FILE`` or ``-p name:=value``), AdaptConfig's default. So the shipped
+``share/micrl_planner/config/adapt.yaml`` (every parameter at its default, each explained)
+can be copied and edited without cancelling an option typed on the command line. Besides
+the options: pose_timeout_s (2.0), replan_distance (0.5 m), replan_period_s (1.0),
+linger_s (2.0), tolerance (0.05 m, the waypoint thinning of path.thin), mavlink_timeout_s
+(5.0, the HEARTBEAT deadline), mavlink_rate_hz (10.0) and n_headings (8).
+
+Geodetic origin (``--origin-lat/-lon/-alt/-yaw``, micrl_planner.mavlink.GeoOrigin): where
+the arena's lower-left floor corner is (WGS-84 degrees, metres AMSL) and the direction of its
+x axis (degrees counter-clockwise from east); missions go out in
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT from there, the free arena as an inclusion fence before
+them (``--no-fence``: without). Defaults: ArduPilot SITL's home 47.3977, 8.5456, 488 m,
+yaw 0 (x east, y north). Setpoints stay in MAV_FRAME_LOCAL_NED (rotated by the yaw).
 
 With ``--mavlink`` the autopilot must answer with a HEARTBEAT before adaptation starts (a
 silent one is reported at once); each plan is then uploaded as a mission (or streamed as
@@ -96,7 +108,11 @@ class AdaptConfig:
     start: tuple[float, float] | None = None
     mavlink: str = ''
     mavlink_mode: str = 'mission'
-    mavlink_frame: str = 'ned'
+    origin_lat: float = 47.3977
+    origin_lon: float = 8.5456
+    origin_alt: float = 488.0
+    origin_yaw: float = 0.0
+    fence: bool = True
     mavlink_timeout_s: float = 5.0
     mavlink_rate_hz: float = 10.0
     once: bool = False
@@ -129,20 +145,31 @@ class AdaptConfig:
                              f'got {self.budget}')
         if self.start is not None:
             check_start(self.start, '--start')
-        if self.mavlink:
-            from micrl_planner.mavlink import MavlinkError
+        from micrl_planner.mavlink import MavlinkError
 
+        try:
+            self.origin()
+        except MavlinkError as err:
+            raise AdaptError(f'adapt: --{err}'.replace('origin: ', 'origin-', 1)) from None
+        if self.mavlink:
             try:
                 self.mavlink_config()
             except MavlinkError as err:
                 raise AdaptError(f'adapt: --mavlink {err}') from None
 
+    def origin(self):
+        """The micrl_planner.mavlink.GeoOrigin of the origin_* fields."""
+        from micrl_planner.mavlink import GeoOrigin
+
+        return GeoOrigin(lat=self.origin_lat, lon=self.origin_lon, alt=self.origin_alt,
+                         yaw=self.origin_yaw)
+
     def mavlink_config(self):
-        """The micrl_planner.mavlink.MavlinkConfig of ``mavlink`` (heartbeat deadline too)."""
+        """The micrl_planner.mavlink.MavlinkConfig of ``mavlink`` (origin, fence, deadline)."""
         from micrl_planner.mavlink import MavlinkConfig
 
         return MavlinkConfig(
-            url=self.mavlink, frame=self.mavlink_frame,
+            url=self.mavlink, origin=self.origin(), fence=self.fence,
             heartbeat_timeout_s=self.mavlink_timeout_s or MavlinkConfig.heartbeat_timeout_s,
             setpoint_rate_hz=self.mavlink_rate_hz or MavlinkConfig.setpoint_rate_hz)
 
@@ -151,14 +178,17 @@ def read_config(options: dict, param=None) -> AdaptConfig:
     """The AdaptConfig of the CLI ``options`` (``vars`` of parser().parse_args) and parameters.
 
     Each field is read as ``param(name, default) → value`` (the node declares it as a ROS
-    parameter; None: the default itself), coerced to the default's type; the default is the
-    option's value where the command line gave one, else the field's. ``start`` is read as
-    the text 'X,Y' ('' for none). AdaptError (one line) for any bad value.
+    parameter, so a params file or ``-p`` sets it; None: the default itself), coerced to the
+    default's type; the default is the option's value where the command line gave one, else
+    the field's. An option given on the command line wins over the parameter. ``start`` is
+    read as the text 'X,Y' ('' for none). AdaptError (one line) for any bad value.
     """
     values = {}
     for field in dataclasses.fields(AdaptConfig):
         default = options.get(field.name, '' if field.name == 'start' else field.default)
         value = default if param is None else param(field.name, default)
+        if field.name in options:   # the command line wins over a params file and -p
+            value = default
         values[field.name] = coerce(field.name, value, default)
     values['start'] = parse_start(values['start'])
     return AdaptConfig(**values)
@@ -356,47 +386,128 @@ def _budget(text: str) -> int:
     return value
 
 
+def _origin_value(name: str):
+    """An --origin-* option's type: a finite float (the range is GeoOrigin's check)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f'{name} must be a finite number, got {text!r}')
+        return value
+    return parse
+
+
+_C = AdaptConfig
+EPILOG = f'''\
+example:
+  adapt demo_bag --once --mavlink tcp:127.0.0.1:5760 --origin-lat 47.3977 \\
+      --origin-lon 8.5456 --origin-alt 488 --ros-args \\
+      --params-file install/micrl_planner/share/micrl_planner/config/adapt.yaml
+
+ROS parameters: each option above is also a parameter of the node 'adapt' (dashes ->
+underscores; --no-fence is fence:=false), and so are the tunables without an option:
+  pose_timeout_s ({_C.pose_timeout_s:g} s)  replan_distance ({_C.replan_distance:g} m)  \
+replan_period_s ({_C.replan_period_s:g} s)  linger_s ({_C.linger_s:g} s)
+  tolerance ({_C.tolerance:g} m)  mavlink_timeout_s ({_C.mavlink_timeout_s:g} s)  \
+mavlink_rate_hz ({_C.mavlink_rate_hz:g} Hz)  n_headings ({_C.n_headings})
+Set them with --ros-args -p NAME:=VALUE or --params-file (the shipped
+share/micrl_planner/config/adapt.yaml lists them all); an option given on the command
+line wins over the same parameter.
+
+exit status: 0 a plan reaching the goal was published (and sent); 1 it does not reach the
+goal or crosses the obstacle, or the autopilot failed; 2 bad input (one line on stderr).
+'''
+
+
 def parser() -> argparse.ArgumentParser:
     """The command line; an option not given is absent (AdaptConfig holds the defaults)."""
-    p = _Parser(prog='adapt', argument_default=argparse.SUPPRESS,
+    c = AdaptConfig
+    p = _Parser(prog='adapt', argument_default=argparse.SUPPRESS, epilog=EPILOG,
+                formatter_class=argparse.RawDescriptionHelpFormatter,
+                usage='%(prog)s BAG [options] [--ros-args ...]',
                 description='Adapt a prior to one demonstration bag and publish the greedy '
-                'plan on /planner/path (or send it over MAVLink).')
+                'plan on\n/planner/path (latched); with --mavlink, send it to an autopilot too.')
     p.add_argument('bag', help='rosbag2 directory or .mcap file of one demonstration')
-    p.add_argument('--prior', help='prior checkpoint (default: the shipped one)')
-    p.add_argument('--method', choices=METHODS, help=f'default: {AdaptConfig.method}')
+    p.add_argument('--prior', metavar='PATH',
+                   help="prior checkpoint (default: the method's shipped prior)")
+    p.add_argument('--method', choices=METHODS,
+                   help=f'adaptation method (default: {c.method})')
     p.add_argument('--start', metavar='X,Y',
-                   help='plan from here (default: latest /drone/pose, else the demo start)')
+                   help='plan from here, metres in map (default: the latest /drone/pose, '
+                        'else the demonstration start)')
     p.add_argument('--mavlink', metavar='URL',
-                   help='udpin:127.0.0.1:PORT or udpout:127.0.0.1:PORT')
+                   help='also send each plan to an autopilot: udpin:HOST:PORT, '
+                        'udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or a serial '
+                        'DEVICE[,BAUD] (default: none)')
     p.add_argument('--mavlink-mode', choices=MAVLINK_MODES,
-                   help=f'default: {AdaptConfig.mavlink_mode}')
-    p.add_argument('--mavlink-frame', choices=('ned', 'enu'),
-                   help=f'default: {AdaptConfig.mavlink_frame}')
-    p.add_argument('--once', action='store_true', help='publish one plan and exit')
-    p.add_argument('--seed', type=int, help=f'default: {AdaptConfig.seed}')
-    p.add_argument('--budget', type=_budget,
+                   help='mission: waypoints as a global-frame mission (with the fence); '
+                        'setpoints: the 0.1 m path as SET_POSITION_TARGET_LOCAL_NED at '
+                        f'mavlink_rate_hz (default: {c.mavlink_mode})')
+    p.add_argument('--no-fence', dest='fence', action='store_false',
+                   help='mission mode: do not upload the free arena as an inclusion fence '
+                        '(default: upload it)')
+    p.add_argument('--origin-lat', type=_origin_value('origin-lat'), metavar='DEG',
+                   help="latitude of the arena's lower-left floor corner, WGS-84 "
+                        f'(default: {c.origin_lat:g})')
+    p.add_argument('--origin-lon', type=_origin_value('origin-lon'), metavar='DEG',
+                   help=f'its longitude (default: {c.origin_lon:g})')
+    p.add_argument('--origin-alt', type=_origin_value('origin-alt'), metavar='M',
+                   help='altitude of the arena floor, metres AMSL = the home altitude '
+                        f'(default: {c.origin_alt:g})')
+    p.add_argument('--origin-yaw', type=_origin_value('origin-yaw'), metavar='DEG',
+                   help="direction of the arena's x axis, degrees counter-clockwise from "
+                        f'east (default: {c.origin_yaw:g}: x east, y north)')
+    p.add_argument('--once', action='store_true',
+                   help='publish one plan, keep it latched linger_s, exit (default: keep '
+                        're-planning from /drone/pose)')
+    p.add_argument('--seed', type=int, metavar='N',
+                   help=f'seed of the adaptation (default: {c.seed})')
+    p.add_argument('--budget', type=_budget, metavar='N',
                    help='adaptation solver calls (default: the method default; M-ICRL: '
                         'the 10 learned steps of the shipped prior, more go on with ICRL)')
     return p
 
 
+def split_ros_args(argv) -> tuple[list[str], list[str]]:
+    """(the command's own arguments, the ROS ones): each ``--ros-args … [--]`` section goes
+    to the second list (rclpy.utilities.remove_ros_args without importing rclpy)."""
+    own, ros, inside = [], [], False
+    for arg in argv:
+        if arg == '--ros-args':
+            inside = True
+            ros.append(arg)
+        elif inside and arg == '--':
+            inside = False
+            ros.append(arg)
+        elif inside:
+            ros.append(arg)
+        else:
+            own.append(arg)
+    return own, ros
+
+
 def main(argv=None) -> int:
-    """Console script; ``argv``: the arguments after the command (``micrl adapt`` passes them)."""
-    import logging
+    """Console script; ``argv``: the arguments after the command (``micrl adapt`` passes them).
 
-    import rclpy
-    from rclpy.utilities import remove_ros_args
-
+    The options are parsed (and ``--help`` answered) before rclpy or torch is imported.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
-    logging.basicConfig(level=logging.WARNING)
     try:
-        options = vars(parser().parse_args(remove_ros_args(['adapt', *argv])[1:]))
+        options = vars(parser().parse_args(split_ros_args(argv)[0]))
         parse_start(options.get('start', ''))
     except AdaptError as err:
         print(err, file=sys.stderr)
         return 2
+    import logging
+
+    import rclpy
+
     from drone_sim.nodes import run_node
     from micrl_planner.adapt_node import AdaptNode
+
+    logging.basicConfig(level=logging.WARNING)
 
     def start():
         node = AdaptNode(options)
@@ -417,6 +528,7 @@ def main(argv=None) -> int:
 
     # a bad input (AdaptError): exit 2; a sink that cannot open (a silent autopilot): exit 1
     return run_node('adapt', start, argv, errors=(), spin=spin)
+
 
 if __name__ == '__main__':
     sys.exit(main())

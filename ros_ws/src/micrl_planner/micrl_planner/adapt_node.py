@@ -7,9 +7,10 @@
     rclpy.spin(node)                       # otherwise: re-plan from /drone/pose
 
 The config is read once, at construction (adapt.read_config: each AdaptConfig field a ROS
-parameter whose default is the CLI option's value, else the field's). Every plan is logged
-and handed to the plan sinks (micrl_planner.sinks) in order: /planner/path, then MAVLink
-when asked. ``failed`` is true once a sink could not deliver a plan.
+parameter whose default is the CLI option's value, else the field's; an option given on the
+command line wins over a params file or ``-p``, and the parameter is then set to it). Every
+plan is logged and handed to the plan sinks (micrl_planner.sinks) in order: /planner/path,
+then MAVLink when asked. ``failed`` is true once a sink could not deliver a plan.
 
 The pose subscription (drone_sim.interfaces.POSE_TOPIC, relative: /uav1/drone/pose under
 ``-r __ns:=/uav1``; logs name the resolved topic) is best effort (interfaces.sensor_qos), so
@@ -28,6 +29,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from drone_sim.arena import ARENA
 from drone_sim.interfaces import POSE_TOPIC, frame_problem, sensor_qos
@@ -55,6 +57,11 @@ class AdaptNode(Node):
         dyn = ParameterDescriptor(dynamic_typing=True)
         self.config = read_config(
             options, lambda name, default: self.declare_parameter(name, default, dyn).value)
+        given = [Parameter(name, value=options[name]) for name in options
+                 if self.has_parameter(name)
+                 and self.get_parameter(name).value != options[name]]
+        if given:   # the command line won over a params file or -p: show what is in use
+            self.set_parameters(given)
         self.sinks = make_sinks(self.config, self, sink_kinds)
         sub = self.create_subscription(PoseStamped, POSE_TOPIC, self.on_pose, sensor_qos())
         self.pose_topic = sub.topic_name    # resolved: '/drone/pose', '/uav1/drone/pose'

@@ -14,8 +14,10 @@ Kinds:
 - PathSink: nav_msgs/Path of the waypoints on /planner/path (interfaces.PATH_TOPIC,
   relative: /uav1/planner/path under ``-r __ns:=/uav1``), frame ``map``, latched
   (TRANSIENT_LOCAL, depth 1); ``wait`` waits 1 s for the matched readers' acknowledgements.
-- MissionSink (``--mavlink``, mode 'mission'): each plan's waypoints uploaded as a mission
-  (micrl_planner.mavlink.upload_mission); ``open`` probes for the autopilot's HEARTBEAT.
+- MissionSink (``--mavlink``, mode 'mission'): each plan's waypoints uploaded as a
+  global-frame mission from the configured geodetic origin, after the free arena as an
+  inclusion fence (micrl_planner.mavlink.upload_mission); ``open`` probes for the
+  autopilot's HEARTBEAT.
 - SetpointSink (``--mavlink``, mode 'setpoints'): the 0.1 m path streamed as setpoints at
   ``mavlink_rate_hz`` in a thread (micrl_planner.mavlink.stream_setpoints); a new plan
   replaces the running stream; ``wait`` lets the stream end, ``close`` stops it.
@@ -131,8 +133,12 @@ class MissionSink(MavlinkSink):
         except mv.MavlinkError as err:
             self.fail(err)
             return
-        self.log.info(f'{self.mavlink.url}: mission of {len(res.items)} waypoints accepted by '
-                      f'system {res.target_system}')
+        fence = (f'fence of {len(res.fence)} vertices ({res.fence_s:.2f} s) and '
+                 if res.fence else '')
+        home = ' (home first)' if res.home_first else ''
+        self.log.info(f'{self.mavlink.url}: {fence}mission of {len(res.items)} items{home} '
+                      f'({res.mission_s:.2f} s, {res.no_space} NO_SPACE waited out) accepted '
+                      f'by system {res.target_system}')
 
 
 class SetpointSink(MavlinkSink):

@@ -1,0 +1,33 @@
+# Parameters of the `adapt` node (micrl_planner.adapt.AdaptConfig), every one at its default.
+# Installed as share/micrl_planner/config/adapt.yaml; copy it, edit, and pass it with
+#   adapt BAG --ros-args --params-file adapt.yaml
+# The config is read once, at the node's start. An option given on the command line
+# (--method, --start, --mavlink, --origin-lat, ...) wins over the same parameter here.
+# `/**/adapt` matches the node in any namespace (-r __ns:=/uav1 included).
+/**/adapt:
+  ros__parameters:
+    # -- adaptation
+    method: micrl            # micrl | icrl | icrl-pre | meta-irl
+    prior: ''                # checkpoint path; '' = the method's shipped prior
+    budget: 0                # adaptation solver calls; 0 = the method's default
+    seed: 0                  # seed of the adaptation
+    n_headings: 8            # heading set of the lattice: 8 or 16
+    # -- planning
+    start: ''                # 'X,Y' in map metres; '' = latest /drone/pose, else demo start
+    pose_timeout_s: 2.0      # wait this long for a /drone/pose to plan from
+    tolerance: 0.05          # waypoint thinning of the 0.1 m path (m)
+    replan_distance: 0.5     # re-plan when the drone is this far off the plan (m)
+    replan_period_s: 1.0     # ... at most once per this many seconds
+    once: false              # publish one plan, linger, exit
+    linger_s: 2.0            # --once: keep the latched plan up this long (s)
+    # -- MAVLink (only with mavlink set)
+    mavlink: ''              # udpin:/udpout:/tcp:/tcpin:HOST:PORT or DEVICE[,BAUD]; '' = none
+    mavlink_mode: mission    # mission (global frame + fence) | setpoints (LOCAL_NED stream)
+    mavlink_timeout_s: 5.0   # deadline for the autopilot's first HEARTBEAT (s)
+    mavlink_rate_hz: 10.0    # setpoint rate; 10 Hz x 0.1 m steps = 1 m/s
+    fence: true              # mission mode: upload the free arena as an inclusion fence
+    # -- geodetic origin: the arena's lower-left floor corner on Earth (WGS-84)
+    origin_lat: 47.3977      # degrees north (default: ArduPilot SITL's home)
+    origin_lon: 8.5456       # degrees east
+    origin_alt: 488.0        # metres AMSL of the arena floor = the vehicle's home altitude
+    origin_yaw: 0.0          # arena x axis, degrees counter-clockwise from east (0: x east)
