@@ -1,15 +1,40 @@
-"""Launch the `sim` node with config/sim.yaml (ros2 launch drone_sim sim.launch.py)."""
+"""Launch the `sim` node with config/sim.yaml and the arguments mode, layout and start.
+
+    ros2 launch drone_sim sim.launch.py [mode:=kinematic|dynamic]
+        [layout:=GX,GY,OX,OY | layout:=SEED] [start:=X,Y]
+
+layout: goal centre and obstacle lower-left corner (m), or the seed of a sampled layout;
+left out, the sim samples one from config/sim.yaml's layout_seed. start: left out, it is
+drawn from the start distribution. The arguments are checked by
+drone_sim.launch_args.sim_parameters (one line, no node started, when one is bad).
+"""
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+from drone_sim.launch_args import sim_parameters
+
+
+def _sim(context):
+    config = os.path.join(get_package_share_directory('drone_sim'), 'config', 'sim.yaml')
+    params = sim_parameters(*(LaunchConfiguration(name).perform(context)
+                              for name in ('mode', 'layout', 'start')))
+    return [Node(package='drone_sim', executable='sim', name='sim',
+                 parameters=[config, params], output='screen')]
 
 
 def generate_launch_description():
-    config = os.path.join(get_package_share_directory('drone_sim'), 'config', 'sim.yaml')
     return LaunchDescription([
-        Node(package='drone_sim', executable='sim', name='sim', parameters=[config],
-             output='screen'),
+        DeclareLaunchArgument('mode', default_value='kinematic',
+                              description='kinematic (exact 0.1 m moves) or dynamic (PyBullet)'),
+        DeclareLaunchArgument('layout', default_value='',
+                              description='GX,GY,OX,OY or a layout seed; empty: sim.yaml'),
+        DeclareLaunchArgument('start', default_value='',
+                              description='start X,Y; empty: the start distribution'),
+        OpaqueFunction(function=_sim),
     ])

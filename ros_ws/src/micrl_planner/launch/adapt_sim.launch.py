@@ -1,53 +1,76 @@
 """Launch the `sim` on a bag's layout and `adapt` on that bag: the planner flies the task.
 
     ros2 launch micrl_planner adapt_sim.launch.py bag:=/path/to/bag [prior:=PRIOR]
-        [method:=micrl] [mode:=kinematic] [rate:=20.0] [start:=X,Y]
+        [method:=micrl] [mode:=kinematic|dynamic] [rate:=20.0] [start:=X,Y]
+        [layout:=GX,GY,OX,OY]
 
-The layout (goal centre, obstacle corner) comes from the bag's /arena/markers, so the sim
-flies the task that was demonstrated; the sim starts at ``start`` if given, else at the
-demonstration's first pose. `adapt` then plans from the sim's /drone/pose, publishes
-/planner/path, and re-plans when the drone is pushed off the plan (gusts in dynamic mode).
+The layout (goal centre, obstacle corner) comes from the bag's /arena/markers unless
+``layout`` names another one for the sim to fly (`adapt` still plans for the bag's: a plan
+tried in a changed room); the sim starts at ``start`` if given, else
+at the demonstration's first pose. The arguments are checked by
+drone_sim.launch_args.sim_parameters (one line, no node started, when one is bad). `adapt`
+reads share/micrl_planner/config/adapt.yaml (every tunable at its default), plans from the
+sim's /drone/pose, publishes /planner/path and re-plans when the drone is pushed off the
+plan; when `adapt` exits, the whole launch shuts down (the sim with it).
 """
 
+import os
+
+from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, RegisterEventHandler, Shutdown
+from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from demo_recorder.loader import read_poses
+from drone_sim.launch_args import LaunchArgumentError, sim_parameters
+
 
 def _nodes(context):
-    from demo_recorder.loader import read_poses
+    def arg(name):
+        return LaunchConfiguration(name).perform(context)
 
-    bag = LaunchConfiguration('bag').perform(context)
-    _, xyz, layout = read_poses(bag)
-    if layout is None:
-        raise RuntimeError(f'{bag}: no /arena/markers, the sim needs the layout')
-    start = LaunchConfiguration('start').perform(context)
-    x, y = (float(v) for v in start.split(',')) if start else (xyz[0, 0], xyz[0, 1])
-    sim_params = {'goal_x': layout.goal[0], 'goal_y': layout.goal[1],
-                  'obstacle_x': layout.obstacle[0], 'obstacle_y': layout.obstacle[1],
-                  'start_x': float(x), 'start_y': float(y),
-                  'mode': LaunchConfiguration('mode').perform(context),
-                  'rate': float(LaunchConfiguration('rate').perform(context))}
-    args = [bag, '--method', LaunchConfiguration('method').perform(context)]
-    prior = LaunchConfiguration('prior').perform(context)
-    if prior:
-        args += ['--prior', prior]
+    bag = arg('bag')
+    _, xyz, bag_layout = read_poses(bag)
+    if bag_layout is None and not arg('layout'):
+        raise LaunchArgumentError(f'bag:={bag}: no /arena/markers; give the sim layout:=')
+    sim_params = sim_parameters(arg('mode'), arg('layout'), arg('start'),
+                                default_layout=bag_layout,
+                                default_start=(float(xyz[0, 0]), float(xyz[0, 1])))
+    try:
+        sim_params['rate'] = float(arg('rate'))
+    except ValueError:
+        raise LaunchArgumentError(f"rate:={arg('rate')!r}: expected a number (Hz)") from None
+    args = [bag, '--method', arg('method')]
+    if arg('prior'):
+        args += ['--prior', arg('prior')]
+    adapt_yaml = os.path.join(get_package_share_directory('micrl_planner'), 'config',
+                              'adapt.yaml')
+    adapt = Node(package='micrl_planner', executable='adapt', name='adapt', arguments=args,
+                 parameters=[adapt_yaml, {'pose_timeout_s': 20.0}], output='screen')
     return [
         Node(package='drone_sim', executable='sim', name='sim', parameters=[sim_params],
              output='screen'),
-        Node(package='micrl_planner', executable='adapt', name='adapt', arguments=args,
-             parameters=[{'pose_timeout_s': 20.0}], output='screen'),
+        adapt,
+        RegisterEventHandler(OnProcessExit(target_action=adapt, on_exit=[
+            Shutdown(reason='adapt exited')])),
     ]
 
 
 def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument('bag', description='demonstration bag (rosbag2 dir or .mcap)'),
-        DeclareLaunchArgument('prior', default_value='', description='prior checkpoint'),
-        DeclareLaunchArgument('method', default_value='micrl'),
-        DeclareLaunchArgument('mode', default_value='kinematic'),
-        DeclareLaunchArgument('rate', default_value='20.0'),
-        DeclareLaunchArgument('start', default_value='', description='sim start X,Y'),
+        DeclareLaunchArgument('prior', default_value='',
+                              description="prior checkpoint; empty: the method's shipped one"),
+        DeclareLaunchArgument('method', default_value='micrl',
+                              description='micrl | icrl | icrl-pre | meta-irl'),
+        DeclareLaunchArgument('mode', default_value='kinematic',
+                              description='kinematic (exact 0.1 m moves) or dynamic (PyBullet)'),
+        DeclareLaunchArgument('rate', default_value='20.0', description='sim rate (Hz, >= 20)'),
+        DeclareLaunchArgument('layout', default_value='',
+                              description="GX,GY,OX,OY or a layout seed; empty: the bag's"),
+        DeclareLaunchArgument('start', default_value='',
+                              description="sim start X,Y; empty: the demonstration's first pose"),
         OpaqueFunction(function=_nodes),
     ])

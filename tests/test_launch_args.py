@@ -1,0 +1,99 @@
+"""drone_sim.launch_args (what the launch files call) and the launch files' own wiring.
+
+launch and launch_ros are not pip-installable, so the launch files are checked as source:
+every one compiles, declares mode, layout and start and hands them to sim_parameters;
+adapt_sim shuts the launch down when `adapt` exits and passes the shipped adapt.yaml.
+"""
+
+import ast
+import math
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from drone_sim.arena import Layout, sample_layout
+from drone_sim.launch_args import LaunchArgumentError, parse_layout, sim_parameters
+
+SIM_LAUNCH = ROOT / 'ros_ws/src/drone_sim/launch/sim.launch.py'
+ADAPT_LAUNCH = ROOT / 'ros_ws/src/micrl_planner/launch/adapt_sim.launch.py'
+BAG_LAYOUT = Layout(goal=(3.5, 10.5), obstacle=(0.6, 4.4))
+
+
+def test_explicit_arguments_become_sim_parameters():
+    assert sim_parameters('dynamic', ' 3.5, 10.5, 0.6, 4.4 ', '3.4,1.1') == {
+        'mode': 'dynamic', 'goal_x': 3.5, 'goal_y': 10.5, 'obstacle_x': 0.6, 'obstacle_y': 4.4,
+        'start_x': 3.4, 'start_y': 1.1}
+
+
+def test_empty_arguments_leave_the_sim_its_own_defaults():
+    assert sim_parameters() == {'mode': 'kinematic'}
+    assert sim_parameters('kinematic', '', '', BAG_LAYOUT, (3.5, 1.0)) == {
+        'mode': 'kinematic', 'goal_x': 3.5, 'goal_y': 10.5, 'obstacle_x': 0.6,
+        'obstacle_y': 4.4, 'start_x': 3.5, 'start_y': 1.0}
+
+
+def test_a_seed_names_the_layout_the_sim_would_sample():
+    expect = sample_layout(np.random.default_rng(7))
+    assert parse_layout('7') == expect
+    p = sim_parameters(layout='7')
+    assert (p['goal_x'], p['goal_y'], p['obstacle_x'], p['obstacle_y']) == \
+        (*expect.goal, *expect.obstacle)
+    assert parse_layout('3.5,10.5,0.6,4.4', default=None) == BAG_LAYOUT
+
+
+@pytest.mark.parametrize(('kwargs', 'words'), [
+    ({'mode': 'fast'}, "mode:='fast': expected one of kinematic, dynamic"),
+    ({'layout': '1,2'}, "layout:='1,2': expected 4 finite numbers GX,GY,OX,OY"),
+    ({'layout': '3.5,10.5,0.6,nan'}, 'expected 4 finite numbers'),
+    ({'layout': '3.5,10.5,0.6,40'}, 'outside the arena'),
+    ({'layout': 'three'}, 'expected 4 finite numbers'),
+    ({'start': '3,x'}, "start:='3,x': expected 2 finite numbers X,Y"),
+    ({'start': '30,1'}, 'lies outside the arena'),
+    ({'layout': '3.5,10.5,0.6,4.4', 'start': '1.5,4.9'}, 'in contact with the obstacle'),
+    ({'start': '1.5,4.9', 'default_layout': BAG_LAYOUT}, 'in contact with the obstacle'),
+])
+def test_bad_arguments_are_one_line_naming_the_argument(kwargs, words):
+    with pytest.raises(LaunchArgumentError) as err:
+        sim_parameters(**kwargs)
+    text = str(err.value)
+    assert words in text and '\n' not in text
+    assert text.split(':=')[0] in ('mode', 'layout', 'start')
+
+
+def test_parameters_are_plain_floats_the_sim_accepts():
+    from drone_sim.sim_node import config_from_params
+
+    p = sim_parameters('dynamic', '3.5,10.5,0.6,4.4', '3.4,1.1')
+    assert all(isinstance(v, float) and math.isfinite(v) for k, v in p.items() if k != 'mode')
+    cfg = config_from_params(p)
+    assert cfg.layout == BAG_LAYOUT and cfg.start == (3.4, 1.1) and cfg.mode == 'dynamic'
+
+
+def _calls(tree, name):
+    return [n for n in ast.walk(tree) if isinstance(n, ast.Call)
+            and getattr(n.func, 'id', getattr(n.func, 'attr', None)) == name]
+
+
+@pytest.mark.parametrize('path', sorted(ROOT.glob('ros_ws/src/*/launch/*.launch.py')),
+                         ids=lambda p: p.name)
+def test_launch_files_compile(path):
+    compile(path.read_text(), str(path), 'exec')
+
+
+@pytest.mark.parametrize('path', [SIM_LAUNCH, ADAPT_LAUNCH], ids=lambda p: p.name)
+def test_launch_files_declare_and_check_mode_layout_start(path):
+    tree = ast.parse(path.read_text())
+    declared = {c.args[0].value for c in _calls(tree, 'DeclareLaunchArgument')}
+    assert {'mode', 'layout', 'start'} <= declared
+    assert _calls(tree, 'sim_parameters')
+
+
+def test_adapt_sim_shuts_down_when_adapt_exits_and_reads_adapt_yaml():
+    text = ADAPT_LAUNCH.read_text()
+    tree = ast.parse(text)
+    (handler,) = _calls(tree, 'OnProcessExit')
+    kw = {k.arg: k.value for k in handler.keywords}
+    assert ast.unparse(kw['target_action']) == 'adapt'
+    assert [ast.unparse(c.func) for c in _calls(kw['on_exit'], 'Shutdown')] == ['Shutdown']
+    assert "'micrl_planner'), 'config'" in text and "'adapt.yaml'" in text
