@@ -18,7 +18,7 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=True,
-    maintainer='micrl developers',
+    maintainer='micrl developers',  # placeholder, as in package.xml: set who releases it
     maintainer_email='dev@micrl.invalid',
     description='Demonstrations as rosbag2/MCAP: recorder, dataset generator, loader, replay.',
     license='Apache-2.0',
