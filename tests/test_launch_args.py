@@ -97,3 +97,4 @@ def test_adapt_sim_shuts_down_when_adapt_exits_and_reads_adapt_yaml():
     assert ast.unparse(kw['target_action']) == 'adapt'
     assert [ast.unparse(c.func) for c in _calls(kw['on_exit'], 'Shutdown')] == ['Shutdown']
     assert "'micrl_planner'), 'config'" in text and "'adapt.yaml'" in text
+    assert (ROOT / 'ros_ws/src/micrl_planner/config/adapt.yaml').is_file()   # installed there
