@@ -55,7 +55,8 @@ class Autopilot(threading.Thread):
     def __init__(self, url: str | None = None, ardupilot: bool = True,
                  not_ready_s: float = 0.0, drop_counts: int = 0,
                  ack: int = mv.MAV_MISSION_ACCEPTED, silent: bool = False,
-                 deadline_s: float = 20.0, conn=None, use_int: bool | None = None):
+                 deadline_s: float = 20.0, conn=None, use_int: bool | None = None,
+                 restarts: int = 0):
         super().__init__(daemon=True)
         mavutil = _mavutil()
         self.conn = conn or mavutil.mavlink_connection(url, source_system=1,
@@ -63,6 +64,7 @@ class Autopilot(threading.Thread):
         self.ardupilot, self.not_ready_s = ardupilot, not_ready_s
         self.use_int = (not ardupilot) if use_int is None else use_int
         self.drop_counts, self.ack, self.silent = drop_counts, ack, silent
+        self.restarts = restarts
         self.t0 = time.monotonic()
         self.deadline = self.t0 + deadline_s
         self.items: dict[int, object] = {}          # the last upload's messages, by seq
@@ -108,6 +110,14 @@ class Autopilot(threading.Thread):
             self.request(0, mtype)
         elif kind == 'MISSION_ITEM_INT' and mtype in self.receiving:
             count, got = self.receiving[mtype]
+            if self.restarts and msg.seq == 1:
+                # as ArduPilot when a resent MISSION_COUNT restarted the upload: NACK the item
+                # that is not the one it now expects, keep the upload open, ask for item 0
+                self.restarts -= 1
+                got.clear()
+                mav.mission_ack_send(255, 190, mv.MAV_MISSION_INVALID_SEQUENCE, mtype)
+                self.request(0, mtype)
+                return
             got[msg.seq] = msg
             self.items[msg.seq] = msg
             if msg.seq + 1 < count:
@@ -364,6 +374,15 @@ def test_lost_count_is_resent():
     cfg = mv.MavlinkConfig(url=f'udpout:127.0.0.1:{port}', item_timeout_s=0.3, retries=3)
     res = run_with(ap, lambda: mv.upload_mission(cfg, WAYPOINTS))
     assert res.resends == 2 and ap.counts_seen == 4   # 3 fence counts, 1 mission count
+    check_upload(ap, res)
+
+
+def test_an_item_out_of_sequence_is_not_the_end_of_the_upload():
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', restarts=2)
+    cfg = mv.MavlinkConfig(url=f'udpout:127.0.0.1:{port}')
+    res = run_with(ap, lambda: mv.upload_mission(cfg, WAYPOINTS))
+    assert ap.restarts == 0
     check_upload(ap, res)
 
 

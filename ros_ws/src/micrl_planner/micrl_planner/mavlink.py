@@ -44,6 +44,9 @@ ArduPilot sends) the item as MISSION_ITEM_INT → MISSION_ACK. What real autopil
 - ArduPilot (HEARTBEAT autopilot MAV_AUTOPILOT_ARDUPILOTMEGA) keeps home as item 0: a home
   item (the origin, MAV_FRAME_GLOBAL_INT, AMSL) is prepended for it, the waypoints follow
   at seq 1…; other autopilots (PX4) get the waypoints from seq 0.
+- MAV_MISSION_INVALID_SEQUENCE during an upload: an item crossed a resent MISSION_COUNT
+  (ArduPilot restarts the upload on each count and keeps it open after this NACK, seen at
+  speedup 1 right after boot); the upload goes on with the item it requests next.
 - Read back (:func:`download`), frames come in their non-INT form (GLOBAL_RELATIVE_ALT = 3
   for 6, GLOBAL = 0 for 5): :func:`item_position` takes either.
 
@@ -81,6 +84,7 @@ MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
 MAV_MISSION_ACCEPTED = 0
 MAV_MISSION_NO_SPACE = 4
+MAV_MISSION_INVALID_SEQUENCE = 13
 MAV_MISSION_TYPE_MISSION = 0
 MAV_MISSION_TYPE_FENCE = 1
 MAV_TYPE_GCS = 6
@@ -598,6 +602,11 @@ def send_items(link: Link, items, mission_type: int) -> _Sent:
                 log.info('%s: %s storage not ready (NO_SPACE), retrying', url, what)
                 time.sleep(cfg.storage_retry_s)
                 last()
+                continue
+            if msg.type == MAV_MISSION_INVALID_SEQUENCE and requested:
+                # not the item it expected (a request crossed a resent message; ArduPilot
+                # keeps the upload open): wait for its next request
+                log.info('%s: %s item out of sequence, waiting for the request', url, what)
                 continue
             said = f'; it said {link.statustext!r}' if link.statustext else ''
             raise MavlinkError(f'{url}: autopilot rejected the {what} '
