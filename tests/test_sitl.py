@@ -1,0 +1,330 @@
+"""`adapt` against a real autopilot: ArduPilot's ArduCopter SITL, built from source.
+
+Build one with ``tools/build-sitl.sh`` (shared/notes/ardupilot-sitl.md); the binary is
+``$MICRL_SITL`` or ``/work/sitl/ardupilot/build/sitl/bin/arducopter``, its default
+parameters ``Tools/autotest/default_params/copter.parm`` of the same source tree (or
+``$MICRL_SITL_DEFAULTS``). Without one every test here is skipped with one message. Marked
+``expensive``: ``make test`` skips them, ``make test-sitl`` (``pytest -q tests/test_sitl.py``)
+runs them.
+
+SITL runs at ``--speedup`` ``$MICRL_SITL_SPEEDUP`` (default 10: its EKF needs ~76 s of
+simulated time before it can arm) with its home at the default GeoOrigin (the arena's
+lower-left corner), MAVLink on TCP 127.0.0.1:5760+10·I (SERIAL0, `adapt`'s link) and
+5762+10·I (SERIAL1, the test's own monitor). Checked, with the figures printed:
+
+1. a global-frame mission and the free-arena fence, uploaded at once after SITL's first
+   HEARTBEAT (it answers NO_SPACE until its storage is ready), accepted and read back equal;
+2. `adapt --once --mavlink tcp:…` (the installed executable, a real expert bag): the
+   published plan, read back from SITL, within 0.05 m; the fence equal to the free arena;
+3. GUIDED, armed (its own arming checks), taken off to the arena altitude, at speedup 1:
+   the plan's 0.1 m path streamed as SET_POSITION_TARGET_LOCAL_NED at 10 Hz (1 m/s) is
+   followed (LOCAL_POSITION_NED): steady lag, cross-track and altitude error bounded.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+import socket
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+from conftest import executable
+from test_adapt_ros import Listener, Proc, path_points
+
+from demo_recorder.bag import write_episode_bag
+from drone_sim.arena import ARENA, Layout
+from drone_sim.env import DroneEnv, SimConfig
+from drone_sim.expert import demonstrate
+from micrl_planner import mavlink as mv
+
+pytestmark = [pytest.mark.expensive, pytest.mark.ros]
+
+DEFAULT_SITL = pathlib.Path('/work/sitl/ardupilot/build/sitl/bin/arducopter')
+SITL = pathlib.Path(os.environ.get('MICRL_SITL', DEFAULT_SITL))
+SPEEDUP = int(os.environ.get('MICRL_SITL_SPEEDUP', '10'))
+ORIGIN = mv.GeoOrigin()
+LAYOUT = Layout(goal=(2.0, 10.5), obstacle=(3.2, 4.3))
+START = (1.5, 2.0)
+DEADLINE = 120.0
+FIGURES: dict[str, str] = {}
+STARTED: list[float] = []   # time.monotonic() when SITL was started
+
+
+def defaults_file() -> pathlib.Path:
+    env = os.environ.get('MICRL_SITL_DEFAULTS')
+    if env:
+        return pathlib.Path(env)
+    # SRC/build/sitl/bin/arducopter -> SRC/Tools/autotest/default_params/copter.parm
+    return SITL.resolve().parents[3] / 'Tools/autotest/default_params/copter.parm'
+
+
+def port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(('127.0.0.1', port))
+        except OSError:
+            return False
+    return True
+
+
+def wait_port(port: int, proc: subprocess.Popen, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            pytest.fail(f'SITL exited with {proc.returncode} before opening port {port}')
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            if s.connect_ex(('127.0.0.1', port)) == 0:
+                return
+        time.sleep(0.2)
+    pytest.fail(f'SITL did not open TCP port {port} within {timeout} s')
+
+
+@pytest.fixture(scope='module')
+def sitl(tmp_path_factory):
+    """A running ArduCopter SITL: yields (serial0 port, serial1 port)."""
+    if not SITL.is_file() or not os.access(SITL, os.X_OK):
+        pytest.skip(f'no ArduCopter SITL binary at {SITL} (set MICRL_SITL, or build one with '
+                    f'tools/build-sitl.sh)')
+    parm = defaults_file()
+    if not parm.is_file():
+        pytest.skip(f'no SITL default parameters at {parm} (set MICRL_SITL_DEFAULTS)')
+    instance = next(i for i in range(1, 40)
+                    if port_free(5760 + 10 * i) and port_free(5762 + 10 * i))
+    p0, p1 = 5760 + 10 * instance, 5762 + 10 * instance
+    work = tmp_path_factory.mktemp('sitl')
+    log = open(work / 'sitl.log', 'w')
+    STARTED.append(time.monotonic())
+    proc = subprocess.Popen(
+        [str(SITL), '--model', '+', '--speedup', str(SPEEDUP), '--wipe', '--defaults',
+         str(parm), '--home', f'{ORIGIN.lat},{ORIGIN.lon},{ORIGIN.alt},0',
+         '-I', str(instance)], cwd=work, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        wait_port(p0, proc, 30.0)
+        mv.probe(cfg(p0))   # SITL starts once its first MAVLink client (SERIAL0) is there
+        yield p0, p1
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+        log.close()
+        print('\nSITL figures:\n' + '\n'.join(f'  {k}: {v}' for k, v in FIGURES.items()))
+
+
+@pytest.fixture(scope='module')
+def bag(tmp_path_factory) -> pathlib.Path:
+    with DroneEnv(SimConfig()) as env:
+        ep = demonstrate(env, LAYOUT, seed=11)
+    return write_episode_bag(tmp_path_factory.mktemp('sitl-bag') / 'demo', ep)
+
+
+def cfg(port: int, **kw) -> mv.MavlinkConfig:
+    return mv.MavlinkConfig(url=f'tcp:127.0.0.1:{port}', origin=ORIGIN,
+                            heartbeat_timeout_s=30.0, **kw)
+
+
+def read_back(port: int):
+    return (mv.download(cfg(port)), mv.download(cfg(port), mv.MAV_MISSION_TYPE_FENCE))
+
+
+def check_read_back(port: int, waypoints: np.ndarray, what: str) -> None:
+    mission, fence = read_back(port)
+    # item 0 is SITL's home as its AHRS has it (0, 0 until its GPS fix), whatever was sent
+    assert mission[0].frame == mv.MAV_FRAME_GLOBAL and len(mission) == len(waypoints) + 1
+    FIGURES[f'{what} home read back'] = f'{mission[0].x / 1e7:.7f}, {mission[0].y / 1e7:.7f}'
+    assert all(it.frame == mv.MAV_FRAME_GLOBAL_RELATIVE_ALT for it in mission[1:])
+    got = mv.item_positions(mission[1:], ORIGIN)
+    assert got.shape == waypoints.shape
+    err = float(np.abs(got - waypoints).max())
+    assert err < 0.05
+    assert [it.command for it in fence] == [mv.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION] * 4
+    ferr = float(np.abs(mv.item_positions(fence, ORIGIN)[:, :2] - mv.fence_polygon()).max())
+    assert ferr < 0.05
+    FIGURES[f'{what} read-back error'] = (f'mission {err * 100:.2f} cm over {len(got)} '
+                                          f'waypoints, fence {ferr * 100:.2f} cm')
+
+
+def test_mission_and_fence_accepted_at_once_after_boot(sitl):
+    port, _ = sitl
+    wps = np.array([[3.5, 1.0, 1.0], [3.5, 5.0, 1.0], [1.5, 10.5, 1.0]])
+    t0 = time.monotonic()
+    res = mv.upload_mission(cfg(port, storage_wait_s=30.0), wps)
+    FIGURES['first upload after boot'] = (
+        f'{time.monotonic() - t0:.2f} s in all, {res.no_space} NO_SPACE answers waited out, '
+        f'fence {res.fence_s:.2f} s, mission {res.mission_s:.2f} s (speedup {SPEEDUP})')
+    assert res.home_first and res.autopilot == mv.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert len(res.items) == len(wps) + 1 and len(res.fence) == 4
+    check_read_back(port, wps, 'direct upload')
+
+
+def test_adapt_mission_mode_is_accepted_and_reads_back_equal(sitl, bag):
+    port, _ = sitl
+    listener = Listener()
+    adapt = None
+    try:
+        t0 = time.monotonic()
+        adapt = Proc([executable('micrl_planner', 'adapt'), bag, '--once', '--start',
+                      f'{START[0]},{START[1]}', '--mavlink', f'tcp:127.0.0.1:{port}',
+                      '--mavlink-mode', 'mission', '--ros-args', '-p', 'linger_s:=3.0',
+                      '-p', 'mavlink_timeout_s:=30.0'])
+        listener.spin_until(lambda: listener.paths, DEADLINE, '/planner/path', [adapt])
+        pts = path_points(listener.paths[0])
+        assert adapt.p.wait(timeout=DEADLINE) == 0, adapt.output
+        line = next(ln for ln in adapt.output.splitlines() if 'accepted by system 1' in ln)
+        FIGURES['adapt --mavlink-mode mission'] = (
+            f'exit 0 in {time.monotonic() - t0:.1f} s; ' + line.split('tcp:')[-1])
+        assert 'fence of 4 vertices' in line and '(home first)' in line
+    finally:
+        listener.close()
+        if adapt is not None:
+            adapt.kill()
+    check_read_back(port, pts, 'adapt mission')
+
+
+class Monitor:
+    """The test's own MAVLink link to SITL (SERIAL1): commands, parameters, positions."""
+
+    def __init__(self, port: int):
+        os.environ.setdefault('MAVLINK20', '1')
+        from pymavlink import mavutil
+
+        mavutil.set_dialect('common')
+        self.mavutil = mavutil
+        self.conn = mavutil.mavlink_connection(f'tcp:127.0.0.1:{port}', source_system=254,
+                                               source_component=190, retries=0)
+        self.ned: list[tuple[float, np.ndarray]] = []   # (monotonic, NED position)
+        self.acks: dict[int, int] = {}
+        self.texts: list[str] = []
+        self.stop = threading.Event()
+        self.lock = threading.Lock()
+        hb = self.conn.wait_heartbeat(timeout=30)
+        assert hb is not None, 'no HEARTBEAT from SITL on SERIAL1'
+        self.ts, self.tc = hb.get_srcSystem(), hb.get_srcComponent()
+        self.thread = threading.Thread(target=self._read, daemon=True)
+        self.thread.start()
+
+    def _read(self):
+        last_hb = 0.0
+        while not self.stop.is_set():
+            if time.monotonic() - last_hb > 0.5:
+                with self.lock:
+                    self.conn.mav.heartbeat_send(6, 8, 0, 0, 4)
+                last_hb = time.monotonic()
+            msg = self.conn.recv_match(blocking=True, timeout=0.05)
+            if msg is None:
+                continue
+            kind = msg.get_type()
+            if kind == 'LOCAL_POSITION_NED':
+                self.ned.append((time.monotonic(), np.array([msg.x, msg.y, msg.z])))
+            elif kind == 'COMMAND_ACK':
+                self.acks[msg.command] = msg.result
+            elif kind == 'STATUSTEXT':
+                self.texts.append(str(msg.text))
+
+    def command(self, cmd: int, *params, timeout: float = 5.0) -> int | None:
+        self.acks.pop(cmd, None)
+        p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
+        with self.lock:
+            self.conn.mav.command_long_send(self.ts, self.tc, cmd, 0, *p)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and cmd not in self.acks:
+            time.sleep(0.05)
+        return self.acks.get(cmd)
+
+    def param(self, name: str, value: float) -> None:
+        with self.lock:
+            self.conn.mav.param_set_send(self.ts, self.tc, name.encode(), float(value), 9)
+
+    def position(self) -> np.ndarray | None:
+        return self.ned[-1][1] if self.ned else None
+
+    def wait_near(self, ned, tol: float, timeout: float, what: str) -> float:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout:
+            p = self.position()
+            if p is not None and np.linalg.norm(p - ned) < tol:
+                return time.monotonic() - t0
+            time.sleep(0.05)
+        pytest.fail(f'{what}: not within {tol} m of {ned} in {timeout} s (at {self.position()})'
+                    f'; SITL said {self.texts[-5:]}')
+
+    def close(self):
+        self.stop.set()
+        self.thread.join(timeout=5)
+        self.conn.close()
+
+
+def test_setpoint_stream_is_followed_in_guided(sitl, bag):
+    port, monitor_port = sitl
+    from demo_recorder.loader import load_demonstration
+    from micrl_planner.adapt import AdaptConfig, load_prior, make_plan
+    from micrl_planner.methods import adapt
+
+    demo = load_demonstration(bag)
+    model = adapt('micrl', demo, load_prior(AdaptConfig(bag=str(bag))), seed=0)
+    plan = make_plan(model.policy, np.array([*START, ARENA.altitude]), demo.layout, 8, 0.05,
+                     demo.layout)
+    assert plan.flyable
+    mon = Monitor(monitor_port)
+    try:
+        mon.command(511, 32, 50_000)                  # LOCAL_POSITION_NED at 20 Hz
+        t_boot = time.monotonic()
+        assert mon.command(176, 1, 4) == 0            # DO_SET_MODE custom: GUIDED (4)
+        # ArduPilot's own arming checks pass once its EKF has a position (GPS fix)
+        while mon.command(400, 1) != 0:               # COMPONENT_ARM_DISARM: arm
+            if time.monotonic() - t_boot > DEADLINE:
+                pytest.fail(f'SITL would not arm: {mon.texts[-5:]}')
+            time.sleep(0.5)
+        armed_s, since_start = time.monotonic() - t_boot, time.monotonic() - STARTED[0]
+        assert mon.command(22, 0, 0, 0, 0, 0, 0, ARENA.altitude) == 0   # NAV_TAKEOFF to 1 m
+        mon.wait_near(np.array([0.0, 0.0, -ARENA.altitude]), 0.3, 60.0, 'the take-off')
+        mon.param('SIM_SPEEDUP', 1)
+        ned = mv.map_to_ned(plan.path, ORIGIN.yaw)
+        start_ned = ned[0]
+        # hold the plan's start first (the vehicle took off at home, the arena corner)
+        hold = cfg(port, setpoint_rate_hz=10.0)
+        mv.stream_setpoints(hold, np.repeat(plan.path[:1], 20, axis=0))
+        reach_s = mon.wait_near(start_ned, 0.15, 30.0, 'the plan start')
+        sent: list[float] = []
+        n = mv.stream_setpoints(cfg(port), plan.path, on_send=lambda k, t: sent.append(t))
+        t_end = sent[-1]
+        final_s = mon.wait_near(ned[-1], 0.2, 20.0, 'the plan end')
+        t_s = np.array(sent)
+        track = [(t, p) for t, p in mon.ned if t_s[0] <= t <= t_end]
+        assert n == len(plan.path) and len(track) > n // 2
+        # lag: distance from the setpoint in force at each position sample to the vehicle
+        lag = np.array([np.linalg.norm(p[:2] - ned[np.searchsorted(t_s, t, 'right') - 1][:2])
+                        for t, p in track])
+        steady = float(np.median(lag[len(lag) // 4:]))
+        # the flown track stays close to the planned polyline (cross-track error)
+        seg_a, seg_b = ned[:-1, :2], ned[1:, :2]
+
+        def cross(p):
+            ab = seg_b - seg_a
+            u = np.clip(((p - seg_a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0, 1)
+            return float(np.min(np.linalg.norm(seg_a + u[:, None] * ab - p, axis=1)))
+
+        xte = max(cross(p[:2]) for _, p in track)
+        alt = max(abs(p[2] - start_ned[2]) for _, p in track)
+        speed = float(np.linalg.norm(track[-1][1][:2] - track[0][1][:2])
+                      / (track[-1][0] - track[0][0]))
+        FIGURES['GUIDED setpoint stream'] = (
+            f'armed {since_start:.1f} s after SITL started (speedup {SPEEDUP}; '
+            f'{armed_s:.1f} s of arm requests), start held after {reach_s:.1f} s more; '
+            f'{n} setpoints at 10 Hz over {len(plan.path) * 0.1:.1f} m '
+            f'({len(track)} LOCAL_POSITION_NED samples): steady lag {steady:.2f} m (= '
+            f'{steady:.2f} s at 1 m/s), max lag {lag.max():.2f} m, max cross-track '
+            f'{xte:.2f} m, max altitude error {alt:.2f} m, mean speed {speed:.2f} m/s, '
+            f'end reached {final_s:.1f} s after the last setpoint')
+        assert steady < 1.5 and xte < 0.5 and alt < 0.3
+    finally:
+        mon.command(400, 0, 21196, timeout=1.0)   # disarm
+        mon.close()
+    assert math.isfinite(steady)
