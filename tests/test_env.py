@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -9,7 +10,17 @@ import pybullet as pb
 import pytest
 
 from drone_sim.arena import ARENA, Event, Layout, headings
-from drone_sim.env import CONTACT_TOL, MAX_SPEED, SWEEP_MIN, DroneEnv, SimConfig, fly
+from drone_sim.env import (
+    CONTACT_TOL,
+    MAX_SPEED,
+    POS_GAIN,
+    SWEEP_MIN,
+    VEL_GAIN,
+    DroneEnv,
+    SimConfig,
+    fly,
+    wind_force,
+)
 
 LAYOUT = Layout(goal=(5.5, 10.5), obstacle=(2.0, 4.0))  # obstacle x 2..5, y 4..5
 H = ARENA.half_hull
@@ -41,6 +52,11 @@ def pb_clearance(env, body):
     ({'gust_range': (0.0, 0.1)}, 'gust_range'),
     ({'max_steps': 0}, 'max_steps'),
     ({'max_steps': 2.5}, 'max_steps'),
+    ({'mode': 'dynamic', 'wind': (0.5,)}, 'wind'),
+    ({'mode': 'dynamic', 'wind': (math.nan, 0.0)}, 'wind'),
+    ({'mode': 'dynamic', 'wind': 'ab'}, 'wind'),
+    ({'mode': 'dynamic', 'wind': (0.8, 0.8)}, 'wind speed'),
+    ({'wind': (0.5, 0.0)}, 'needs mode dynamic'),
 ])
 def test_config_validates_itself(kw, match):
     with pytest.raises(ValueError, match=match):
@@ -329,4 +345,80 @@ def test_dynamic_runs_are_deterministic():
             ep = fly(env, LAYOUT, lambda pose, rng: int(rng.choice([1, 2, 3])), seed=9,
                      start=(3.5, 1.0))
             paths.append(ep.path)
+    np.testing.assert_array_equal(paths[0], paths[1])
+
+
+def test_wind_force_is_the_velocity_holds_drift():
+    """F_w = m VEL_GAIN w: the velocity loop alone (v* = 0) balances it at v = w."""
+    w = np.array([0.3, -0.4])
+    f = wind_force(w)
+    np.testing.assert_allclose(f, ARENA.drone_mass * VEL_GAIN * w)
+    v = w  # at the drift speed the hold's force -m VEL_GAIN v cancels the wind
+    np.testing.assert_allclose(-ARENA.drone_mass * VEL_GAIN * v + f, 0.0, atol=1e-12)
+    assert SimConfig(mode='dynamic', wind=(-0.0, 0.0)).wind == (0.0, 0.0)
+    assert SimConfig(wind=(0, 0)).wind == (0.0, 0.0)  # no wind is fine in kinematic mode
+
+
+def straight(cfg, seed=0, n=20, action=2):
+    """A straight plan (heading ``action``) flown from (3.5, 1.5): the poses (n + 1, 3)."""
+    with DroneEnv(cfg) as env:
+        path = [env.reset(LAYOUT, seed=seed, start=(3.5, 1.5))]
+        for _ in range(n):
+            p, ev = env.step(action)
+            assert ev is Event.NONE
+            path.append(p)
+    return np.array(path)
+
+
+@pytest.mark.parametrize('wind', [(0.5, 0.0), (-0.25, 0.0), (0.3, 0.3)])
+def test_dynamic_wind_pushes_the_drone_downwind(wind):
+    """A straight plan (heading 2, +y) in a steady wind: the tracked drone sits w / POS_GAIN
+    downwind of the calm flight's path, and its physics really felt the force."""
+    calm = straight(SimConfig(mode='dynamic'))
+    windy = straight(SimConfig(mode='dynamic', wind=wind))
+    assert np.array_equal(calm[0], windy[0])
+    w = np.array(wind)
+    drift = windy[-1, :2] - calm[-1, :2]
+    np.testing.assert_allclose(drift, w / POS_GAIN, atol=0.012)
+    assert float(drift @ w) / np.linalg.norm(w) > 0.025  # measurably downwind
+    np.testing.assert_allclose(windy[:, 2], calm[:, 2], atol=1e-3)  # altitude held
+
+
+def test_dynamic_wind_under_velocity_hold_drifts_at_the_wind_speed():
+    """With no position loop (a gust's hold) the drone drifts at w: the gust's 0.2 m plus the
+    wind's drift while the hold settles."""
+    gusty = SimConfig(mode='dynamic', gust_prob=1.0, gust_range=(0.2, 0.2))
+    with DroneEnv(gusty) as calm, DroneEnv(dataclasses.replace(gusty, wind=(0.5, 0.0))) as env:
+        p0 = calm.reset(LAYOUT, seed=3, start=(3.5, 2.0))
+        env.reset(LAYOUT, seed=3, start=(3.5, 2.0))
+        t0 = env.sim_time
+        p1, _ = calm.step(2)
+        q1, _ = env.step(2)
+    assert q1[0] - p1[0] > 0.05                  # pushed downwind (+x) beyond the calm gust
+    assert q1[0] - p1[0] < 0.5 * (env.sim_time - t0) + 0.02   # never faster than w
+    assert np.linalg.norm(p1[:2] - p0[:2] - [0.0, ARENA.step]) == pytest.approx(0.2, abs=0.03)
+
+
+def test_zero_wind_changes_nothing():
+    """wind (0, 0) flies the very same physics as a config without one (gusts included)."""
+    def wander(pose, rng):
+        return int(rng.choice([1, 2, 3]))
+
+    paths = []
+    for cfg in (SimConfig(mode='dynamic', gust_prob=0.3),
+                SimConfig(mode='dynamic', gust_prob=0.3, wind=(0.0, -0.0))):
+        with DroneEnv(cfg) as env:
+            ep = fly(env, LAYOUT, wander, seed=4, start=(3.5, 1.0))
+            paths.append((ep.path, env.sim_time))
+    np.testing.assert_array_equal(paths[0][0], paths[1][0])
+    assert paths[0][1] == paths[1][1]
+
+
+def test_windy_runs_are_deterministic():
+    cfg = SimConfig(mode='dynamic', gust_prob=0.3, wind=(0.2, -0.4))
+    paths = []
+    for _ in range(2):
+        with DroneEnv(cfg) as env:
+            paths.append(fly(env, LAYOUT, lambda pose, rng: int(rng.choice([1, 2, 3])),
+                             seed=5, start=(3.5, 1.0)).path)
     np.testing.assert_array_equal(paths[0], paths[1])

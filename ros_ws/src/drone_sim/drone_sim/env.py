@@ -67,6 +67,9 @@ STEP_TIME_CAP = 1.0
 Z_GAINS = (40.0, 12.0)
 #: A dynamic gust pushes for this long (s); the hull then coasts under velocity hold.
 GUST_TIME = 0.1
+#: Speed (m/s) below which the gust's velocity hold counts as settled (relative to the wind's
+#: drift, ``wind_force``).
+HOLD_SETTLED = 0.02
 GRAVITY = 9.81
 
 #: The pybullet module, imported by the first ``DroneEnv`` (``_pybullet``), not on import of
@@ -109,6 +112,32 @@ def check_start(start) -> np.ndarray:
     return p
 
 
+def check_wind(wind) -> tuple[float, float]:
+    """A steady wind (vx, vy) m/s as a tuple of floats; ValueError unless it is two finite
+    numbers of speed below ``MAX_SPEED`` (at that speed the controller, capped at MAX_SPEED,
+    could no longer fly upwind)."""
+    try:
+        w = tuple(float(v) for v in wind)
+    except (TypeError, ValueError):
+        raise ValueError(f'wind must be (vx, vy) in m/s, got {wind!r}') from None
+    if len(w) != 2 or not all(math.isfinite(v) for v in w):
+        raise ValueError(f'wind must be (vx, vy) in m/s, got {wind!r}')
+    if math.hypot(*w) >= MAX_SPEED:
+        raise ValueError(f'wind speed {math.hypot(*w):g} m/s must stay below the speed limit '
+                         f'{MAX_SPEED:g} m/s')
+    return (w[0] + 0.0, w[1] + 0.0)  # + 0.0: -0.0 is no wind either
+
+
+def wind_force(wind) -> np.ndarray:
+    """The constant horizontal force (2,) in N of a steady wind of drift speed ``wind`` (2,)
+    m/s: F_w = m VEL_GAIN w, the force under which the velocity loop alone (v* = 0, zero
+    position gain: the gust's hold) settles at drift speed w, m VEL_GAIN (0 - v) + F_w = 0
+    <=> v = w. Under the position loop the drone holds its setpoint instead, w / POS_GAIN
+    downwind of it (a P loop without integrator): 6.25 cm at 0.5 m/s. 2.6 N at 0.5 m/s for
+    the 0.436 kg AR.Drone."""
+    return ARENA.drone_mass * VEL_GAIN * np.asarray(wind, dtype=float)
+
+
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
     """Settings of one environment.
@@ -116,7 +145,13 @@ class SimConfig:
     mode: 'kinematic' (exact ``ARENA.step`` moves) or 'dynamic' (PyBullet physics at 240 Hz
     with a position controller); n_headings: size of the heading set; gust_prob: chance per
     step of a lateral gust; gust_range: (lo, hi) metres a gust pushes the drone off its plan;
-    gui: open PyBullet's GUI instead of DIRECT; max_steps: steps before TIMEOUT.
+    gui: open PyBullet's GUI instead of DIRECT; max_steps: steps before TIMEOUT;
+    wind: (vx, vy) m/s, a steady wind given as its drift speed (dynamic mode only, below
+    ``MAX_SPEED``): the constant horizontal force ``wind_force(wind)`` pushes the drone at every
+    physics tick. Kinematic mode refuses a non-zero wind: its moves are exact, it has no
+    forces and no controller, and a drift added per step would pile up without bound instead
+    of being held off as a tracked drone holds it (a ``w / POS_GAIN`` offset, see
+    ``DroneEnv._fly_dynamic``).
     """
 
     mode: str = 'kinematic'
@@ -125,6 +160,7 @@ class SimConfig:
     gust_range: tuple[float, float] = (0.1, 0.3)
     gui: bool = False
     max_steps: int = ARENA.max_steps
+    wind: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -143,6 +179,10 @@ class SimConfig:
         if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int) \
                 or self.max_steps < 1:
             raise ValueError(f'max_steps must be a positive integer, got {self.max_steps!r}')
+        object.__setattr__(self, 'wind', check_wind(self.wind))
+        if self.wind != (0.0, 0.0) and self.mode != 'dynamic':
+            raise ValueError(f'wind {self.wind} needs mode dynamic: kinematic moves are exact '
+                             'and no force acts on them')
 
 
 class DroneEnv:
@@ -175,6 +215,9 @@ class DroneEnv:
         self.sim_time = 0.0
         #: Dynamic mode: highest horizontal speed (m/s) under the controller in the last step.
         self.peak_speed = 0.0
+        self._wind = np.asarray(self.config.wind, dtype=float)
+        self._wind_force = wind_force(self.config.wind)
+        self._windy = bool(self._wind.any())
         self._build()
 
     # -- world -----------------------------------------------------------------------------
@@ -379,8 +422,11 @@ class DroneEnv:
 
     # -- dynamic mode ----------------------------------------------------------------------
     def _tick(self, force_xy) -> tuple[np.ndarray, np.ndarray, Event]:
-        """One 240 Hz physics tick with gravity compensated and a horizontal force (N)."""
+        """One 240 Hz physics tick with gravity compensated and a horizontal force (N), plus
+        the steady wind's (``wind_force``), applied with PyBullet's applyExternalForce."""
         c = self._cid
+        if self._windy:
+            force_xy = np.asarray(force_xy, dtype=float) + self._wind_force
         pos, _ = pb.getBasePositionAndOrientation(self.drone_id, physicsClientId=c)
         vel, _ = pb.getBaseVelocity(self.drone_id, physicsClientId=c)
         m = ARENA.drone_mass
@@ -406,10 +452,17 @@ class DroneEnv:
         STEP_TIME_CAP simulated seconds. A gust of length L is a force F_g = m VEL_GAIN L /
         GUST_TIME for GUST_TIME seconds under velocity hold (v* = 0): the hold integrates to
         exactly L of drift, int v dt = F_g GUST_TIME / (m VEL_GAIN), which then stays.
+
+        Steady wind w (``SimConfig.wind``, force ``wind_force``): the loop, which knows
+        nothing of the wind, settles w / POS_GAIN downwind of the setpoint, so the step
+        returns once the drone is within SETPOINT_TOL of that point (with no wind: the
+        setpoint). The gust's hold drifts at w and counts as settled when |v - w| <
+        HOLD_SETTLED; the drift it made stays, as the gust's does.
         """
         m = ARENA.drone_mass
         target = self._ref + u * ARENA.step
         self._ref = target
+        settle = target + np.append(self._wind / POS_GAIN, 0.0) if self._windy else target
         pos = self._pose
         vel, _ = pb.getBaseVelocity(self.drone_id, physicsClientId=self._cid)
         vel = np.array(vel)
@@ -418,9 +471,9 @@ class DroneEnv:
         for _ in range(ticks_cap):
             e = (target - pos)[:2]
             dist = float(np.hypot(*e))
-            if dist < SETPOINT_TOL:
+            if float(np.hypot(*(settle - pos)[:2])) < SETPOINT_TOL:
                 break
-            v_ref = e / dist * min(MAX_SPEED, POS_GAIN * dist)
+            v_ref = e / dist * min(MAX_SPEED, POS_GAIN * dist) if dist > 0 else 0.0 * e
             pos, vel, event = self._tick(m * VEL_GAIN * (v_ref - vel[:2]))
             self.peak_speed = max(self.peak_speed, float(np.hypot(*vel[:2])))
             if event is not Event.NONE:
@@ -434,7 +487,7 @@ class DroneEnv:
                 pos, vel, event = self._tick(hold + (f_gust if i < n_push else 0.0))
                 if event is not Event.NONE:
                     return pos, event
-                if i >= n_push and float(np.hypot(*vel[:2])) < 0.02:
+                if i >= n_push and float(np.hypot(*(vel[:2] - self._wind))) < HOLD_SETTLED:
                     break
             self._ref = pos.copy()
         return pos, Event.NONE
