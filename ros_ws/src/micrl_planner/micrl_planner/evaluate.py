@@ -20,7 +20,7 @@ B ∈ {1, 3, 10, 30, 100}.
 results.json (format_version 1)::
 
     {"format_version": 1, "protocol": str, "mode": str, "gust_prob": float, "seed": int,
-     "rollouts": int, "tasks": int, "budget": int | null,
+     "rollouts": int, "tasks": int, "budget": int | null, "wind": [vx, vy] (m/s),
      "methods": {name: {"sr_mean", "sr_std", "cvr_mean", "cvr_std", "spl_mean",
                         "greedy_sr", "greedy_cvr", "greedy_spl", "clearance_min",
                         "clearance_median", "solver_calls", "adapt_s",
@@ -80,6 +80,7 @@ from micrl_planner.evaluation import (
     EvaluateError,
     check,
     evaluate,
+    parse_wind,
     row_names,
     save_plots,
     table_markdown,
@@ -116,6 +117,8 @@ def parse_args(argv):
     p.add_argument('--gusts', type=float, default=None,
                    help=f'gust probability per step (default {DEFAULT_GUSTS} for generalize in '
                         'dynamic mode, else 0)')
+    p.add_argument('--wind', default='0,0', metavar='VX,VY',
+                   help='steady wind in m/s, its drift speed (dynamic mode only)')
     p.add_argument('--out', default='results.json', help='results file (JSON) to write')
     p.add_argument('--plots', default='plots', help='folder for the PNG plots ("" for none)')
     p.add_argument('--budget', type=int, default=None,
@@ -178,7 +181,8 @@ def _config(args) -> EvalConfig:
                       methods=tuple(m.strip() for m in (args.methods or ','.join(row_names()))
                                     .split(',') if m.strip()),
                       tasks=args.tasks, rollouts=args.rollouts, mode=args.mode,
-                      gust_prob=gusts, seed=args.seed, demos=args.demos, budget=args.budget)
+                      gust_prob=gusts, seed=args.seed, demos=args.demos, budget=args.budget,
+                      wind=parse_wind(args.wind))
 
 
 def _main(argv=None) -> int:

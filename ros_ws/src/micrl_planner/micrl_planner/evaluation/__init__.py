@@ -18,6 +18,7 @@ from micrl_planner.evaluation.config import (
     EvalConfig,
     EvaluateError,
     label,
+    parse_wind,
     published,
     row_names,
 )
@@ -43,6 +44,7 @@ from micrl_planner.evaluation.tasks import (
 
 __all__ = ['DEFAULT_GUSTS', 'EXPERT', 'FORMAT_VERSION', 'MODES', 'PROTOCOLS', 'TEST_SEED_OFFSET',
            'EvalConfig', 'EvaluateError', 'TestTask', 'adapt_cached', 'check', 'episode_record',
-           'evaluate', 'fly_expert', 'fly_policy', 'label', 'paired', 'published', 'rates',
-           'rollout_seeds', 'row_names', 'run_protocol', 'save_plots', 'starts', 'summarise',
-           'table_markdown', 'tasks_from_manifest', 'tasks_from_seed', 'with_extra_demos']
+           'evaluate', 'fly_expert', 'fly_policy', 'label', 'paired', 'parse_wind', 'published',
+           'rates', 'rollout_seeds', 'row_names', 'run_protocol', 'save_plots', 'starts',
+           'summarise', 'table_markdown', 'tasks_from_manifest', 'tasks_from_seed',
+           'with_extra_demos']

@@ -45,6 +45,35 @@ class EvaluateError(MicrlError):
     """Bad input to `evaluate`; its message is one line."""
 
 
+def parse_wind(text: str | None) -> tuple[float, float]:
+    """``--wind VX,VY`` (m/s) as a pair of floats (None or '': no wind); EvaluateError (one
+    line) unless it is two comma-separated numbers."""
+    if not text:
+        return (0.0, 0.0)
+    parts = text.split(',')
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        return (float(parts[0]), float(parts[1]))
+    except ValueError:
+        raise EvaluateError(f'--wind must be VX,VY in m/s (e.g. 0.5,0), got {text!r}') from None
+
+
+def check_eval_wind(wind, mode: str) -> tuple[float, float]:
+    """``--wind``: (vx, vy) m/s as drone_sim checks it (``env.check_wind``), only in dynamic
+    mode; EvaluateError (one line) otherwise."""
+    from drone_sim.env import check_wind
+
+    try:
+        w = check_wind(wind)
+    except ValueError as exc:
+        raise EvaluateError(f'--wind: {exc}') from None
+    if w != (0.0, 0.0) and mode != 'dynamic':
+        raise EvaluateError('--wind needs --mode dynamic (kinematic moves are exact; no force '
+                            'acts on them)')
+    return w
+
+
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
     protocol: str = 'generalize'
@@ -57,6 +86,7 @@ class EvalConfig:
     n_headings: int = DEFAULT_N_HEADINGS
     demos: int = 1          # demonstrations each method adapts from (1 = the paper's)
     budget: int | None = None  # solver calls each method may spend adapting (None: its own)
+    wind: tuple[float, float] = (0.0, 0.0)  # steady wind (vx, vy) m/s, dynamic mode only
 
     def __post_init__(self):
         if self.protocol not in PROTOCOLS:
@@ -73,3 +103,4 @@ class EvalConfig:
             raise EvaluateError('--gusts must lie in [0, 1]')
         if self.budget is not None and not 1 <= self.budget <= MAX_BUDGET:
             raise EvaluateError(f'--budget must lie in [1, {MAX_BUDGET}] solver calls')
+        object.__setattr__(self, 'wind', check_eval_wind(self.wind, self.mode))

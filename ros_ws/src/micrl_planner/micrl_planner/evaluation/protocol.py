@@ -231,7 +231,8 @@ def run_protocol(cfg: EvalConfig, tasks: list[TestTask], adapters: dict, progres
 
     world = world or World()
     mine = world.mine(len(tasks))
-    sim = SimConfig(mode=cfg.mode, n_headings=cfg.n_headings, gust_prob=cfg.gust_prob)
+    sim = SimConfig(mode=cfg.mode, n_headings=cfg.n_headings, gust_prob=cfg.gust_prob,
+                    wind=cfg.wind)
     bar = tqdm(total=len(mine) * len(adapters), desc='evaluate',
                disable=not (progress and world.lead), file=sys.stderr)
     flown = {}
@@ -278,6 +279,7 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
     results = {'format_version': FORMAT_VERSION, 'protocol': cfg.protocol, 'mode': cfg.mode,
                'gust_prob': cfg.gust_prob, 'seed': cfg.seed, 'rollouts': cfg.rollouts,
                'tasks': len(tasks), 'demos': cfg.demos, 'budget': cfg.budget,
+               'wind': list(cfg.wind),
                'methods': summary,
                'published': {m: {'sr': list(v['sr']), 'cvr': list(v['cvr'])}
                              for m, v in published().items()},
