@@ -1,0 +1,59 @@
+"""Steady wind through `evaluate`: --wind reaches the dynamic sim and results.json, and is
+refused in one line where it cannot act (kinematic mode) or is malformed."""
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+from conftest import executable, ros_env
+
+from micrl_planner.evaluation import EvalConfig, EvaluateError, parse_wind
+
+
+def run_evaluate(tmp_path, *args, timeout=600):
+    cmd = [str(executable('micrl_planner', 'evaluate')), '--quiet', '--plots', '',
+           '--out', str(tmp_path / 'results.json'), *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=ros_env(),
+                          cwd=tmp_path)
+
+
+def test_dynamic_evaluation_flies_and_records_the_wind(tmp_path):
+    runs = {}
+    for wind in ('0.5,0', '0,0'):
+        out = tmp_path / wind
+        out.mkdir()
+        proc = run_evaluate(out, '--mode', 'dynamic', '--wind', wind, '--methods', 'expert',
+                            '--tasks', '1', '--rollouts', '2')
+        assert proc.returncode == 0, proc.stderr
+        runs[wind] = json.loads((out / 'results.json').read_text())
+    windy, calm = runs['0.5,0'], runs['0,0']
+    assert windy['wind'] == [0.5, 0.0] and calm['wind'] == [0.0, 0.0]
+    assert windy['mode'] == 'dynamic' and len(windy['episodes']) == 2
+    assert [e['event'] for e in windy['episodes']] == ['goal', 'goal']
+    for w, c in zip(windy['episodes'], calm['episodes'], strict=True):
+        assert w['start'] == c['start']            # same starts and seeds: only the wind
+        assert not np.array_equal(w['path'], c['path'])
+
+
+@pytest.mark.parametrize('args, words', [
+    (['--wind', '0.5,0'], '--wind needs --mode dynamic'),
+    (['--mode', 'kinematic', '--wind', '0,0.3'], '--wind needs --mode dynamic'),
+    (['--mode', 'dynamic', '--wind', '0.5'], '--wind must be VX,VY'),
+    (['--mode', 'dynamic', '--wind', 'nan,0'], '--wind'),
+    (['--mode', 'dynamic', '--wind', '1,0'], 'below the speed limit'),
+])
+def test_bad_wind_one_line(tmp_path, args, words):
+    proc = run_evaluate(tmp_path, '--methods', 'expert', *args)
+    assert proc.returncode == 2
+    assert words in proc.stderr and 'Traceback' not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / 'results.json').exists()
+
+
+def test_eval_config_wind():
+    assert EvalConfig().wind == (0.0, 0.0)
+    assert EvalConfig(mode='dynamic', wind=(0.25, -0.25)).wind == (0.25, -0.25)
+    assert parse_wind('0.5, -0.1') == (0.5, -0.1) and parse_wind('') == (0.0, 0.0)
+    with pytest.raises(EvaluateError, match='--wind needs --mode dynamic'):
+        EvalConfig(wind=(0.1, 0.0))
