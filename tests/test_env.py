@@ -422,3 +422,20 @@ def test_windy_runs_are_deterministic():
             paths.append(fly(env, LAYOUT, lambda pose, rng: int(rng.choice([1, 2, 3])),
                              seed=5, start=(3.5, 1.0)).path)
     np.testing.assert_array_equal(paths[0], paths[1])
+
+
+def test_setpoint_is_the_plan_the_controller_tracks():
+    with DroneEnv(SimConfig(mode='dynamic')) as env:
+        p0 = env.reset(LAYOUT, seed=0, start=(3.5, 1.5))
+        np.testing.assert_array_equal(env.setpoint, p0)
+        env.step(0)
+        np.testing.assert_allclose(env.setpoint, p0 + [ARENA.step, 0.0, 0.0], atol=1e-12)
+    gusty = SimConfig(mode='dynamic', gust_prob=1.0, gust_range=(0.2, 0.2))
+    with DroneEnv(gusty) as env:
+        env.reset(LAYOUT, seed=0, start=(3.5, 1.5))
+        p1, _ = env.step(0)
+        np.testing.assert_array_equal(env.setpoint, p1)   # re-based where the gust left it
+    with DroneEnv(SimConfig()) as env:
+        env.reset(LAYOUT, seed=0, start=(3.5, 1.5))
+        p1, _ = env.step(0)
+        np.testing.assert_array_equal(env.setpoint, p1)

@@ -363,6 +363,12 @@ class DroneEnv:
         return self._pose.copy()
 
     @property
+    def setpoint(self) -> np.ndarray:
+        """The plan's current point (3,): the last step's target, which the dynamic
+        controller tracks (re-based on the pose a gust left); the pose in kinematic mode."""
+        return (self._ref if self.config.mode == 'dynamic' else self._pose).copy()
+
+    @property
     def layout(self) -> Layout | None:
         return self._layout
 
