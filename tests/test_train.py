@@ -248,3 +248,11 @@ def test_full_disk_keeps_the_last_checkpoint(dataset, tmp_path):
     assert r.stderr.strip().splitlines() == [f'train: {out}: cannot write (File too large)']
     assert out.read_bytes() == before and not list(tmp_path.glob('*.tmp'))
     assert Prior.load(out).metadata['iterations'] == 1
+
+
+def test_the_light_parser_names_the_registry_s_trainable_methods():
+    """train_cli parses before torch loads; its method list is the registry's."""
+    from micrl_planner.methods import names
+    from micrl_planner.train_cli import TRAINABLE
+
+    assert TRAINABLE == names(trainable=True)

@@ -24,7 +24,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'train = micrl_planner.train:main',
+            'train = micrl_planner.train_cli:main',
             'adapt = micrl_planner.adapt:main',
             'evaluate = micrl_planner.evaluate:main',
             'micrl = micrl_planner.cli:main',

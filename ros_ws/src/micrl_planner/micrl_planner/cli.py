@@ -17,7 +17,7 @@ COMMANDS = {
     'record': ('demo_recorder', 'demo_recorder.record_cli:main'),
     'generate': ('demo_recorder', 'demo_recorder.generate:main'),
     'replay': ('demo_recorder', 'demo_recorder.replay:main'),
-    'train': ('micrl_planner', 'micrl_planner.train:main'),
+    'train': ('micrl_planner', 'micrl_planner.train_cli:main'),
     'adapt': ('micrl_planner', 'micrl_planner.adapt:main'),
     'evaluate': ('micrl_planner', 'micrl_planner.evaluate:main'),
     'demo': ('micrl_planner', 'micrl_planner.demo:main'),

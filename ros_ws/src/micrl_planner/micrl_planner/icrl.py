@@ -27,7 +27,6 @@ total derivative of problem (1); with λ > 0 it is the usual first-order ICRL st
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 
@@ -38,6 +37,7 @@ from micrl_planner import solver as sv
 from micrl_planner.features import features
 from micrl_planner.gradients import DemoSet
 from micrl_planner.lattice import Lattice
+from micrl_planner.settings import IcrlConfig  # noqa: F401  (re-exported)
 
 log = logging.getLogger(__name__)
 
@@ -205,30 +205,6 @@ class Problem:
         with torch.no_grad():
             return float(gr.nll(sol, lambda f: self.model.r(theta, f),
                                 lambda f: self.model.c(eta, f), self.data, per_step))
-
-
-@dataclasses.dataclass(frozen=True)
-class IcrlConfig:
-    """ICRL (problem (1)) step sizes.
-
-    iterations: upper-level iterations (each: K − 1 lower steps sharing the upper step's
-    solve, so K − 1 solver calls when K ≥ 2).
-    lr_theta: Adam step of the upper level; tau: lower-level step (Adam on η when
-    lower='adam', plain GD otherwise); lam: proximal weight λ towards the prior ω.
-    """
-
-    iterations: int = 100
-    K: int = 2
-    lr_theta: float = 5e-3
-    tau: float = 5e-3
-    lam: float = 0.0
-    lower: str = 'adam'
-
-    def __post_init__(self):
-        if self.K < 2:
-            raise ValueError('ICRL needs K ≥ 2 (at least one lower-level step)')
-        if self.lower not in ('adam', 'gd'):
-            raise ValueError(f"lower must be 'adam' or 'gd', got {self.lower!r}")
 
 
 def icrl(problem: Problem, theta: torch.Tensor, omega: torch.Tensor, cfg: IcrlConfig,

@@ -42,58 +42,9 @@ import numpy as np
 import torch
 
 from micrl_planner.distributed import World
+from micrl_planner.settings import MetaConfig  # noqa: F401  (re-exported)
 
 log = logging.getLogger(__name__)
-
-
-@dataclasses.dataclass(frozen=True)
-class MetaConfig:
-    """Every constant of Algorithms 1–3.
-
-    alpha: reward adaptation step α (φ = θ − α ∂L/∂θ, eq. 2).
-    lam: proximal weight λ of the lower level (3).
-    K: iterations; the lower level and Algorithm 3 each run K − 1 gradient steps.
-    tau: lower-level step size τ.  beta: Algorithm 3 step size β.
-    delta: perturbation δ of Algorithm 2 (eqs. 6–7).
-    batch: tasks per meta-iteration B.  lr_theta, lr_omega: meta step sizes (line 8).
-    optimizer: 'sgd' (line 8 exactly) or 'adam' (same direction, adaptive scale).
-    clip: largest norm of a task's hyper-gradient (0 = no clipping).
-    lower: how the lower level steps: 'gd' (eq. 3 as written), 'adam', or 'msgd' (learned
-    per-parameter steps, exact unrolled hyper-gradient; module docstring): then τ is the
-    initial step size, λ and α must be 0, and lr_steps is the meta step size of ℓ = log a.
-    """
-
-    alpha: float = 0.02
-    lam: float = 1.0
-    K: int = 2
-    tau: float = 0.02
-    beta: float = 0.02
-    delta: float = 1e-2
-    batch: int = 3
-    lr_theta: float = 1e-3
-    lr_omega: float = 1e-3
-    optimizer: str = 'adam'
-    clip: float = 0.0
-    first_order_only: bool = False
-    lower: str = 'gd'
-    lr_steps: float = 0.0
-
-    def __post_init__(self):
-        if self.K < 1:
-            raise ValueError(f'K must be ≥ 1, got {self.K}')
-        if self.batch < 1:
-            raise ValueError(f'batch must be ≥ 1, got {self.batch}')
-        if self.optimizer not in ('sgd', 'adam'):
-            raise ValueError(f'optimizer must be sgd or adam, got {self.optimizer!r}')
-        if self.lower not in ('gd', 'adam', 'msgd'):
-            raise ValueError(f'lower must be gd, adam or msgd, got {self.lower!r}')
-        if self.lower == 'msgd' and (self.alpha != 0 or self.lam != 0):
-            raise ValueError('lower msgd adapts the cost only, from ω: needs alpha = lam = 0')
-        for name in ('alpha', 'lam', 'tau', 'beta', 'lr_theta', 'lr_omega', 'lr_steps'):
-            if getattr(self, name) < 0:
-                raise ValueError(f'{name} must be ≥ 0')
-        if self.delta <= 0:
-            raise ValueError('delta must be > 0')
 
 
 def lower_level(problem, theta: torch.Tensor, omega: torch.Tensor, K: int, tau: float,

@@ -1,0 +1,92 @@
+"""`train`'s command line, parsed before torch loads (``--help`` in well under a second);
+the work is ``train.main``. ``TRAINABLE`` restates the registry's trainable methods
+(``methods.names(trainable=True)``; ``tests/test_train.py`` checks that they agree)."""
+
+from __future__ import annotations
+
+import sys
+
+from drone_sim.cli import Parser
+from micrl_planner.settings import IcrlConfig, MetaConfig
+
+TRAINABLE = ('micrl', 'icrl-pre', 'meta-irl')
+
+
+def parse(argv):
+    d = MetaConfig()
+    p = Parser('train', 'A dataset of demonstrations -> a prior checkpoint (M-ICRL, '
+               'Algorithm 1, or a baseline);\nresumable, bit-identical for one seed.',
+               example='train --data data/paper/manifest.json --method micrl --out '
+                       'out/micrl.pt --iterations 300')
+    p.add_argument('--data', required=True, help='dataset manifest (DIR/manifest.json or DIR)')
+    p.add_argument('--method', default='micrl', choices=TRAINABLE,
+                   help='micrl: M-ICRL; icrl-pre: joint pre-training; meta-irl: MAML on the '
+                        'MaxEnt-IRL reward')
+    p.add_argument('--out', required=True, help='checkpoint to write (.pt)')
+    p.add_argument('--seed', type=int, default=0, help='seed of the batches and the networks')
+    p.add_argument('--iterations', type=int, default=300, help='meta-iterations')
+    p.add_argument('--resume', help='checkpoint of an earlier run to continue')
+    p.add_argument('--overwrite', action='store_true',
+                   help='replace an existing --out (refused otherwise, unless it is --resume)')
+    p.add_argument('--init', help="prior whose θ, ω initialise this run (Algorithm 1's "
+                                  'θ(0), ω(0)), e.g. an icrl-pre prior')
+    p.add_argument('--resolution', type=float, default=0.2, help='training lattice (m)')
+    p.add_argument('--gamma', type=float, default=0.99, help='discount factor γ')
+    p.add_argument('--reward-bound', type=float, default=None,
+                   help='C_r: the reward lies in (-C_r, -3) (default: networks.reward_config)')
+    p.add_argument('--fourier', type=int, default=0,
+                   help="octaves of the networks' positional encoding of (x, y) (0 = none)")
+    p.add_argument('--max-eval', type=int, default=None, help='D_eval demos kept per task')
+    p.add_argument('--max-tasks', type=int, default=None, help='training tasks kept')
+    meanings = {'alpha': 'reward adaptation step α (φ = θ − α ∂L/∂θ, eq. 2)',
+                'lam': 'proximal weight λ of the lower level (eq. 3)',
+                'tau': 'lower-level step size τ', 'beta': 'Algorithm 3 step size β',
+                'delta': 'perturbation δ of Algorithm 2 (eqs. 6-7)',
+                'lr_theta': 'meta step size of θ (Algorithm 1, line 8)',
+                'lr_omega': 'meta step size of ω (Algorithm 1, line 8)',
+                'clip': "largest norm of a task's hyper-gradient (0 = no clipping)"}
+    for name, meaning in meanings.items():
+        p.add_argument('--' + name.replace('_', '-'), type=float, default=getattr(d, name),
+                       help=meaning)
+    p.add_argument('--K', type=int, default=d.K,
+                   help='iterations K: the lower level and Algorithm 3 each run K − 1 steps')
+    p.add_argument('--lower', choices=('gd', 'adam', 'msgd'), default=d.lower,
+                   help='lower-level steps during meta-training (gd: eq. 3; msgd: '
+                        'learned per-parameter steps from --tau, used unchanged at test time)')
+    p.add_argument('--lr-steps', type=float, default=d.lr_steps,
+                   help='msgd: meta step size of the log step sizes')
+    p.add_argument('--refine-tau', type=float,
+                   help='msgd: Adam step with which a budget beyond the K − 1 learned steps '
+                        'goes on solving the lower level (stored in the prior)')
+    p.add_argument('--refine-lr-theta', type=float, default=None,
+                   help='with --refine-tau: the refinement runs ICRL, reward Adam steps of A')
+    p.add_argument('--adapt-K', type=int, help='M-ICRL on a new task: K (default --K)')
+    p.add_argument('--adapt-tau', type=float, help='... its lower-level step (default --tau)')
+    p.add_argument('--adapt-lam', type=float, help='... its proximal weight (default --lam)')
+    p.add_argument('--adapt-lower', choices=('gd', 'adam'),
+                   help='... its lower-level steps (default --lower)')
+    p.add_argument('--batch', type=int, default=d.batch, help='tasks per meta-iteration B')
+    p.add_argument('--icrl-lr', type=float, default=IcrlConfig().lr_theta,
+                   help='step size (θ and η) of the ICRL fine-tuning a prior gets on a new '
+                        'task (stored in the prior; used by icrl-pre at adaptation)')
+    p.add_argument('--threads', type=int, default=None,
+                   help='torch threads of each rank (default 2; 1 per rank with several)')
+    p.add_argument('--workers', type=int, default=1,
+                   help='ranks on this machine (torch.distributed, gloo), each computing its '
+                        'share of every batch; under torchrun leave it out')
+    p.add_argument('--curve', help='learning-curve PNG (default: OUT with .png)')
+    p.add_argument('--save-every', type=int, default=25,
+                   help='write the checkpoint every N iterations')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse(sys.argv[1:] if argv is None else argv)
+    from micrl_planner import train
+
+    return train.main(args=args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
