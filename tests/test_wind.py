@@ -19,7 +19,7 @@ def run_evaluate(tmp_path, *args, timeout=600):
 
 
 def test_dynamic_evaluation_flies_and_records_the_wind(tmp_path):
-    runs = {}
+    runs, runs_out = {}, {}
     for wind in ('0.5,0', '0,0'):
         out = tmp_path / wind
         out.mkdir()
@@ -27,9 +27,11 @@ def test_dynamic_evaluation_flies_and_records_the_wind(tmp_path):
                             '--tasks', '1', '--rollouts', '2')
         assert proc.returncode == 0, proc.stderr
         runs[wind] = json.loads((out / 'results.json').read_text())
+        runs_out[wind] = proc.stdout.split('\n\n')[0]          # the table's title line
     windy, calm = runs['0.5,0'], runs['0,0']
     assert windy['wind'] == [0.5, 0.0] and calm['wind'] == [0.0, 0.0]
     assert windy['mode'] == 'dynamic' and len(windy['episodes']) == 2
+    assert 'wind (0.5, 0) m/s' in runs_out['0.5,0'] and 'wind' not in runs_out['0,0']
     assert [e['event'] for e in windy['episodes']] == ['goal', 'goal']
     for w, c in zip(windy['episodes'], calm['episodes'], strict=True):
         assert w['start'] == c['start']            # same starts and seeds: only the wind

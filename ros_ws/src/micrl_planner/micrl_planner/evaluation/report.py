@@ -61,7 +61,9 @@ def table_markdown(results: dict) -> str:
     title = (f"protocol `{results['protocol']}`, mode `{results['mode']}`, gusts "
              f"{results['gust_prob']}, {results['tasks']} test layouts × "
              f"{results['rollouts']} rollouts, seed {results['seed']}"
-             + (f", budget {results['budget']} solver calls" if results.get('budget') else ''))
+             + (f", budget {results['budget']} solver calls" if results.get('budget') else '')
+             + (', wind ({:g}, {:g}) m/s'.format(*results['wind']) if any(results.get('wind', ()))
+                else ''))
     return title + '\n\n' + '\n'.join(rows)
 
 
