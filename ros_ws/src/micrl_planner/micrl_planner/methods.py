@@ -53,6 +53,7 @@ from micrl_planner.prior import (  # noqa: F401  (re-exported: the one import fo
     lattice,
     load_default_prior,
     meta_config,
+    plan_weight,
 )
 
 
@@ -65,6 +66,9 @@ class Method:
     published: dict | None = None
     uses_prior: bool = True      # adapts from a trained prior (else from the initialisation)
     learns_cost: bool = True     # a cost network (else c ≡ 0)
+    #: κ, the planning weight of the learned cost where the config carries none
+    #: (``prior.plan_weight``; chosen on validation layouts, README)
+    cost_weight: float = 1.0
 
     @property
     def trainable(self) -> bool:
@@ -105,6 +109,7 @@ def _icrl_budget(config: dict, budget: int | None) -> int | None:
 class Micrl(Method):
     name, label = 'micrl', 'M-ICRL'
     published = {'sr': (0.96, 0.02), 'cvr': (0.02, 0.02)}
+    cost_weight = 3.0            # bench/cost_weight.py on validation (seed 2), README
 
     def effective_budget(self, prior, budget, config):
         if budget is None:
@@ -164,6 +169,7 @@ class Icrl(Method):
 class IcrlPre(Method):
     name, label = 'icrl-pre', 'ICRL(pre)'
     published = {'sr': (0.71, 0.06), 'cvr': (0.11, 0.08)}
+    cost_weight = 1.5            # the same sweep (ICRL's best is 1, the default)
 
     def effective_budget(self, prior, budget, config):
         return _icrl_budget(config, budget)

@@ -2,12 +2,22 @@
 
     Prior          θ, ω (and learned step sizes) with the configuration they were made under
     AdaptedModel   θ', η' on the 0.1 m lattice: ``policy``, ``reward_map``, ``cost_map``
+    plan_weight(config, method)  κ, the weight of the learned cost when the vehicle plans
     build_model / default_config / lattice / meta_config / adapt_config / icrl_config
     load_default_prior(method)   the shipped micrl_planner/data/<method>.pt
 
 The adaptation runs on the prior's training lattice (``resolution``, default 0.2 m); the
 adapted networks are then solved once on the 0.1 m lattice (``POLICY_RESOLUTION``) that
 ``policy`` and the maps use (+1 solver call).
+
+Planning with the learned constraint weighted (config['plan'] = {'cost_weight': κ}): the
+policy the vehicle flies is the soft policy of r − κ·c, not of r − c. The learners fit c by
+the likelihood of the demonstrations, which ranks the obstacle well but keeps its cost
+small (a wall that blocks the demonstrated path costs the likelihood far more than a soft
+one), so from a start below the obstacle crossing it is cheaper than the detour. κ is a
+safety factor of the planner, like the cost scaling of a navigation costmap, chosen on
+validation layouts per method (README, "Planning with the constraint weighted"); the maps
+(``cost_map``) and the constraint scores stay those of the learned c.
 """
 
 from __future__ import annotations
@@ -34,6 +44,17 @@ POLICY_RESOLUTION = 0.1
 #: step size beyond ±MAX_LOG_STEP (exp overflows float32 past ~88)
 MAX_PARAM = 1e4
 MAX_LOG_STEP = 30.0
+#: the largest planning weight κ a prior may carry
+MAX_COST_WEIGHT = 100.0
+
+
+def plan_weight(config: dict, method: str) -> float:
+    """κ: config['plan']['cost_weight'] where the prior carries one, else the method's
+    validated default (``methods.Method.cost_weight``)."""
+    from micrl_planner.methods import get
+
+    plan = config.get('plan') or {}
+    return float(plan.get('cost_weight', get(method).cost_weight))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,6 +115,9 @@ class Prior:
                 return f'unknown method {self.method!r}'
             nets = [NetConfig.from_dict(cfg[k]) for k in ('reward_net', 'cost_net')]
             meta_config(cfg), icrl_config(cfg), adapt_config(cfg)
+            kappa = plan_weight(cfg, self.method)
+            if not 0.0 < kappa <= MAX_COST_WEIGHT:      # False for NaN too
+                return f'planning cost weight {kappa} outside (0, {MAX_COST_WEIGHT:g}]'
             if not (0.05 <= float(cfg['resolution']) <= 1.0 and 0 < float(cfg['gamma']) < 1):
                 return 'resolution or gamma out of range'
         except (KeyError, TypeError, ValueError) as exc:
@@ -156,19 +180,21 @@ def icrl_config(config: dict) -> IcrlConfig:
 
 
 class AdaptedModel:
-    """Adapted reward θ' and cost η' with their soft policy on the 0.1 m lattice."""
+    """Adapted reward θ' and cost η' with their soft policy on the 0.1 m lattice; the
+    policy plans with the cost weighted by ``cost_weight`` κ (module docstring)."""
 
     def __init__(self, method: str, model: Model, theta: torch.Tensor, eta: torch.Tensor,
-                 goal_box, gamma: float, solver_calls: int):
+                 goal_box, gamma: float, solver_calls: int, cost_weight: float = 1.0):
         self.method = method
         self.model = model
         self.theta = theta.detach()
         self.eta = eta.detach()
         self.goal_box = tuple(goal_box)
+        self.cost_weight = float(cost_weight)
         self.task = sv.Task.build(model.lattice, goal_box, gamma)
         with torch.no_grad():
             r, c = self._maps()
-        self.solution = sv.soft_solve(r, c, self.task)
+        self.solution = sv.soft_solve(r, self.cost_weight * c, self.task)
         self.solver_calls = int(solver_calls) + 1
 
     @classmethod
@@ -181,7 +207,7 @@ class AdaptedModel:
         fine = build_model(config, resolution=POLICY_RESOLUTION,
                            use_cost=get(method).learns_cost)
         out = cls(method, fine, theta.to(fine.dtype), eta.to(fine.dtype), goal_box,
-                  config['gamma'], solver_calls)
+                  config['gamma'], solver_calls, plan_weight(config, method))
         out.config = config
         return out
 
@@ -195,11 +221,14 @@ class AdaptedModel:
     def c_fn(self, f):
         return self.model.c(self.eta, f)
 
+    def _planned_c(self, f):
+        return self.cost_weight * self.model.c(self.eta, f)
+
     def policy(self, states) -> np.ndarray:
-        """π(a | s) (N, A) at continuous states (N, 3) (rows sum to 1)."""
+        """π(a | s) (N, A) at continuous states (N, 3) (rows sum to 1), of r − κ·c."""
         s = np.atleast_2d(np.asarray(states, dtype=float))
         with torch.no_grad():
-            p = policy_at(self.solution, self.r_fn, self.c_fn, s).double().numpy()
+            p = policy_at(self.solution, self.r_fn, self._planned_c, s).double().numpy()
         return p / p.sum(axis=1, keepdims=True)
 
     def _grid(self, m: torch.Tensor, reduce: str) -> np.ndarray:

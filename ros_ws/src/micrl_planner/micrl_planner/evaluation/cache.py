@@ -1,5 +1,8 @@
 """The adapted-model cache: every adaptation stored as a safe checkpoint, keyed by method,
-demonstrations, prior, budget and seed, so other protocols and modes only fly."""
+demonstrations, prior, budget and seed, so other protocols and modes only fly.
+
+The planning weight κ (config['plan'], ``prior.plan_weight``) does not change the adaptation:
+it is left out of the key, and a stored model plans with the current prior's κ."""
 
 from __future__ import annotations
 
@@ -42,8 +45,10 @@ def adapt_cached(method: str, task: TestTask, prior, budget, seed: int,
         demo_parts = [np.concatenate([d.states.ravel(), d.actions.ravel()])
                       for d in task.demos]
         # no prior (ICRL): the networks' initialisation and settings are default_config's
+        plan = {} if prior is None else prior.config.get('plan', {})
         prior_parts = ([default_config(seed=seed)] if prior is None
-                       else [prior.theta, prior.omega, prior.config])
+                       else [prior.theta, prior.omega,
+                             {k: v for k, v in prior.config.items() if k != 'plan'}])
         key = _digest(method, budget, seed, *demo_parts, *prior_parts)
         path = cache / f'{method}-{task.task_id}-{key[:16]}.pt'
         try:
@@ -52,7 +57,10 @@ def adapt_cached(method: str, task: TestTask, prior, budget, seed: int,
             log.warning('%s', exc)
             meta = {}
         if meta.get('key') == key:
-            model = AdaptedModel.from_params(method, meta['config'], tensors['theta'],
+            config = {k: v for k, v in meta['config'].items() if k != 'plan'}
+            if plan:
+                config['plan'] = plan
+            model = AdaptedModel.from_params(method, config, tensors['theta'],
                                              tensors['eta'], meta['goal_box'],
                                              meta['solver_calls'] - 1)
             return model, float(meta['adapt_s'])
