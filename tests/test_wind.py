@@ -59,3 +59,25 @@ def test_eval_config_wind():
     assert parse_wind('0.5, -0.1') == (0.5, -0.1) and parse_wind('') == (0.0, 0.0)
     with pytest.raises(EvaluateError, match='--wind needs --mode dynamic'):
         EvalConfig(wind=(0.1, 0.0))
+
+
+def test_an_expert_pushed_into_the_obstacle_is_a_result_not_a_crash():
+    """Found on the held-out layouts with wind 0.5 m/s and gusts: the expert's reference flight
+    from one start ends in the obstacle. The protocol records it (no SPL reference) instead of
+    ending the evaluation with a traceback."""
+    from drone_sim.arena import Layout
+    from drone_sim.env import DroneEnv, SimConfig
+    from drone_sim.expert import ExpertFailure, demonstrate
+    from micrl_planner.evaluation.protocol import fly_expert, rollout_seeds
+    from micrl_planner.evaluation.tasks import starts
+
+    cfg = EvalConfig(protocol='generalize', mode='dynamic', seed=1, rollouts=10,
+                     gust_prob=0.15, wind=(0.5, 0.0), methods=('expert',))
+    layout = Layout(goal=(1.3386110151687514, 10.542608148414725),
+                    obstacle=(3.0664907482622694, 4.538113093447876))
+    start, seed = starts(cfg, 1)[3], rollout_seeds(cfg, 1)[3]
+    with DroneEnv(SimConfig(mode='dynamic', gust_prob=cfg.gust_prob, wind=cfg.wind)) as env:
+        with pytest.raises(ExpertFailure):
+            demonstrate(env, layout, seed=seed, start=start)
+        ep = fly_expert(env, layout, start, seed)
+    assert ep.event == 'obstacle' and not ep.success

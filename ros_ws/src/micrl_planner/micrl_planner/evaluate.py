@@ -30,7 +30,8 @@ results.json (format_version 1)::
      "episodes": [{"method", "task", "layout": {"goal": [x, y], "obstacle": [x, y]},
                    "kind": "rollout" | "greedy", "start": [x, y, z],
                    "path": [[x, y, z], ...], "event": str, "length": m,
-                   "ref_length": m (the expert's from that start), "clearance": m}]}
+                   "ref_length": m (the expert's from that start; null where the expert
+                   failed from it), "clearance": m}]}
 
 SR and CVR of a method are the mean ± std over test layouts of each layout's rate over its R
 stochastic rollouts; greedy_sr / greedy_cvr the same for the greedy policy flown from the same

@@ -46,9 +46,12 @@ def fly_policy(env, layout, policy, start, seed, greedy: bool):
 
 
 def fly_expert(env, layout, start, seed):
+    """The expert's flight from ``start``, whatever its outcome: in strong wind with gusts
+    the expert, too, can be pushed into the obstacle; that is its row's result, and the
+    flight is no SPL reference (``ref_length`` None) rather than the end of the run."""
     from drone_sim.expert import demonstrate
 
-    return demonstrate(env, layout, seed=seed, start=start)
+    return demonstrate(env, layout, seed=seed, start=start, check=False)
 
 
 def path_length(path) -> float:
@@ -167,7 +170,7 @@ def fly_task(env, cfg: EvalConfig, ti: int, task: TestTask, adapters: dict,
     task_starts = starts(cfg, ti)
     seeds = rollout_seeds(cfg, ti)
     expert = [fly_expert(env, task.layout, s, seeds[k]) for k, s in enumerate(task_starts)]
-    ref = [path_length(ep.path) for ep in expert]
+    ref = [path_length(ep.path) if ep.success else None for ep in expert]
     for row, adapter in adapters.items():
         bar.set_postfix_str(f'{task.task_id} {row}')
         if adapter is None:            # the expert
