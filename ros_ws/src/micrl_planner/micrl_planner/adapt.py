@@ -81,6 +81,7 @@ import numpy as np
 from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS, obstacle_clearance
 from drone_sim.errors import MicrlError
 from micrl_planner import MAX_BUDGET
+from micrl_planner.mavlink import GeoOrigin
 
 #: micrl_planner.methods.METHODS, restated: importing the registry loads torch (~2 s), which
 #: the bad-option errors do not wait for (tests/test_adapt.py checks the two agree).
@@ -108,10 +109,10 @@ class AdaptConfig:
     start: tuple[float, float] | None = None
     mavlink: str = ''
     mavlink_mode: str = 'mission'
-    origin_lat: float = 47.3977
-    origin_lon: float = 8.5456
-    origin_alt: float = 488.0
-    origin_yaw: float = 0.0
+    origin_lat: float = GeoOrigin.lat          # the defaults are GeoOrigin's
+    origin_lon: float = GeoOrigin.lon
+    origin_alt: float = GeoOrigin.alt
+    origin_yaw: float = GeoOrigin.yaw
     fence: bool = True
     mavlink_timeout_s: float = 5.0
     mavlink_rate_hz: float = 10.0
@@ -159,8 +160,6 @@ class AdaptConfig:
 
     def origin(self):
         """The micrl_planner.mavlink.GeoOrigin of the origin_* fields."""
-        from micrl_planner.mavlink import GeoOrigin
-
         return GeoOrigin(lat=self.origin_lat, lon=self.origin_lon, alt=self.origin_alt,
                          yaw=self.origin_yaw)
 
