@@ -52,6 +52,24 @@ def tiny_dataset(tmp_path_factory) -> pathlib.Path:
     return out / 'manifest.json'
 
 
+def interrupt_training(out: pathlib.Path, args: list, env: dict | None = None) -> tuple[int, str]:
+    """Start `python -m micrl_planner.train --out OUT ARGS`, send SIGINT once OUT is first
+    written, and return (exit status, stderr)."""
+    import signal
+    import subprocess
+    import time
+
+    proc = subprocess.Popen([sys.executable, '-m', 'micrl_planner.train', '--out', str(out),
+                             *args], stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.monotonic() + 120
+    while not out.exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert out.exists(), proc.communicate()[1]
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    return proc.returncode, err
+
+
 def bad_priors(folder: pathlib.Path) -> list[tuple[pathlib.Path, str]]:
     """(checkpoint, words its refusal names): the shipped M-ICRL prior with one defect each
     (tensors of the wrong shape, NaN, 1e30; another heading set; a directory), all of which

@@ -7,14 +7,13 @@ from __future__ import annotations
 import json
 import os
 import pathlib
-import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 import torch
+from conftest import interrupt_training
 
 from micrl_planner.distributed import World, check_workers
 from micrl_planner.methods import Prior
@@ -128,18 +127,10 @@ def test_train_ctrl_c_with_workers(dataset, tmp_path):
     """SIGINT to the command: the ranks agree, finish the iteration, rank 0 saves and prints
     one line, exit 130."""
     out = tmp_path / 'p.pt'
-    proc = subprocess.Popen([sys.executable, '-m', 'micrl_planner.train', '--data',
-                             str(dataset), '--out', str(out), '--iterations', '100000',
-                             '--batch', '2', '--workers', '2', *FAST[:-2],
-                             '--save-every', '1'],
-                            stderr=subprocess.PIPE, text=True, env=env())
-    deadline = time.monotonic() + 120
-    while not out.exists() and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.2)
-    assert out.exists(), proc.communicate()[1]
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    code, err = interrupt_training(out, ['--data', str(dataset), '--iterations', '100000',
+                                         '--batch', '2', '--workers', '2', *FAST[:-2],
+                                         '--save-every', '1'], env=env())
+    assert code == 130, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and '--resume' in lines[0]
     assert Prior.load(out).metadata['iterations'] >= 1

@@ -6,6 +6,7 @@ import json
 
 import pytest
 import torch
+from conftest import interrupt_training
 
 from micrl_planner import checkpoint as ck
 from micrl_planner.methods import Prior
@@ -200,23 +201,10 @@ def test_bag_error_names_the_bag_once(dataset, tmp_path, capsys):
 def test_ctrl_c_saves_a_resumable_checkpoint(dataset, tmp_path):
     """SIGINT during training: the iteration finishes, the checkpoint is written (it loads and
     resumes), one line on stderr, exit 130; no traceback."""
-    import signal
-    import subprocess
-    import sys
-    import time
-
     out = tmp_path / 'p.pt'
-    proc = subprocess.Popen([sys.executable, '-m', 'micrl_planner.train', '--data',
-                             str(dataset), '--out', str(out), '--iterations', '100000',
-                             '--save-every', '1'] + FAST[:-2],
-                            stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not out.exists() and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.2)
-    assert out.exists(), proc.communicate()[1]
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    code, err = interrupt_training(out, ['--data', str(dataset), '--iterations', '100000',
+                                         '--save-every', '1', *FAST[:-2]])
+    assert code == 130, err
     assert 'Traceback' not in err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and 'interrupted' in lines[0] and '--resume' in lines[0]
