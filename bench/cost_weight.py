@@ -44,12 +44,19 @@ def run(args) -> dict:
     cache = pathlib.Path(args.cache) if args.cache else None
     with tempfile.TemporaryDirectory(prefix='cost-weight-') as tmp:
         tasks = ev.tasks_from_seed(cfg, pathlib.Path(tmp))
-        adapters = {}
+        adapters, adapted = {}, {}       # one adaptation per (method, layout), any κ
+
+        def adapt_once(m, ti, task):
+            if (m, ti) not in adapted:
+                adapted.clear()                # rows run task by task: keep one task's
+                adapted[(m, ti)] = adapt_cached(m, task, load_default_prior(m), cfg.budget,
+                                                cfg.seed, cache)
+            return adapted[(m, ti)]
+
         for m in args.methods:
-            prior = load_default_prior(m)
             for k in args.weights:
-                def adapter(ti, task, m=m, prior=prior, k=k):
-                    model, secs = adapt_cached(m, task, prior, cfg.budget, cfg.seed, cache)
+                def adapter(ti, task, m=m, k=k):
+                    model, secs = adapt_once(m, ti, task)
                     return weighted(model, k), secs
                 adapters[f'{m}@{k:g}'] = adapter
         summary, _, _ = run_protocol(cfg, tasks, adapters, progress=not args.quiet)
