@@ -131,6 +131,20 @@ def test_extra_demonstrations_twice_in_one_folder(tmp_path):
     assert not (a.extra[0].states[:5] == a.extra[1].states[:5]).all()
 
 
+def test_a_rank_makes_only_its_share_of_the_demonstrations(tmp_path):
+    """tasks_from_seed(only=...): every layout, but demonstrations flown only for the share,
+    each the one of the whole run (seeded by its index); extra demonstrations follow."""
+    from micrl_planner.evaluate import tasks_from_seed, with_extra_demos
+
+    cfg = EvalConfig(tasks=3, demos=2, seed=2)
+    whole = tasks_from_seed(cfg, tmp_path / 'all')
+    share = with_extra_demos(cfg, tasks_from_seed(cfg, tmp_path / 'one', only={1}),
+                             tmp_path / 'one')
+    assert [t.layout for t in share] == [t.layout for t in whole]
+    assert share[0].demo is None is share[2].demo and share[0].extra == ()
+    assert (share[1].demo.states == whole[1].demo.states).all() and len(share[1].demos) == 2
+
+
 def test_cache_reuses_adaptations_across_protocols(tmp_path):
     """--cache: the second run (another protocol) flies the stored models; a damaged cache
     file is adapted again, never fatal; --demos 2 adapts from two demonstrations."""

@@ -50,9 +50,9 @@ prior (e.g. one trained on fewer tasks).
 Several ranks (``micrl_planner.distributed``): ``--workers N`` on this machine, or one rank
 per process under torchrun (``torchrun --nnodes M --nproc-per-node N --rdzv-backend c10d
 --rdzv-endpoint HOST:PORT -m micrl_planner.evaluate ...``), one torch thread each. Every rank
-makes every test task (generated from the seed, or read from the manifest: the same on all),
-then adapts and flies its share, layout i on rank i mod N with the starts and seeds of index
-i; rank 0 gathers the episodes and per-method statistics and alone prints, writes
+lays out every test task (from the seed, or from the manifest: the same on all) but flies or
+reads the demonstrations of its own share only, layout i on rank i mod N with the starts and
+seeds of index i, then adapts and flies that share; rank 0 gathers the episodes and per-method statistics and alone prints, writes
 results.json and draws the plots (from the maps the other ranks send). The results equal a
 single process's run at one torch thread, all but ``adapt_s`` (a time). ``--cache`` is safe:
 each rank stores other layouts' models, every file written atomically.
@@ -204,14 +204,14 @@ def _main(argv=None) -> int:
                            interrupted=INTERRUPTED)
 
 
-def _tasks(args, cfg: EvalConfig, tmp: pathlib.Path):
-    """The test tasks (with their extra demonstrations), or the one-line message of what is
-    wrong with the input."""
+def _tasks(args, cfg: EvalConfig, tmp: pathlib.Path, only: list[int]):
+    """The test tasks (with their extra demonstrations; demonstrations only for the indices in
+    ``only``, this rank's share), or the one-line message of what is wrong with the input."""
     try:
         if args.data:
-            tasks = tasks_from_manifest(args.data, cfg.tasks, cfg.n_headings)
+            tasks = tasks_from_manifest(args.data, cfg.tasks, cfg.n_headings, only=only)
         else:
-            tasks = tasks_from_seed(cfg, tmp)
+            tasks = tasks_from_seed(cfg, tmp, only=only)
         return with_extra_demos(cfg, tasks, tmp)
     except (MicrlError, OSError, ValueError) as exc:
         return exc
@@ -219,10 +219,11 @@ def _tasks(args, cfg: EvalConfig, tmp: pathlib.Path):
 
 def _evaluate(world: distributed.World, args, cfg: EvalConfig, out: pathlib.Path,
               priors: dict) -> int:
-    """The evaluation on one rank of ``world``: every rank makes every task (the same,
-    from the seed or the manifest) and flies its share; rank 0 alone prints and writes."""
+    """The evaluation on one rank of ``world``: every rank lays out every task (the same,
+    from the seed or the manifest), makes the demonstrations of its share and flies them;
+    rank 0 alone prints and writes (and gets the others' demonstrations for the plots)."""
     with tempfile.TemporaryDirectory(prefix='micrl-eval-') as tmp:
-        tasks = _tasks(args, cfg, pathlib.Path(tmp))
+        tasks = _tasks(args, cfg, pathlib.Path(tmp), only=set(world.mine(cfg.tasks)))
         bad = isinstance(tasks, Exception)
         line = (str(tasks).splitlines() or [type(tasks).__name__])[0] if bad else None
         errors = world.errors(line)         # ranks that met the same bad input: one line
@@ -237,6 +238,10 @@ def _evaluate(world: distributed.World, args, cfg: EvalConfig, out: pathlib.Path
                                        world=world)
         except (MicrlError, OSError, ValueError) as exc:
             return report('evaluate', exc)
+    if args.plots and world.size > 1:        # the figures draw every task's demonstration
+        parts = world.gather({i: t for i, t in enumerate(tasks) if t.demo is not None})
+        if world.lead:
+            tasks = [t for _, t in sorted({i: t for p in parts for i, t in p.items()}.items())]
     if not world.lead:
         return 0
     print(table_markdown(results))       # first: a failed write below still shows the run

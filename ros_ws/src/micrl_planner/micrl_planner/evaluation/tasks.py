@@ -17,11 +17,11 @@ TEST_SEED_OFFSET = 1_000_003
 
 @dataclasses.dataclass(frozen=True)
 class TestTask:
-    """One test layout and its single demonstration."""
+    """One test layout and its single demonstration (None: a task another rank makes)."""
 
     task_id: str
     layout: Layout
-    demo: object  # drone_sim.episode.Demonstration
+    demo: object  # drone_sim.episode.Demonstration, or None
     extra: tuple = ()  # more demonstrations of the task (``--demos``)
 
     @property
@@ -36,7 +36,15 @@ def starts(cfg: EvalConfig, task_index: int) -> list[tuple[float, float, float]]
     return [draw(rng) for _ in range(cfg.rollouts)]
 
 
-def tasks_from_manifest(manifest_path: str, n: int, n_headings: int) -> list[TestTask]:
+def _wanted(only, i: int) -> bool:
+    """Whether task ``i`` is made here: ``only`` is None (all) or the indices of one rank."""
+    return only is None or i in only
+
+
+def tasks_from_manifest(manifest_path: str, n: int, n_headings: int,
+                        only=None) -> list[TestTask]:
+    """The first ``n`` test bags of a manifest; only the bags of the indices in ``only`` are
+    read (the others' tasks carry their layout and ``demo=None``)."""
     from demo_recorder.generate import read_manifest
     from demo_recorder.loader import load_demonstration
 
@@ -47,7 +55,9 @@ def tasks_from_manifest(manifest_path: str, n: int, n_headings: int) -> list[Tes
     for bag in manifest['bags']:
         if bag['role'] != 'test':
             continue
-        demo = load_demonstration(root / bag['path'], n_headings=n_headings)
+        i = len(out)
+        demo = (load_demonstration(root / bag['path'], n_headings=n_headings)
+                if _wanted(only, i) else None)
         entry = layouts[bag['layout']]
         layout = Layout(goal=tuple(entry['goal']), obstacle=tuple(entry['obstacle']))
         out.append(TestTask(str(bag['layout']), layout, demo))
@@ -58,8 +68,10 @@ def tasks_from_manifest(manifest_path: str, n: int, n_headings: int) -> list[Tes
     return out
 
 
-def tasks_from_seed(cfg: EvalConfig, workdir: pathlib.Path) -> list[TestTask]:
-    """Sample test layouts, fly one expert demonstration each, write and reload it as a bag."""
+def tasks_from_seed(cfg: EvalConfig, workdir: pathlib.Path, only=None) -> list[TestTask]:
+    """Sample test layouts, fly one expert demonstration each, write and reload it as a bag.
+    ``only``: the indices whose demonstrations are flown (a rank's share; each is seeded by
+    its index alone, so a share is the same as in the whole); the others get ``demo=None``."""
     from demo_recorder.bag import write_episode_bag
     from demo_recorder.loader import load_demonstration
     from drone_sim.env import DroneEnv, SimConfig
@@ -69,6 +81,9 @@ def tasks_from_seed(cfg: EvalConfig, workdir: pathlib.Path) -> list[TestTask]:
     out = []
     with DroneEnv(SimConfig(mode='kinematic', n_headings=cfg.n_headings)) as env:
         for i, layout in enumerate(layouts):
+            if not _wanted(only, i):
+                out.append(TestTask(f'test_{i:03d}', layout, None))
+                continue
             ep = demonstrate(env, layout, seed=cfg.seed * 1000 + i)
             bag = workdir / f'test_{i:03d}'
             write_episode_bag(bag, ep)
@@ -89,7 +104,8 @@ def _expert_bag(env, layout, seed, start, bag):
 def with_extra_demos(cfg: EvalConfig, tasks: list[TestTask],
                      workdir: pathlib.Path) -> list[TestTask]:
     """Each task with cfg.demos − 1 more expert demonstrations (bags, read back), seeded by
-    (seed, task, k) and started from the demonstration start distribution."""
+    (seed, task, k) and started from the demonstration start distribution; a task without its
+    demonstration (another rank's) gets none."""
     if cfg.demos == 1:
         return tasks
     from drone_sim.env import DroneEnv, SimConfig
@@ -98,6 +114,9 @@ def with_extra_demos(cfg: EvalConfig, tasks: list[TestTask],
     workdir = pathlib.Path(tempfile.mkdtemp(prefix=f'demos{cfg.demos}-', dir=workdir))
     with DroneEnv(SimConfig(mode='kinematic', n_headings=cfg.n_headings)) as env:
         for ti, task in enumerate(tasks):
+            if task.demo is None:
+                out.append(task)
+                continue
             extra = []
             for k in range(1, cfg.demos):
                 rng = np.random.default_rng([cfg.seed, ti, k, 11])
