@@ -11,8 +11,11 @@ dataset generated here), one untimed warm-up step, then ``--iterations`` timed s
 exchange of a step's task rows alone (its all_reduce, timed back to back after a barrier),
 and as the steps saw it (the all_reduce with the wait for the slowest rank), the least and
 the most over the ranks. Evaluation: ``evaluate --workers N`` end to end (its
-process and ranks starting, task generation on every rank, adaptation, flights, rank 0's
-report); layouts/min = ``--eval-tasks`` / wall. Prints each figure for each N side by side
+process and ranks starting, each rank's share of the demonstrations, adaptation, flights,
+rank 0's report); layouts/min = ``--eval-tasks`` / wall; and the ranks' work alone, timed as
+training's steps are (in this process's ranks, from their barrier to the gathered results:
+the share's demonstrations, adaptation, flights, the gather), without the start of the
+processes and their imports. Prints each figure for each N side by side
 with its ratio to N = 1.
 Meaningful only on an otherwise idle machine (a load average above 1 is warned about).
 """
@@ -85,6 +88,37 @@ def train_figures(n: int, spec: dict) -> dict:
         return json.loads(pathlib.Path(out).read_text())
 
 
+def eval_rank(world, spec: dict, out: str) -> int:
+    """Rank ``world.rank`` of the in-process evaluation measurement, timed as training's steps
+    are: from the ranks' barrier (started, imported, joined) to rank 0's gathered results,
+    i.e. making the share's demonstrations, adapting, flying, gathering."""
+    from micrl_planner.evaluation import EvalConfig, evaluate, tasks_from_seed
+
+    torch.set_num_threads(1)
+    cfg = EvalConfig(tasks=spec['tasks'], rollouts=spec['rollouts'], seed=spec['seed'],
+                     methods=tuple(spec['methods'].split(',')))
+    with tempfile.TemporaryDirectory() as tmp:
+        world.barrier()
+        t0 = time.perf_counter()
+        tasks = tasks_from_seed(cfg, pathlib.Path(tmp), only=set(world.mine(cfg.tasks)))
+        results, _ = evaluate(cfg, tasks, progress=False, world=world)
+        wall = time.perf_counter() - t0
+    if world.lead:
+        pathlib.Path(out).write_text(json.dumps({'work_layouts_per_min':
+                                                 60.0 * cfg.tasks / wall}))
+    return 0
+
+
+def eval_work_figures(n: int, args) -> dict:
+    spec = {'tasks': args.eval_tasks, 'rollouts': args.rollouts, 'seed': args.seed,
+            'methods': args.methods}
+    with tempfile.TemporaryDirectory() as tmp:
+        out = str(pathlib.Path(tmp) / 'eval.json')
+        if distributed.run(eval_rank, n, spec, out):
+            raise RuntimeError(f'evaluation with {n} ranks failed')
+        return json.loads(pathlib.Path(out).read_text())
+
+
 def eval_figures(n: int, args) -> dict:
     """``evaluate --workers n`` as its own process (one torch thread a rank), timed whole."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -152,7 +186,7 @@ def main(argv=None) -> int:
                 'iterations': args.iterations, 'resolution': args.resolution,
                 'seed': args.seed}
         train = [train_figures(n, spec) for n in ranks]
-    evals = [eval_figures(n, args) for n in ranks]
+    evals = [eval_figures(n, args) | eval_work_figures(n, args) for n in ranks]
     print(f'{os.cpu_count()} cores, load average {load:.2f}; training: msgd K={args.K}, '
           f'batch {args.batch}, {args.iterations} steps, {args.resolution} m lattice; '
           f'evaluate: {args.eval_tasks} layouts × {args.rollouts} rollouts, {args.methods}')
@@ -160,7 +194,8 @@ def main(argv=None) -> int:
                         ('train exchange ms/step', 'exchange_ms', train, False),
                         ('train wait+exchange (least)', 'comm_ms_min', train, False),
                         ('train wait+exchange (most)', 'comm_ms_max', train, False),
-                        ('evaluate layouts/min', 'layouts_per_min', evals, True)]))
+                        ('evaluate layouts/min', 'layouts_per_min', evals, True),
+                        ("  ranks' work only", 'work_layouts_per_min', evals, True)]))
     return 0
 
 

@@ -162,14 +162,16 @@ def adapt_cmd(bag, *extra):
             '--ros-args', '-p', 'linger_s:=5.0']
 
 
-def start_sim(demo, rate: float) -> 'Proc':
-    """The installed sim on LAYOUT, its drone at the demonstration's first state."""
+def start_sim(demo, rate: float, *params: str) -> 'Proc':
+    """The installed sim on LAYOUT, its drone at the demonstration's first state; ``params``:
+    more ``name:=value`` parameters."""
     x0, y0 = (float(v) for v in demo.states[0, :2])
     return Proc([executable('drone_sim', 'sim'), '--ros-args',
                  '-p', f'goal_x:={LAYOUT.goal[0]}', '-p', f'goal_y:={LAYOUT.goal[1]}',
                  '-p', f'obstacle_x:={LAYOUT.obstacle[0]}',
                  '-p', f'obstacle_y:={LAYOUT.obstacle[1]}',
-                 '-p', f'start_x:={x0!r}', '-p', f'start_y:={y0!r}', '-p', f'rate:={rate}'])
+                 '-p', f'start_x:={x0!r}', '-p', f'start_y:={y0!r}', '-p', f'rate:={rate}',
+                 *(a for v in params for a in ('-p', v))])
 
 
 def test_latched_plan_reaches_a_late_subscriber(bag):
@@ -212,6 +214,30 @@ def test_adapt_and_sim_fly_the_plan_to_the_goal(bag):
                             'the end of the flight', [adapt, sim])
         assert listener.events[-1] == 'goal', sim.output[-2000:]
         assert adapt.p.wait(timeout=DEADLINE) == 0, adapt.output
+    finally:
+        listener.close()
+        if adapt is not None:
+            adapt.kill()
+        sim.kill()
+
+
+def test_dynamic_sim_with_gusts_reaches_the_goal_without_contact(bag):
+    """sim in dynamic mode (PyBullet, the controller tracking each step) with a gust on a
+    third of the steps, adapt re-planning from /drone/pose by its rule: separate processes
+    over DDS; the drone reaches the goal without touching anything, after re-planning."""
+    demo = load_demonstration(bag)
+    sim = start_sim(demo, 20.0, 'mode:=dynamic', 'gust_prob:=0.33', 'seed:=5')
+    listener = Listener()
+    adapt = None
+    try:
+        sim.wait_for('arena ready', DEADLINE)
+        listener.spin_until(lambda: listener.events, 20.0, 'the first sim event', [sim])
+        adapt = Proc(adapt_cmd(bag, '--ros-args', '-p', 'pose_timeout_s:=20.0',
+                               '-p', 'replan_distance:=0.15', '-p', 'replan_period_s:=0.5'))
+        listener.spin_until(lambda: listener.events[-1] != 'none', 4 * DEADLINE,
+                            'the end of the flight', [adapt, sim])
+        assert listener.events[-1] == 'goal', sim.output[-2000:] + adapt.output[-2000:]
+        assert 'm off the plan' in adapt.output, adapt.output[-2000:]     # pushed, re-planned
     finally:
         listener.close()
         if adapt is not None:

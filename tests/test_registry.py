@@ -43,7 +43,7 @@ def test_a_registered_method_runs_through_evaluate(tmp_path, untrained):
     row = results['methods']['untrained-test']
     assert row['solver_calls'] == 1        # no adaptation: the final 0.1 m solve only
     assert 0.0 <= row['sr_mean'] <= 1.0 and 0.0 <= row['cvr_mean'] <= 1.0
-    assert sum(e['method'] == 'untrained-test' for e in results['episodes']) == 2 + 2  # + greedy
+    assert sum(e['method'] == 'untrained-test' for e in results['episodes']) == 3 * 2  # KINDS
     assert '| metric | Untrained | Expert |' in table_markdown(results)
     model = models[('untrained-test', tasks[0].task_id)]
     p = model.policy(np.array([[3.5, 1.0, 1.0]]))

@@ -19,9 +19,10 @@ from std_srvs.srv import Empty
 from visualization_msgs.msg import MarkerArray
 
 from drone_sim.arena import ARENA, Layout
+from drone_sim.env import follow_step
 from drone_sim.interfaces import absolute, base_frame, frame_problem
 from drone_sim.ros_msgs import markers_layout, transform_msg
-from drone_sim.sim_node import LATCHED, config_from_params, follow_step, path_problem
+from drone_sim.sim_node import LATCHED, config_from_params, path_problem
 
 pytestmark = pytest.mark.ros
 

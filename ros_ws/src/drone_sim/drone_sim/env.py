@@ -520,6 +520,25 @@ class DroneEnv:
             pass
 
 
+def follow_step(pose, waypoints: np.ndarray, k: int, heading_set: np.ndarray):
+    """Next heading toward waypoint k of a path; returns (k', heading index or None). How the
+    sim node flies a /planner/path, and `evaluate`'s closed-loop flights the same way.
+
+    waypoints (N, 2); heading_set (n, 3). Waypoint k is passed when the centre is within half
+    a step of it or no heading brings it closer; None once the last one is passed.
+    """
+    p = np.asarray(pose, dtype=float)[:2]
+    while k < len(waypoints):
+        target = waypoints[k]
+        here = float(np.linalg.norm(target - p))
+        nxt = np.linalg.norm(target - (p + ARENA.step * heading_set[:, :2]), axis=1)
+        a = int(np.argmin(nxt))
+        if here > ARENA.step / 2 and nxt[a] < here:
+            return k, a
+        k += 1
+    return k, None
+
+
 def policy_rng(seed: int) -> np.random.Generator:
     """The policy's generator for an episode of ``seed``, independent of the env's."""
     return np.random.default_rng([int(seed), 1])

@@ -53,7 +53,7 @@ from std_srvs.srv import Empty
 from visualization_msgs.msg import MarkerArray
 
 from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, Event, Layout, LayoutError, sample_layout
-from drone_sim.env import DroneEnv, SimConfig
+from drone_sim.env import DroneEnv, SimConfig, follow_step
 from drone_sim.interfaces import (
     EVENT_TOPIC,
     HEADING_TOPIC,
@@ -152,24 +152,6 @@ def path_problem(waypoints: np.ndarray) -> str | None:
             return (f'waypoint {i} ({x:.3f}, {y:.3f}) lies outside the arena: the drone centre '
                     f'must stay in x [{x_lo:.4f}, {x_hi:.4f}], y [{y_lo:.4f}, {y_hi:.4f}] m')
     return None
-
-
-def follow_step(pose, waypoints: np.ndarray, k: int, heading_set: np.ndarray):
-    """Next heading toward waypoint k of a path; returns (k', heading index or None).
-
-    waypoints (N, 2); heading_set (n, 3). Waypoint k is passed when the centre is within half
-    a step of it or no heading brings it closer; None once the last one is passed.
-    """
-    p = np.asarray(pose, dtype=float)[:2]
-    while k < len(waypoints):
-        target = waypoints[k]
-        here = float(np.linalg.norm(target - p))
-        nxt = np.linalg.norm(target - (p + ARENA.step * heading_set[:, :2]), axis=1)
-        a = int(np.argmin(nxt))
-        if here > ARENA.step / 2 and nxt[a] < here:
-            return k, a
-        k += 1
-    return k, None
 
 
 class SimNode(Node):

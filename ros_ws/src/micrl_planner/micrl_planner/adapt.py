@@ -95,6 +95,17 @@ class AdaptError(MicrlError):
 
 # ----------------------------------------------------------------------------- pure core
 @dataclasses.dataclass(frozen=True)
+class ReplanRule:
+    """When the node (and ``evaluate``'s closed loop) plans anew (``replan_due``): off the
+    plan by more than ``distance`` (m), at most once per ``period_s``; plans are thinned to
+    waypoints within ``tolerance`` (m)."""
+
+    distance: float = 0.5
+    period_s: float = 1.0
+    tolerance: float = 0.05
+
+
+@dataclasses.dataclass(frozen=True)
 class AdaptConfig:
     """The node's parameters as plain data (see the module docstring); the defaults are here.
 
@@ -118,10 +129,10 @@ class AdaptConfig:
     mavlink_rate_hz: float = 10.0
     once: bool = False
     pose_timeout_s: float = 2.0
-    replan_distance: float = 0.5
-    replan_period_s: float = 1.0
+    replan_distance: float = ReplanRule.distance     # the defaults are ReplanRule's
+    replan_period_s: float = ReplanRule.period_s
     linger_s: float = 2.0
-    tolerance: float = 0.05
+    tolerance: float = ReplanRule.tolerance
     seed: int = 0
     budget: int = 0
     n_headings: int = DEFAULT_N_HEADINGS
@@ -162,6 +173,11 @@ class AdaptConfig:
         """The micrl_planner.mavlink.GeoOrigin of the origin_* fields."""
         return GeoOrigin(lat=self.origin_lat, lon=self.origin_lon, alt=self.origin_alt,
                          yaw=self.origin_yaw)
+
+    def replan_rule(self) -> ReplanRule:
+        """The ReplanRule of the replan_* fields and ``tolerance``."""
+        return ReplanRule(distance=self.replan_distance, period_s=self.replan_period_s,
+                          tolerance=self.tolerance)
 
     def mavlink_config(self):
         """The micrl_planner.mavlink.MavlinkConfig of ``mavlink`` (origin, fence, deadline)."""
@@ -247,6 +263,9 @@ class GoalRegion:
 
     box: tuple[float, float, float, float]
 
+    def goal_box(self) -> tuple[float, float, float, float]:
+        return self.box
+
     def in_goal(self, x: float, y: float) -> bool:
         x0, x1, y0, y1 = self.box
         return x0 <= x <= x1 and y0 <= y <= y1
@@ -319,11 +338,36 @@ def make_plan(policy, start_xyz, goal, n_headings: int, tolerance: float,
               layout=None) -> Plan:
     """The greedy path of ``policy`` from start_xyz (3,) to the goal region, thinned, checked
     against the obstacle of ``layout`` when one is known."""
-    from micrl_planner.path import greedy_path
+    from micrl_planner.path import greedy_path, thin
 
     g = greedy_path(policy, np.asarray(start_xyz, dtype=float), goal, n_headings)
-    return Plan(path=g.path, waypoints=g.waypoints(tolerance), reached=bool(g.reached),
-                contact=first_contact(layout, g.path))
+    path = settle_in_goal(g.path, goal.goal_box(), n_headings) if g.reached else g.path
+    return Plan(path=path, waypoints=thin(path, tolerance), reached=bool(g.reached),
+                contact=first_contact(layout, path))
+
+
+def settle_in_goal(path: np.ndarray, box, n_headings: int, inset: float = ARENA.step,
+                   max_steps: int = 3) -> np.ndarray:
+    """A path (T + 1, 3) that reached the goal square ``box`` (x0, x1, y0, y1), continued in
+    0.1 m steps of the heading set (each the one deepest into the square) until its end lies
+    ``inset`` m inside. The greedy path stops at its first lattice point in the goal, which
+    may lie on the square's edge, where a vehicle that stops within its acceptance radius of
+    the last waypoint (a follower's half step, an autopilot's radius, a controller's settling
+    error) can come to rest outside it."""
+    from drone_sim.arena import headings
+
+    x0, x1, y0, y1 = box
+
+    def depth(p):
+        return min(p[0] - x0, x1 - p[0], p[1] - y0, y1 - p[1])
+
+    moves = ARENA.step * headings(n_headings)
+    out = [np.asarray(p, dtype=float) for p in path]
+    for _ in range(max_steps):
+        if depth(out[-1]) >= inset - 1e-9:
+            break
+        out.append(out[-1] + max(moves, key=lambda m: depth(out[-1] + m)))
+    return np.array(out)
 
 
 def distance_to_path(xy, path: np.ndarray) -> float:
@@ -337,6 +381,17 @@ def distance_to_path(xy, path: np.ndarray) -> float:
     denom = np.maximum((ab * ab).sum(axis=1), 1e-18)
     u = np.clip(((p - a) * ab).sum(axis=1) / denom, 0.0, 1.0)
     return float(np.min(np.linalg.norm(a + u[:, None] * ab - p, axis=1)))
+
+
+def replan_due(pose, plan: Plan | None, goal, since_s: float, rule: ReplanRule) -> float | None:
+    """The re-plan rule, the node's and ``evaluate``'s closed-loop flights' alike: how far
+    (m) the pose (≥2,) is off the plan when a new plan is due, else None. Due when the drone
+    is outside the goal, ``rule.period_s`` has passed since the last plan, and it is more
+    than ``rule.distance`` off the plan's path (inf: no plan yet)."""
+    if goal.in_goal(pose[0], pose[1]) or since_s < rule.period_s:
+        return None
+    off = math.inf if plan is None else distance_to_path(pose, plan.path)
+    return off if off > rule.distance else None
 
 
 def format_waypoints(wps: np.ndarray) -> str:

@@ -38,13 +38,13 @@ from micrl_planner.adapt import (
     Plan,
     check_clear_of,
     check_start,
-    distance_to_path,
     format_waypoints,
     goal_region,
     load_demo,
     load_prior,
     make_plan,
     read_config,
+    replan_due,
 )
 from micrl_planner.sinks import SINKS, make_sinks
 
@@ -158,12 +158,9 @@ class AdaptNode(Node):
         cfg = self.config
         if cfg.once or self.model is None or self.goal is None:
             return
-        if self.goal.in_goal(pose[0], pose[1]):
-            return
-        if time.monotonic() - self._last_plan_t < cfg.replan_period_s:
-            return
-        off = math.inf if self.plan is None else distance_to_path(pose, self.plan.path)
-        if off > cfg.replan_distance:
+        off = replan_due(pose, self.plan, self.goal, time.monotonic() - self._last_plan_t,
+                         cfg.replan_rule())
+        if off is not None:
             try:
                 xy = check_clear_of(self.demo.layout, check_start(pose[:2], self.pose_topic),
                                     self.pose_topic)

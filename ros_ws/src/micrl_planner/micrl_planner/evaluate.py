@@ -52,8 +52,9 @@ per process under torchrun (``torchrun --nnodes M --nproc-per-node N --rdzv-back
 --rdzv-endpoint HOST:PORT -m micrl_planner.evaluate ...``), one torch thread each. Every rank
 lays out every test task (from the seed, or from the manifest: the same on all) but flies or
 reads the demonstrations of its own share only, layout i on rank i mod N with the starts and
-seeds of index i, then adapts and flies that share; rank 0 gathers the episodes and per-method statistics and alone prints, writes
-results.json and draws the plots (from the maps the other ranks send). The results equal a
+seeds of index i, then adapts and flies that share; rank 0 gathers the episodes and
+per-method statistics and alone prints, writes results.json and draws the plots (from the
+maps and demonstrations the other ranks send). The results equal a
 single process's run at one torch thread, all but ``adapt_s`` (a time). ``--cache`` is safe:
 each rank stores other layouts' models, every file written atomically.
 

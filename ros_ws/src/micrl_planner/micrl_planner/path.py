@@ -1,7 +1,7 @@
 """Greedy path extraction: the most likely path under an adapted soft policy, as waypoints.
 
-This is what `adapt` publishes on /planner/path and what `evaluate` flies as the 'greedy'
-episode. Pure NumPy; the policy is any callable mapping states (N, 3) to action
+This is what `adapt` publishes on /planner/path and what `evaluate`'s closed-loop flights
+follow. Pure NumPy; the policy is any callable mapping states (N, 3) to action
 probabilities (N, A) over the shared heading set (drone_sim.arena.headings).
 """
 

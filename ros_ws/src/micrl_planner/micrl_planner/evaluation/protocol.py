@@ -5,10 +5,12 @@
 
 An adapter is ``adapter(task_index, task) -> (model, seconds)`` with ``model.policy(states)``
 and ``model.solver_calls`` (``methods.AdaptedModel``); the row ``'expert'`` flies the expert
-and needs none. Per task: R stochastic rollouts from ``tasks.starts`` and the greedy policy
-(argmax, what ``adapt`` sends a vehicle) from the same R starts, seeds shared by every row
-(paired comparisons). The expert's flight from each start is SPL's reference path; every
-flight records its length and its least hull–obstacle clearance. Every adapted
+and needs none. Per task and start (R starts from ``tasks.starts``, seeds shared by every
+row: paired comparisons), three flights (``KINDS``): the paper's stochastic rollout, the
+greedy policy (argmax, re-decided from the live pose every step) and the closed loop
+(``fly_closed_loop``: the plan ``adapt`` sends a vehicle, followed as the sim node follows
+it, re-planned by the node's rule). The expert's flight from each start is SPL's reference
+path; every flight records its length and its least hull–obstacle clearance. Every adapted
 model's cost map is scored as a constraint (``constraint.constraint_scores``: ROC AUC of
 obstacle against free cells, the share of free cells it forbids).
 
@@ -31,6 +33,10 @@ from micrl_planner.evaluation.config import EXPERT, FORMAT_VERSION, EvalConfig, 
 from micrl_planner.evaluation.constraint import constraint_scores
 from micrl_planner.evaluation.tasks import TestTask, starts
 
+#: The flights of an adapted policy from each start: the paper's stochastic rollouts, the
+#: argmax policy re-deciding from the live pose every step, and the vehicle's closed loop.
+KINDS = ('rollout', 'greedy', 'closed-loop')
+
 
 def fly_policy(env, layout, policy, start, seed, greedy: bool):
     """Fly an adapted soft policy (sampled, or its argmax) closed-loop from ``start``."""
@@ -43,6 +49,44 @@ def fly_policy(env, layout, policy, start, seed, greedy: bool):
         return int(rng.choice(len(p), p=p / p.sum()))
 
     return fly(env, layout, act, seed=seed, start=start)
+
+
+def fly_closed_loop(env, layout, policy, start, seed, rule=None):
+    """Fly an adapted policy the way ``adapt`` drives a vehicle: the greedy plan from the
+    pose (``adapt.make_plan``: thinned to waypoints, refused when it would touch the known
+    obstacle), its waypoints followed as the sim node follows /planner/path
+    (``env.follow_step``, the controller tracking each step in dynamic mode), a new plan from
+    the live pose whenever the node's rule says so (``adapt.replan_due``: off the plan by more
+    than ``distance``, at most every ``period_s`` of simulated time); ``rule``: the node's
+    ``adapt.ReplanRule`` (default: its defaults). A drone left at the
+    end of a plan short of the goal, or with no plan it may fly, would hover there until the
+    vehicle's time runs out: the flight ends as a timeout."""
+    from drone_sim.arena import ARENA
+    from drone_sim.env import follow_step
+    from drone_sim.episode import Episode
+    from micrl_planner.adapt import ReplanRule, make_plan, replan_due
+
+    rule = rule or ReplanRule()
+    pose = env.reset(layout, seed=seed, start=start)
+    path, actions, event = [pose], [], Event.NONE
+    plan, k, planned_at = None, 0, -np.inf
+    while not event.terminal:
+        if replan_due(pose, plan, layout, env.sim_time - planned_at, rule) is not None:
+            new = make_plan(policy, [pose[0], pose[1], ARENA.altitude], layout,
+                            env.config.n_headings, rule.tolerance, layout)
+            planned_at = env.sim_time
+            if new.contact is None:           # the node never sends a plan into the obstacle
+                plan, k = new, 0
+        k, a = (k, None) if plan is None else follow_step(pose, plan.waypoints[:, :2], k,
+                                                          env.headings)
+        if a is None:
+            event = Event.TIMEOUT
+            break
+        pose, event = env.step(a)
+        path.append(pose)
+        actions.append(a)
+    return Episode(layout=layout, path=np.array(path), actions=np.array(actions, dtype=int),
+                   event=event, n_headings=env.config.n_headings)
 
 
 def fly_expert(env, layout, start, seed):
@@ -109,6 +153,7 @@ def summarise(episodes: list[dict], method: str, n_tasks_ids: list[str]) -> dict
 
     sr, cvr = rates(episodes, method, n_tasks_ids)
     gsr, gcvr = rates(episodes, method, n_tasks_ids, kind='greedy')
+    csr, ccvr = rates(episodes, method, n_tasks_ids, kind='closed-loop')
     ok = [e['clearance'] for e in episodes if e['method'] == method and e['kind'] == 'rollout'
           and e['task'] in n_tasks_ids and e['event'] == Event.GOAL
           and e.get('clearance') is not None]
@@ -117,6 +162,8 @@ def summarise(episodes: list[dict], method: str, n_tasks_ids: list[str]) -> dict
             'spl_mean': mean(spl(episodes, method, n_tasks_ids)),
             'greedy_sr': mean(gsr), 'greedy_cvr': mean(gcvr),
             'greedy_spl': mean(spl(episodes, method, n_tasks_ids, 'greedy')),
+            'closed_sr': mean(csr), 'closed_cvr': mean(ccvr),
+            'closed_spl': mean(spl(episodes, method, n_tasks_ids, 'closed-loop')),
             'clearance_min': float(np.min(ok)) if ok else None,
             'clearance_median': float(np.median(ok)) if ok else None}
 
@@ -186,10 +233,13 @@ def fly_task(env, cfg: EvalConfig, ti: int, task: TestTask, adapters: dict,
             scores = constraint_scores(model, task.layout)
             stats[row]['auc'] = scores['auc']
             stats[row]['free_forbidden'] = scores['free_forbidden']
-        for kind in ('rollout', 'greedy'):
+        for kind in KINDS:
             for k, s in enumerate(task_starts):
-                ep = fly_policy(env, task.layout, model.policy, s, seeds[k],
-                                greedy=kind == 'greedy')
+                if kind == 'closed-loop':
+                    ep = fly_closed_loop(env, task.layout, model.policy, s, seeds[k])
+                else:
+                    ep = fly_policy(env, task.layout, model.policy, s, seeds[k],
+                                    greedy=kind == 'greedy')
                 episodes.append(episode_record(row, task, ep, kind, s, ref[k]))
         bar.update()
     return {'episodes': episodes, 'stats': stats, 'models': models}

@@ -53,6 +53,8 @@ def table_markdown(results: dict) -> str:
 
     for key, title in (('spl_mean', 'SPL'), ('greedy_sr', 'greedy SR'),
                        ('greedy_cvr', 'greedy CVR'), ('greedy_spl', 'greedy SPL'),
+                       ('closed_sr', 'closed-loop SR'), ('closed_cvr', 'closed-loop CVR'),
+                       ('closed_spl', 'closed-loop SPL'),
                        ('clearance_min', 'least clearance (m)'),
                        ('constraint_auc', 'constraint AUC')):
         rows.append(f'| {title} | {plain(key)} |')
