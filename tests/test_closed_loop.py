@@ -88,3 +88,19 @@ def test_closed_loop_replans_when_pushed_off(task_and_model, monkeypatch):
     assert 2 <= len(calls) <= 1 + time_flown / 0.5
     assert np.allclose(calls[0], start)
     assert any(np.linalg.norm(c - calls[0]) > 0.3 for c in calls[1:])   # from where it was
+
+
+def test_evaluate_flies_the_kinds_asked_for(task_and_model, tmp_path):
+    """--kinds closed-loop: only closed-loop flights of the adapted rows (the expert flies
+    its own), the rollout rates absent ('—'), the re-plan rule recorded."""
+    from micrl_planner.evaluation import evaluate, table_markdown
+
+    cfg = EvalConfig(tasks=1, rollouts=2, seed=2, methods=('micrl', 'expert'),
+                     kinds=('closed-loop',), replan=ReplanRule(distance=0.3))
+    results, _ = evaluate(cfg, tasks_from_seed(cfg, tmp_path), progress=False)
+    kinds = {(e['method'], e['kind']) for e in results['episodes']}
+    assert kinds == {('micrl', 'closed-loop'), ('expert', 'rollout')}
+    row = results['methods']['micrl']
+    assert row['sr_mean'] is None and row['closed_sr'] == 1.0 and row['closed_spl'] > 0.8
+    assert results['kinds'] == ['closed-loop'] and results['replan']['distance'] == 0.3
+    assert '| SR (ours) | — | 1.00 ± 0.00 |' in table_markdown(results)

@@ -65,6 +65,8 @@ def test_same_seed_same_results(tmp_path):
     (['--tasks', '0'], 'at least 1'),
     (['--budget', '0'], 'must lie in [1,'),
     (['--budget', '99999999999999999999999'], 'must lie in [1,'),
+    (['--kinds', 'rollout,hover'], "unknown kind(s) of flight ['hover']"),
+    (['--replan-distance', 'nan'], '--replan-distance must be a finite number'),
 ])
 def test_bad_input_one_line(tmp_path, args, words):
     proc = run_evaluate(tmp_path, *args)

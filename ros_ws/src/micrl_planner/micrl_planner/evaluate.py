@@ -73,9 +73,11 @@ from typing import TYPE_CHECKING
 
 from drone_sim.cli import Parser
 from drone_sim.errors import MicrlError, check_output, report
+from micrl_planner.adapt import ReplanRule
 from micrl_planner.evaluation import *  # noqa: F403  (the benches' ``ev.`` namespace)
 from micrl_planner.evaluation import (
     DEFAULT_GUSTS,
+    KINDS,
     MODES,
     PROTOCOLS,
     EvalConfig,
@@ -121,6 +123,14 @@ def parse_args(argv):
                         'dynamic mode, else 0)')
     p.add_argument('--wind', default='0,0', metavar='VX,VY',
                    help='steady wind in m/s, its drift speed (dynamic mode only)')
+    p.add_argument('--kinds', default=','.join(KINDS),
+                   help='flights of each adapted policy from each start: rollout (the '
+                        "paper's), greedy (argmax from the live pose), closed-loop (the plan "
+                        'adapt sends, followed and re-planned as the nodes do)')
+    p.add_argument('--replan-distance', type=float, default=ReplanRule.distance,
+                   help="closed loop: re-plan when this far (m) off the plan (adapt's rule)")
+    p.add_argument('--replan-period', type=float, default=ReplanRule.period_s,
+                   help='closed loop: at most one new plan per this many simulated seconds')
     p.add_argument('--out', default='results.json', help='results file (JSON) to write')
     p.add_argument('--plots', default='plots', help='folder for the PNG plots ("" for none)')
     p.add_argument('--budget', type=int, default=None,
@@ -184,7 +194,10 @@ def _config(args) -> EvalConfig:
                                     .split(',') if m.strip()),
                       tasks=args.tasks, rollouts=args.rollouts, mode=args.mode,
                       gust_prob=gusts, seed=args.seed, demos=args.demos, budget=args.budget,
-                      wind=parse_wind(args.wind))
+                      wind=parse_wind(args.wind),
+                      kinds=tuple(k.strip() for k in args.kinds.split(',') if k.strip()),
+                      replan=ReplanRule(distance=args.replan_distance,
+                                        period_s=args.replan_period))
 
 
 def _main(argv=None) -> int:

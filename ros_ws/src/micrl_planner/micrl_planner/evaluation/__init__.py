@@ -13,6 +13,7 @@ from micrl_planner.evaluation.config import (
     DEFAULT_GUSTS,
     EXPERT,
     FORMAT_VERSION,
+    KINDS,
     MODES,
     PROTOCOLS,
     EvalConfig,
@@ -25,6 +26,7 @@ from micrl_planner.evaluation.config import (
 from micrl_planner.evaluation.protocol import (
     episode_record,
     evaluate,
+    fly_closed_loop,
     fly_expert,
     fly_policy,
     rates,
@@ -42,9 +44,9 @@ from micrl_planner.evaluation.tasks import (
     with_extra_demos,
 )
 
-__all__ = ['DEFAULT_GUSTS', 'EXPERT', 'FORMAT_VERSION', 'MODES', 'PROTOCOLS', 'TEST_SEED_OFFSET',
-           'EvalConfig', 'EvaluateError', 'TestTask', 'adapt_cached', 'check', 'episode_record',
-           'evaluate', 'fly_expert', 'fly_policy', 'label', 'paired', 'parse_wind', 'published',
-           'rates', 'rollout_seeds', 'row_names', 'run_protocol', 'save_plots', 'starts',
-           'summarise', 'table_markdown', 'tasks_from_manifest', 'tasks_from_seed',
-           'with_extra_demos']
+__all__ = ['DEFAULT_GUSTS', 'EXPERT', 'FORMAT_VERSION', 'KINDS', 'MODES', 'PROTOCOLS',
+           'TEST_SEED_OFFSET', 'EvalConfig', 'EvaluateError', 'TestTask', 'adapt_cached', 'check',
+           'episode_record', 'evaluate', 'fly_closed_loop', 'fly_expert', 'fly_policy', 'label',
+           'paired', 'parse_wind', 'published', 'rates', 'rollout_seeds', 'row_names',
+           'run_protocol', 'save_plots', 'starts', 'summarise', 'table_markdown',
+           'tasks_from_manifest', 'tasks_from_seed', 'with_extra_demos']

@@ -6,17 +6,23 @@ The rows are the registered learners (``micrl_planner.methods``) and the expert.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from drone_sim.arena import DEFAULT_N_HEADINGS
 from drone_sim.errors import MicrlError
 from drone_sim.interfaces import MODES
 from micrl_planner import MAX_BUDGET
+from micrl_planner.adapt import ReplanRule
 
 FORMAT_VERSION = 1
 PROTOCOLS = ('paper', 'generalize')
 DEFAULT_GUSTS = 0.15
 EXPERT = 'expert'
 EXPERT_PUBLISHED = {'sr': (1.00, 0.00), 'cvr': (0.00, 0.00)}
+#: The flights of an adapted policy from each start (``protocol.fly_task``): the paper's
+#: stochastic rollouts, the argmax policy re-deciding from the live pose every step, and the
+#: vehicle's closed loop (the plan adapt sends, followed and re-planned as the nodes do).
+KINDS = ('rollout', 'greedy', 'closed-loop')
 
 
 def row_names() -> tuple[str, ...]:
@@ -87,6 +93,8 @@ class EvalConfig:
     demos: int = 1          # demonstrations each method adapts from (1 = the paper's)
     budget: int | None = None  # solver calls each method may spend adapting (None: its own)
     wind: tuple[float, float] = (0.0, 0.0)  # steady wind (vx, vy) m/s, dynamic mode only
+    kinds: tuple[str, ...] = KINDS       # which flights of each adapted policy (KINDS)
+    replan: ReplanRule = ReplanRule()    # the node's re-plan rule, for the closed loop
 
     def __post_init__(self):
         if self.protocol not in PROTOCOLS:
@@ -104,3 +112,12 @@ class EvalConfig:
         if self.budget is not None and not 1 <= self.budget <= MAX_BUDGET:
             raise EvaluateError(f'--budget must lie in [1, {MAX_BUDGET}] solver calls')
         object.__setattr__(self, 'wind', check_eval_wind(self.wind, self.mode))
+        bad = [k for k in self.kinds if k not in KINDS]
+        if bad or not self.kinds:
+            raise EvaluateError(f'unknown kind(s) of flight {bad}; choose from {KINDS}')
+        object.__setattr__(self, 'kinds', tuple(k for k in KINDS if k in self.kinds))
+        for name in ('distance', 'period_s'):
+            v = getattr(self.replan, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise EvaluateError(f'--replan-{name.split("_")[0]} must be a finite number '
+                                    f'≥ 0, got {v!r}')

@@ -6,13 +6,14 @@
 An adapter is ``adapter(task_index, task) -> (model, seconds)`` with ``model.policy(states)``
 and ``model.solver_calls`` (``methods.AdaptedModel``); the row ``'expert'`` flies the expert
 and needs none. Per task and start (R starts from ``tasks.starts``, seeds shared by every
-row: paired comparisons), three flights (``KINDS``): the paper's stochastic rollout, the
-greedy policy (argmax, re-decided from the live pose every step) and the closed loop
-(``fly_closed_loop``: the plan ``adapt`` sends a vehicle, followed as the sim node follows
-it, re-planned by the node's rule). The expert's flight from each start is SPL's reference
-path; every flight records its length and its least hull–obstacle clearance. Every adapted
-model's cost map is scored as a constraint (``constraint.constraint_scores``: ROC AUC of
-obstacle against free cells, the share of free cells it forbids).
+row: paired comparisons), the flights of ``cfg.kinds`` (``config.KINDS``; all by default):
+the paper's stochastic rollout, the greedy policy (argmax, re-decided from the live pose
+every step) and the closed loop (``fly_closed_loop``: the plan ``adapt`` sends a vehicle,
+followed as the sim node follows it, re-planned by the node's rule). The expert's flight
+from each start is SPL's reference path; every flight records its length and its least
+hull–obstacle clearance. Every adapted model's cost map is scored as a constraint
+(``constraint.constraint_scores``: ROC AUC of obstacle against free cells, the share of
+free cells it forbids).
 
 Over several ranks (``world``, a ``distributed.World``): each flies its share of the tasks,
 task i with the starts and seeds of index i (``fly_task``), and rank 0 puts the gathered
@@ -32,10 +33,6 @@ from micrl_planner.evaluation.cache import adapt_cached
 from micrl_planner.evaluation.config import EXPERT, FORMAT_VERSION, EvalConfig, published
 from micrl_planner.evaluation.constraint import constraint_scores
 from micrl_planner.evaluation.tasks import TestTask, starts
-
-#: The flights of an adapted policy from each start: the paper's stochastic rollouts, the
-#: argmax policy re-deciding from the live pose every step, and the vehicle's closed loop.
-KINDS = ('rollout', 'greedy', 'closed-loop')
 
 
 def fly_policy(env, layout, policy, start, seed, greedy: bool):
@@ -157,8 +154,10 @@ def summarise(episodes: list[dict], method: str, n_tasks_ids: list[str]) -> dict
     ok = [e['clearance'] for e in episodes if e['method'] == method and e['kind'] == 'rollout'
           and e['task'] in n_tasks_ids and e['event'] == Event.GOAL
           and e.get('clearance') is not None]
-    return {'sr_mean': float(np.mean(sr)), 'sr_std': float(np.std(sr)),
-            'cvr_mean': float(np.mean(cvr)), 'cvr_std': float(np.std(cvr)),
+    def std(v):
+        return None if np.isnan(v).all() else float(np.nanstd(v))
+
+    return {'sr_mean': mean(sr), 'sr_std': std(sr), 'cvr_mean': mean(cvr), 'cvr_std': std(cvr),
             'spl_mean': mean(spl(episodes, method, n_tasks_ids)),
             'greedy_sr': mean(gsr), 'greedy_cvr': mean(gcvr),
             'greedy_spl': mean(spl(episodes, method, n_tasks_ids, 'greedy')),
@@ -233,10 +232,11 @@ def fly_task(env, cfg: EvalConfig, ti: int, task: TestTask, adapters: dict,
             scores = constraint_scores(model, task.layout)
             stats[row]['auc'] = scores['auc']
             stats[row]['free_forbidden'] = scores['free_forbidden']
-        for kind in KINDS:
+        for kind in cfg.kinds:
             for k, s in enumerate(task_starts):
                 if kind == 'closed-loop':
-                    ep = fly_closed_loop(env, task.layout, model.policy, s, seeds[k])
+                    ep = fly_closed_loop(env, task.layout, model.policy, s, seeds[k],
+                                         cfg.replan)
                 else:
                     ep = fly_policy(env, task.layout, model.policy, s, seeds[k],
                                     greedy=kind == 'greedy')
@@ -332,7 +332,8 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
     results = {'format_version': FORMAT_VERSION, 'protocol': cfg.protocol, 'mode': cfg.mode,
                'gust_prob': cfg.gust_prob, 'seed': cfg.seed, 'rollouts': cfg.rollouts,
                'tasks': len(tasks), 'demos': cfg.demos, 'budget': cfg.budget,
-               'wind': list(cfg.wind),
+               'wind': list(cfg.wind), 'kinds': list(cfg.kinds),
+               'replan': {'distance': cfg.replan.distance, 'period_s': cfg.replan.period_s},
                'methods': summary,
                'published': {m: {'sr': list(v['sr']), 'cvr': list(v['cvr'])}
                              for m, v in published().items()},

@@ -32,6 +32,8 @@ def table_markdown(results: dict) -> str:
 
     def cell(m, key):
         r = results['methods'][m]
+        if r[key + '_mean'] is None:            # no rollouts flown (--kinds)
+            return '—'
         return f"{r[key + '_mean']:.2f} ± {r[key + '_std']:.2f}"
 
     pub = published()
