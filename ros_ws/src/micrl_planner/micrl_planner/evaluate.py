@@ -131,6 +131,9 @@ def parse_args(argv):
                    help="closed loop: re-plan when this far (m) off the plan (adapt's rule)")
     p.add_argument('--replan-period', type=float, default=ReplanRule.period_s,
                    help='closed loop: at most one new plan per this many simulated seconds')
+    p.add_argument('--margin', type=float, default=None,
+                   help='plan every method with its learned cost grown by this many metres '
+                        "(default: each model's, prior.PLAN_MARGIN unless its prior says)")
     p.add_argument('--out', default='results.json', help='results file (JSON) to write')
     p.add_argument('--plots', default='plots', help='folder for the PNG plots ("" for none)')
     p.add_argument('--budget', type=int, default=None,
@@ -197,7 +200,8 @@ def _config(args) -> EvalConfig:
                       wind=parse_wind(args.wind),
                       kinds=tuple(k.strip() for k in args.kinds.split(',') if k.strip()),
                       replan=ReplanRule(distance=args.replan_distance,
-                                        period_s=args.replan_period))
+                                        period_s=args.replan_period),
+                      margin=args.margin)
 
 
 def _main(argv=None) -> int:

@@ -32,6 +32,7 @@ import torch
 from drone_sim.arena import DEFAULT_N_HEADINGS
 from micrl_planner import checkpoint as ck
 from micrl_planner import solver as sv
+from micrl_planner.features import state_features
 from micrl_planner.icrl import IcrlConfig, Model
 from micrl_planner.lattice import Lattice
 from micrl_planner.meta import MetaConfig
@@ -46,6 +47,30 @@ MAX_PARAM = 1e4
 MAX_LOG_STEP = 30.0
 #: the largest planning weight κ a prior may carry
 MAX_COST_WEIGHT = 100.0
+#: the clearance margin (m) by which the learned cost is grown before planning
+#: (``AdaptedModel``), and the largest a prior may carry
+PLAN_MARGIN = 0.0
+MAX_MARGIN = 1.0
+
+
+def margin_offsets(margin: float) -> np.ndarray:
+    """The offsets (K, 2) over which ``AdaptedModel`` grows the learned cost by ``margin``
+    (m): the origin, and rings of 16 directions every 0.1 m out to the margin (0.1 m, the
+    lattice step, so that no lattice cell within the margin is skipped)."""
+    out = [np.zeros((1, 2))]
+    n = int(np.ceil(margin / POLICY_RESOLUTION - 1e-9))
+    ang = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
+    for k in range(1, n + 1):
+        rad = margin * k / n
+        out.append(rad * np.stack([np.cos(ang), np.sin(ang)], axis=1))
+    return np.concatenate(out)
+
+
+def plan_margin(config: dict) -> float:
+    """The planning margin (m): config['plan']['margin'] where the prior carries one, else
+    ``PLAN_MARGIN`` (the vehicle's, the same for every method)."""
+    plan = config.get('plan') or {}
+    return float(plan.get('margin', PLAN_MARGIN))
 
 
 def plan_weight(config: dict, method: str) -> float:
@@ -118,6 +143,9 @@ class Prior:
             kappa = plan_weight(cfg, self.method)
             if not 0.0 < kappa <= MAX_COST_WEIGHT:      # False for NaN too
                 return f'planning cost weight {kappa} outside (0, {MAX_COST_WEIGHT:g}]'
+            margin = plan_margin(cfg)
+            if not 0.0 <= margin <= MAX_MARGIN:
+                return f'planning margin {margin} m outside [0, {MAX_MARGIN:g}]'
             if not (0.05 <= float(cfg['resolution']) <= 1.0 and 0 < float(cfg['gamma']) < 1):
                 return 'resolution or gamma out of range'
         except (KeyError, TypeError, ValueError) as exc:
@@ -184,18 +212,48 @@ class AdaptedModel:
     policy plans with the cost weighted by ``cost_weight`` κ (module docstring)."""
 
     def __init__(self, method: str, model: Model, theta: torch.Tensor, eta: torch.Tensor,
-                 goal_box, gamma: float, solver_calls: int, cost_weight: float = 1.0):
+                 goal_box, gamma: float, solver_calls: int, cost_weight: float = 1.0,
+                 margin: float = 0.0):
+        if not 0.0 <= margin <= MAX_MARGIN:             # False for NaN too
+            raise ValueError(f'planning margin {margin} m outside [0, {MAX_MARGIN:g}]')
         self.method = method
         self.model = model
         self.theta = theta.detach()
         self.eta = eta.detach()
         self.goal_box = tuple(goal_box)
+        self.gamma = float(gamma)
         self.cost_weight = float(cost_weight)
+        self.margin = float(margin)
         self.task = sv.Task.build(model.lattice, goal_box, gamma)
         with torch.no_grad():
-            r, c = self._maps()
+            r = self.model.r(self.theta, self.model.F)
+            c = self._inflated_c(self.model.lattice.centres)
         self.solution = sv.soft_solve(r, self.cost_weight * c, self.task)
         self.solver_calls = int(solver_calls) + 1
+
+    def with_margin(self, margin: float) -> 'AdaptedModel':
+        """The same adapted networks planned with another margin (one more 0.1 m solve, not
+        counted: the margin is the vehicle's, not the learner's)."""
+        if margin == self.margin:
+            return self
+        out = AdaptedModel(self.method, self.model, self.theta, self.eta, self.goal_box,
+                           self.gamma, self.solver_calls - 1, self.cost_weight, margin)
+        out.__dict__.update({k: v for k, v in self.__dict__.items() if k not in out.__dict__})
+        return out
+
+    def _inflated_c(self, states) -> torch.Tensor:
+        """c(s, a) (N, A) at states (N, ≥2), or with a margin m the largest c(s + o, a) over
+        the offsets o of ``margin_offsets(m)``: the learned cost grown by m, as a costmap's
+        inflation grows an obstacle, so that plans keep m from what it marks as costly."""
+        lat = self.model.lattice
+        s = np.asarray(states, dtype=float)
+        dtype = self.model.F.dtype
+        vals = []
+        for o in margin_offsets(self.margin):
+            moved = s.copy()
+            moved[:, :2] += o
+            vals.append(self.model.c(self.eta, state_features(moved, lat.heading, dtype)))
+        return torch.stack(vals).amax(0)
 
     @classmethod
     def from_params(cls, method: str, config: dict, theta: torch.Tensor, eta: torch.Tensor,
@@ -207,7 +265,8 @@ class AdaptedModel:
         fine = build_model(config, resolution=POLICY_RESOLUTION,
                            use_cost=get(method).learns_cost)
         out = cls(method, fine, theta.to(fine.dtype), eta.to(fine.dtype), goal_box,
-                  config['gamma'], solver_calls, plan_weight(config, method))
+                  config['gamma'], solver_calls, plan_weight(config, method),
+                  plan_margin(config))
         out.config = config
         return out
 
@@ -221,14 +280,13 @@ class AdaptedModel:
     def c_fn(self, f):
         return self.model.c(self.eta, f)
 
-    def _planned_c(self, f):
-        return self.cost_weight * self.model.c(self.eta, f)
-
     def policy(self, states) -> np.ndarray:
-        """π(a | s) (N, A) at continuous states (N, 3) (rows sum to 1), of r − κ·c."""
+        """π(a | s) (N, A) at continuous states (N, 3) (rows sum to 1), of r − κ·c (c grown
+        by the margin)."""
         s = np.atleast_2d(np.asarray(states, dtype=float))
         with torch.no_grad():
-            p = policy_at(self.solution, self.r_fn, self._planned_c, s).double().numpy()
+            planned = self.cost_weight * self._inflated_c(s)     # of these states (N, A)
+            p = policy_at(self.solution, self.r_fn, lambda f: planned, s).double().numpy()
         return p / p.sum(axis=1, keepdims=True)
 
     def _grid(self, m: torch.Tensor, reduce: str) -> np.ndarray:

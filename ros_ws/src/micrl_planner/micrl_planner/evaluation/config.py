@@ -95,6 +95,7 @@ class EvalConfig:
     wind: tuple[float, float] = (0.0, 0.0)  # steady wind (vx, vy) m/s, dynamic mode only
     kinds: tuple[str, ...] = KINDS       # which flights of each adapted policy (KINDS)
     replan: ReplanRule = ReplanRule()    # the node's re-plan rule, for the closed loop
+    margin: float | None = None          # planning margin (m) for every row (None: theirs)
 
     def __post_init__(self):
         if self.protocol not in PROTOCOLS:
@@ -116,6 +117,8 @@ class EvalConfig:
         if bad or not self.kinds:
             raise EvaluateError(f'unknown kind(s) of flight {bad}; choose from {KINDS}')
         object.__setattr__(self, 'kinds', tuple(k for k in KINDS if k in self.kinds))
+        if self.margin is not None and not 0.0 <= self.margin <= 1.0:   # False for NaN
+            raise EvaluateError(f'--margin must lie in [0, 1] m, got {self.margin!r}')
         for name in ('distance', 'period_s'):
             v = getattr(self.replan, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):

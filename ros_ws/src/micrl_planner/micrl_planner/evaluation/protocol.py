@@ -55,9 +55,9 @@ def fly_closed_loop(env, layout, policy, start, seed, rule=None):
     (``env.follow_step``, the controller tracking each step in dynamic mode), a new plan from
     the live pose whenever the node's rule says so (``adapt.replan_due``: off the plan by more
     than ``distance``, at most every ``period_s`` of simulated time); ``rule``: the node's
-    ``adapt.ReplanRule`` (default: its defaults). A drone left at the
-    end of a plan short of the goal, or with no plan it may fly, would hover there until the
-    vehicle's time runs out: the flight ends as a timeout."""
+    ``adapt.ReplanRule`` (default: its defaults). A drone left at the end of a plan short of
+    the goal, or with no plan it may fly, would hover there until the vehicle's time runs
+    out: the flight ends as a timeout."""
     from drone_sim.arena import ARENA
     from drone_sim.env import follow_step
     from drone_sim.episode import Episode
@@ -154,6 +154,7 @@ def summarise(episodes: list[dict], method: str, n_tasks_ids: list[str]) -> dict
     ok = [e['clearance'] for e in episodes if e['method'] == method and e['kind'] == 'rollout'
           and e['task'] in n_tasks_ids and e['event'] == Event.GOAL
           and e.get('clearance') is not None]
+
     def std(v):
         return None if np.isnan(v).all() else float(np.nanstd(v))
 
@@ -225,6 +226,8 @@ def fly_task(env, cfg: EvalConfig, ti: int, task: TestTask, adapters: dict,
             bar.update()
             continue
         model, secs = adapter(ti, task)
+        if cfg.margin is not None and isinstance(model, AdaptedModel):
+            model = model.with_margin(cfg.margin)
         stats[row] = {'adapt_s': secs, 'solver_calls': model.solver_calls}
         if keep_models:
             models[(row, task.task_id)] = model
@@ -334,6 +337,7 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
                'tasks': len(tasks), 'demos': cfg.demos, 'budget': cfg.budget,
                'wind': list(cfg.wind), 'kinds': list(cfg.kinds),
                'replan': {'distance': cfg.replan.distance, 'period_s': cfg.replan.period_s},
+               'margin': cfg.margin,
                'methods': summary,
                'published': {m: {'sr': list(v['sr']), 'cvr': list(v['cvr'])}
                              for m, v in published().items()},

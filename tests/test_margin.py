@@ -1,0 +1,75 @@
+"""The planning margin (``prior.plan_margin``, ``AdaptedModel.with_margin``): the vehicle plans
+with the learned cost grown by m metres (the largest c within m of each state), like a
+costmap's inflation; the learned maps, the solver calls and m = 0 are unchanged."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from drone_sim.arena import Layout
+from micrl_planner import solver as sv
+from micrl_planner.features import state_features
+from micrl_planner.methods import AdaptedModel, build_model, default_config, load_default_prior
+from micrl_planner.prior import PLAN_MARGIN, margin_offsets, plan_margin
+
+LAYOUT = Layout(goal=(5.0, 10.5), obstacle=(1.0, 4.5))
+
+
+def model(margin=None) -> AdaptedModel:
+    cfg = dict(default_config(fourier=4))
+    if margin is not None:
+        cfg['plan'] = {'margin': margin}
+    theta, omega = build_model(cfg).initial()
+    torch.manual_seed(0)
+    omega = omega + 0.5 * torch.randn_like(omega)        # a cost that varies over the arena
+    return AdaptedModel.from_params('micrl', cfg, theta, omega, LAYOUT.goal_box(), 0)
+
+
+def test_offsets_cover_the_margin_every_lattice_step():
+    assert np.array_equal(margin_offsets(0.0), np.zeros((1, 2)))
+    off = margin_offsets(0.3)
+    radii = np.linalg.norm(off, axis=1)
+    assert len(off) == 1 + 3 * 16 and np.allclose(sorted(set(np.round(radii, 9))),
+                                                  [0.0, 0.1, 0.2, 0.3])
+
+
+def test_the_planned_cost_is_the_largest_within_the_margin():
+    flat, grown = model(), model(0.2)
+    assert (flat.margin, grown.margin) == (PLAN_MARGIN, 0.2)
+    states = np.array([[3.0, 3.0, 1.0], [5.5, 7.0, 1.0]])
+    lat = flat.model.lattice
+    each = torch.stack([flat.model.c(flat.eta, state_features(states[:, :2] + o, lat.heading))
+                        for o in margin_offsets(0.2)])
+    assert torch.allclose(grown._inflated_c(states), each.amax(0).to(grown.model.F.dtype))
+    assert (grown._inflated_c(states) >= flat._inflated_c(states) - 1e-6).all()
+    r = grown.model.r(grown.theta, grown.model.F)
+    direct = sv.soft_solve(r, grown.cost_weight * grown._inflated_c(lat.centres), grown.task)
+    assert torch.allclose(grown.solution.V, direct.V)
+    assert not np.allclose(flat.policy(states), grown.policy(states), atol=1e-4)
+    # what was learned, and what was spent, is unchanged
+    assert np.array_equal(flat.cost_map(), grown.cost_map(), equal_nan=True)
+    assert flat.solver_calls == grown.solver_calls
+
+
+def test_with_margin_replans_the_same_networks():
+    flat = model()
+    assert flat.with_margin(flat.margin) is flat
+    grown = flat.with_margin(0.2)
+    again = model(0.2)
+    assert grown.margin == 0.2 and grown.solver_calls == flat.solver_calls
+    assert torch.equal(grown.solution.V, again.solution.V)
+    assert getattr(grown, 'config', None) is flat.config     # what from_params attached
+    with pytest.raises(ValueError, match='margin'):
+        flat.with_margin(-0.1)
+
+
+@pytest.mark.parametrize('bad', [-0.1, 1.5, float('nan')])
+def test_a_prior_with_a_bad_margin_is_refused(bad):
+    shipped = load_default_prior('micrl')
+    assert plan_margin(shipped.config) == PLAN_MARGIN
+    broken = dataclasses.replace(shipped, config=dict(shipped.config, plan={'margin': bad}))
+    assert 'planning margin' in broken.problem()
