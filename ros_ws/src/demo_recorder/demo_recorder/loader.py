@@ -17,6 +17,22 @@ arc-length resampling at 0.1 m; unlike a running arc-length sum it does not accu
 sensor noise, so millimetre jitter while hovering adds no states. The heading of state k is
 the member of the shared heading set nearest in angle to s_{k+1} − s_k.
 
+Preparation (``prepare_demonstration``, the pure functions of ``demo_recorder.clean``): a
+flight as a pilot flies it is not the expert's corridor, so before the headings are taken
+every pose is put on the flight plane z = ARENA.altitude (the paper fixes z; take-off,
+climbs and landing keep their horizontal track), gaps between consecutive poses are bridged
+by the straight line up to 1 m and refused beyond, and the resampling erases loops: when a
+state comes within one step of a state kept earlier (not its predecessor), the states since
+that visit are cut and resampling goes on from it (self-crossings, returns along the same
+corridor, overshoots flown back, hovers that drift more than a step and back). What was cut
+is kept in a ``Cleaning`` record (``load_prepared``; logged as a warning when a loop was
+cut or a gap bridged). A demonstration that cannot be used is a BagError naming why: a gap
+over 1 m, the hull in a wall (centre outside ``ARENA.free_bounds()``) or in the bag's
+obstacle, fewer than two states left, or, without a layout, a flight that ends so near its
+start that its goal square (one step past the last state) holds the start. An expert's
+flight (kinematic mode, or dynamic without gusts) is unchanged by all of this
+(tests/test_imperfect_demos.py).
+
 Which topic holds the poses (``pose_topic_of``), unless the caller names one: /drone/pose;
 else the one topic ending in /drone/pose (a recording under a namespace: /uav1/drone/pose);
 else the one geometry_msgs/PoseStamped topic (a real drone's bag, e.g. MAVROS's
@@ -28,13 +44,13 @@ error naming them. The layout comes from the /arena/markers beside the pose topi
 from __future__ import annotations
 
 import logging
-import math
 import pathlib
 
 import numpy as np
 import yaml
 
 from demo_recorder.bag import MARKERS_TOPIC, MARKERS_TYPE, POSE_TOPIC, POSE_TYPE, typestore
+from demo_recorder.clean import Cleaning, check_goal_apart, prepare, resample
 from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, headings, nearest_heading
 from drone_sim.episode import Demonstration
 from drone_sim.errors import MicrlError
@@ -42,8 +58,6 @@ from drone_sim.errors import MicrlError
 log = logging.getLogger(__name__)
 
 _MCAP_MAGIC = b'\x89MCAP0\r\n'
-#: A sample this close (m) to a full step counts as one (float round-off of 0.1 m moves).
-_TOL = 1e-6
 _YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 
 
@@ -205,58 +219,66 @@ def resample_path(xyz: np.ndarray, step: float = ARENA.step) -> np.ndarray:
 
     s_0 = xyz[0]; s_{k+1} is the first point of the polyline after s_k with
     ‖(x, y) − (x_k, y_k)‖ = step (see module docstring); a sample within 1 µm of a full step
-    counts as reaching it, so exact 0.1 m moves map onto their own samples. K ≥ 1.
+    counts as reaching it, so exact 0.1 m moves map onto their own samples. K ≥ 1. No loop
+    is cut (``demo_recorder.clean.resample`` with a loop radius does that).
     """
-    xyz = np.asarray(xyz, dtype=float)
-    states = [xyz[0].copy()]
-    cur = xyz[0].copy()
-    a = xyz[0].copy()
-    s2 = step * step
-    reach2 = (step - _TOL) ** 2
-    for b in xyz[1:]:
-        while (b[0] - cur[0]) ** 2 + (b[1] - cur[1]) ** 2 >= reach2:
-            # |a + u (b - a) - cur|² = step² on the horizontal plane, root in [0, 1].
-            d = b[:2] - a[:2]
-            f = a[:2] - cur[:2]
-            qa = float(d @ d)
-            qb = 2.0 * float(f @ d)
-            qc = float(f @ f) - s2
-            u = (-qb + math.sqrt(max(qb * qb - 4.0 * qa * qc, 0.0))) / (2.0 * qa)
-            u = min(max(u, 0.0), 1.0)
-            cur = a + u * (b - a)
-            states.append(cur.copy())
-            a = cur.copy()
-        a = b
-    return np.asarray(states)
+    return resample(xyz, step)[0]
+
+
+def prepare_demonstration(t_ns, xyz: np.ndarray, n_headings: int = DEFAULT_N_HEADINGS,
+                          layout=None, source: str = '') -> tuple[Demonstration, Cleaning]:
+    """Time-ordered poses t_ns (N,), xyz (N, 3) → (Demonstration, what cleaning did).
+
+    ``demo_recorder.clean.prepare`` (z projected to the flight plane, gaps bridged or refused,
+    loops cut, hull checked), then the heading of each state: states (T, 3) and their nearest
+    shared headings (T, 3), T = K − 1. Without a layout the goal square past the last state
+    must leave out the start (``clean.check_goal_apart``). CleaningError (a ValueError, one
+    line) for a stream that cannot be used.
+    """
+    h = headings(n_headings)
+    s, record = prepare(t_ns, xyz, layout)
+    idx = [nearest_heading(d, n_headings) for d in np.diff(s, axis=0)]
+    demo = Demonstration(states=s[:-1], actions=h[idx], layout=layout, source=source)
+    if layout is None:
+        check_goal_apart(demo.states[0], demo.states[-1] + ARENA.step * demo.actions[-1])
+    return demo, record
 
 
 def demonstration_from_poses(xyz: np.ndarray, n_headings: int = DEFAULT_N_HEADINGS,
                              layout=None, source: str = '') -> Demonstration:
-    """Resampled states (T, 3) and their nearest shared headings (T, 3), T = K − 1.
+    """The Demonstration of poses xyz (N, 3) in time order (``prepare_demonstration``).
 
     A stream that never moves a full step gives no transition: ValueError.
     """
-    h = headings(n_headings)
-    s = resample_path(xyz)
-    if s.shape[0] < 2:
-        raise ValueError(f'the poses never move {ARENA.step} m from the first one')
-    idx = [nearest_heading(d, n_headings) for d in np.diff(s, axis=0)]
-    return Demonstration(states=s[:-1], actions=h[idx], layout=layout, source=source)
+    return prepare_demonstration(np.arange(len(xyz)), xyz, n_headings, layout, source)[0]
+
+
+def load_prepared(path, n_headings: int = DEFAULT_N_HEADINGS,
+                  topic: str | None = None) -> tuple[Demonstration, Cleaning]:
+    """``load_demonstration``'s demonstration and the record of its cleaning (Cleaning)."""
+    t_ns, xyz, layout = read_poses(path, topic)
+    check_poses(path, xyz)
+    try:
+        return prepare_demonstration(t_ns, xyz, n_headings, layout, source=str(path))
+    except ValueError as err:
+        raise BagError(path, str(err)) from None
 
 
 def load_demonstration(path, n_headings: int = DEFAULT_N_HEADINGS,
                        topic: str | None = None) -> Demonstration:
     """One bag → Demonstration(states (T, 3), actions (T, 3), layout | None, source=str(path)).
 
-    ``topic``: the pose topic; None finds it (module docstring).
+    ``topic``: the pose topic; None finds it (module docstring). The poses are cleaned as
+    ``demo_recorder.clean`` says (z on the flight plane, loops cut); a cut loop or a bridged
+    gap is logged as a warning (one line: ``Cleaning.summary``), the rest at info level.
 
     Raises BagError (one line naming the file and the problem) for a missing path, a
     non-bag, a truncated or corrupt MCAP, a missing pose topic or one of the wrong type,
-    fewer than two poses, NaN poses, or poses outside the arena.
+    fewer than two poses, NaN poses, poses outside the arena, and a demonstration that cannot
+    be used (module docstring: a gap over 1 m, a hull in a wall or the known obstacle, a
+    flight without a layout that ends where it started).
     """
-    _, xyz, layout = read_poses(path, topic)
-    check_poses(path, xyz)
-    try:
-        return demonstration_from_poses(xyz, n_headings, layout, source=str(path))
-    except ValueError as err:
-        raise BagError(path, str(err)) from None
+    demo, record = load_prepared(path, n_headings, topic)
+    log.log(logging.WARNING if record.changed else logging.INFO, '%s: %s', path,
+            record.summary())
+    return demo
