@@ -13,8 +13,14 @@ import torch
 from drone_sim.arena import Layout
 from micrl_planner import solver as sv
 from micrl_planner.features import state_features
-from micrl_planner.methods import AdaptedModel, build_model, default_config, load_default_prior
-from micrl_planner.prior import PLAN_MARGIN, margin_offsets, plan_margin
+from micrl_planner.methods import (
+    AdaptedModel,
+    build_model,
+    default_config,
+    get,
+    load_default_prior,
+)
+from micrl_planner.prior import margin_offsets, plan_margin
 
 LAYOUT = Layout(goal=(5.0, 10.5), obstacle=(1.0, 4.5))
 
@@ -29,26 +35,33 @@ def model(margin=None) -> AdaptedModel:
     return AdaptedModel.from_params('micrl', cfg, theta, omega, LAYOUT.goal_box(), 0)
 
 
-def test_offsets_cover_the_margin_every_lattice_step():
+def test_offsets_are_the_lattice_vectors_within_the_margin():
     assert np.array_equal(margin_offsets(0.0), np.zeros((1, 2)))
     off = margin_offsets(0.3)
-    radii = np.linalg.norm(off, axis=1)
-    assert len(off) == 1 + 3 * 16 and np.allclose(sorted(set(np.round(radii, 9))),
-                                                  [0.0, 0.1, 0.2, 0.3])
+    assert len(off) == 29 and np.array_equal(off[0], [0.0, 0.0])       # Gauss's circle, r = 3
+    assert np.linalg.norm(off, axis=1).max() <= 0.3 + 1e-9
+    assert np.allclose(off / 0.1, np.rint(off / 0.1))
+
+
+def test_the_lattice_and_the_continuous_grown_cost_agree():
+    grown = model(0.2)
+    lat = grown.model.lattice
+    assert torch.allclose(grown._lattice_c(), grown._inflated_c(lat.centres), atol=1e-5)
 
 
 def test_the_planned_cost_is_the_largest_within_the_margin():
-    flat, grown = model(), model(0.2)
-    assert (flat.margin, grown.margin) == (PLAN_MARGIN, 0.2)
+    flat, grown = model(0.0), model(0.2)
+    assert model().margin == get('micrl').margin          # the registry's, none in the config
+    assert (flat.margin, grown.margin) == (0.0, 0.2)
     states = np.array([[3.0, 3.0, 1.0], [5.5, 7.0, 1.0]])
     lat = flat.model.lattice
     each = torch.stack([flat.model.c(flat.eta, state_features(states[:, :2] + o, lat.heading))
-                        for o in margin_offsets(0.2)])
+                        for o in margin_offsets(0.2)])        # all inside the free arena
     assert torch.allclose(grown._inflated_c(states), each.amax(0).to(grown.model.F.dtype))
     assert (grown._inflated_c(states) >= flat._inflated_c(states) - 1e-6).all()
     r = grown.model.r(grown.theta, grown.model.F)
     direct = sv.soft_solve(r, grown.cost_weight * grown._inflated_c(lat.centres), grown.task)
-    assert torch.allclose(grown.solution.V, direct.V)
+    assert torch.allclose(grown.solution.V, direct.V, atol=1e-4)
     assert not np.allclose(flat.policy(states), grown.policy(states), atol=1e-4)
     # what was learned, and what was spent, is unchanged
     assert np.array_equal(flat.cost_map(), grown.cost_map(), equal_nan=True)
@@ -56,7 +69,7 @@ def test_the_planned_cost_is_the_largest_within_the_margin():
 
 
 def test_with_margin_replans_the_same_networks():
-    flat = model()
+    flat = model(0.0)
     assert flat.with_margin(flat.margin) is flat
     grown = flat.with_margin(0.2)
     again = model(0.2)
@@ -70,6 +83,7 @@ def test_with_margin_replans_the_same_networks():
 @pytest.mark.parametrize('bad', [-0.1, 1.5, float('nan')])
 def test_a_prior_with_a_bad_margin_is_refused(bad):
     shipped = load_default_prior('micrl')
-    assert plan_margin(shipped.config) == PLAN_MARGIN
+    assert plan_margin(shipped.config, 'micrl') == get('micrl').margin
+    assert plan_margin({'plan': {'margin': 0.25}}, 'icrl') == 0.25
     broken = dataclasses.replace(shipped, config=dict(shipped.config, plan={'margin': bad}))
     assert 'planning margin' in broken.problem()

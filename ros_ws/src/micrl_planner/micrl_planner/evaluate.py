@@ -133,7 +133,7 @@ def parse_args(argv):
                    help='closed loop: at most one new plan per this many simulated seconds')
     p.add_argument('--margin', type=float, default=None,
                    help='plan every method with its learned cost grown by this many metres '
-                        "(default: each model's, prior.PLAN_MARGIN unless its prior says)")
+                        "(default: each method's validated margin unless its prior carries one)")
     p.add_argument('--out', default='results.json', help='results file (JSON) to write')
     p.add_argument('--plots', default='plots', help='folder for the PNG plots ("" for none)')
     p.add_argument('--budget', type=int, default=None,

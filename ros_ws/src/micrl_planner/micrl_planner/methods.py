@@ -69,6 +69,9 @@ class Method:
     #: κ, the planning weight of the learned cost where the config carries none
     #: (``prior.plan_weight``; chosen on validation layouts, README)
     cost_weight: float = 1.0
+    #: the planning margin (m) by which the learned cost is grown where the config carries
+    #: none (``prior.plan_margin``; chosen on validation layouts in dynamic mode, README)
+    margin: float = 0.0
 
     @property
     def trainable(self) -> bool:

@@ -29,7 +29,7 @@ import pathlib
 import numpy as np
 import torch
 
-from drone_sim.arena import DEFAULT_N_HEADINGS
+from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS
 from micrl_planner import checkpoint as ck
 from micrl_planner import solver as sv
 from micrl_planner.features import state_features
@@ -47,30 +47,29 @@ MAX_PARAM = 1e4
 MAX_LOG_STEP = 30.0
 #: the largest planning weight κ a prior may carry
 MAX_COST_WEIGHT = 100.0
-#: the clearance margin (m) by which the learned cost is grown before planning
-#: (``AdaptedModel``), and the largest a prior may carry
-PLAN_MARGIN = 0.0
+#: the largest clearance margin (m) by which the learned cost may be grown before planning
 MAX_MARGIN = 1.0
 
 
 def margin_offsets(margin: float) -> np.ndarray:
     """The offsets (K, 2) over which ``AdaptedModel`` grows the learned cost by ``margin``
-    (m): the origin, and rings of 16 directions every 0.1 m out to the margin (0.1 m, the
-    lattice step, so that no lattice cell within the margin is skipped)."""
-    out = [np.zeros((1, 2))]
-    n = int(np.ceil(margin / POLICY_RESOLUTION - 1e-9))
-    ang = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
-    for k in range(1, n + 1):
-        rad = margin * k / n
-        out.append(rad * np.stack([np.cos(ang), np.sin(ang)], axis=1))
-    return np.concatenate(out)
+    (m): the vectors of the 0.1 m lattice no longer than the margin, the origin first (so a
+    lattice state's grown cost is the largest over the lattice states within the margin)."""
+    n = int(np.floor(margin / POLICY_RESOLUTION + 1e-9))
+    k = np.arange(-n, n + 1)
+    ij = np.stack(np.meshgrid(k, k), axis=-1).reshape(-1, 2)
+    ij = ij[(ij ** 2).sum(1) <= n * n + 1e-9]
+    ij = ij[np.argsort((ij ** 2).sum(1), kind='stable')]
+    return POLICY_RESOLUTION * ij.astype(float)
 
 
-def plan_margin(config: dict) -> float:
+def plan_margin(config: dict, method: str) -> float:
     """The planning margin (m): config['plan']['margin'] where the prior carries one, else
-    ``PLAN_MARGIN`` (the vehicle's, the same for every method)."""
+    the method's validated default (``methods.Method.margin``)."""
+    from micrl_planner.methods import get
+
     plan = config.get('plan') or {}
-    return float(plan.get('margin', PLAN_MARGIN))
+    return float(plan.get('margin', get(method).margin))
 
 
 def plan_weight(config: dict, method: str) -> float:
@@ -143,7 +142,7 @@ class Prior:
             kappa = plan_weight(cfg, self.method)
             if not 0.0 < kappa <= MAX_COST_WEIGHT:      # False for NaN too
                 return f'planning cost weight {kappa} outside (0, {MAX_COST_WEIGHT:g}]'
-            margin = plan_margin(cfg)
+            margin = plan_margin(cfg, self.method)
             if not 0.0 <= margin <= MAX_MARGIN:
                 return f'planning margin {margin} m outside [0, {MAX_MARGIN:g}]'
             if not (0.05 <= float(cfg['resolution']) <= 1.0 and 0 < float(cfg['gamma']) < 1):
@@ -227,7 +226,7 @@ class AdaptedModel:
         self.task = sv.Task.build(model.lattice, goal_box, gamma)
         with torch.no_grad():
             r = self.model.r(self.theta, self.model.F)
-            c = self._inflated_c(self.model.lattice.centres)
+            c = self._lattice_c()
         self.solution = sv.soft_solve(r, self.cost_weight * c, self.task)
         self.solver_calls = int(solver_calls) + 1
 
@@ -243,17 +242,43 @@ class AdaptedModel:
 
     def _inflated_c(self, states) -> torch.Tensor:
         """c(s, a) (N, A) at states (N, ≥2), or with a margin m the largest c(s + o, a) over
-        the offsets o of ``margin_offsets(m)``: the learned cost grown by m, as a costmap's
-        inflation grows an obstacle, so that plans keep m from what it marks as costly."""
-        lat = self.model.lattice
+        the offsets o of ``margin_offsets(m)`` that stay in the free arena: the learned cost
+        grown by m, as a costmap's inflation grows an obstacle, so that plans keep m from
+        what it marks as costly."""
         s = np.asarray(states, dtype=float)
-        dtype = self.model.F.dtype
-        vals = []
-        for o in margin_offsets(self.margin):
-            moved = s.copy()
-            moved[:, :2] += o
-            vals.append(self.model.c(self.eta, state_features(moved, lat.heading, dtype)))
-        return torch.stack(vals).amax(0)
+        offsets = margin_offsets(self.margin)
+        moved = np.repeat(s[None], len(offsets), axis=0)            # (K, N, d), one batch
+        moved[:, :, :2] += offsets[:, None, :]
+        f = state_features(moved.reshape(-1, s.shape[1]), self.model.lattice.heading,
+                           self.model.F.dtype)
+        c = self.model.c(self.eta, f).reshape(len(offsets), len(s), -1)
+        if len(offsets) > 1:
+            x_lo, x_hi, y_lo, y_hi = ARENA.free_bounds()
+            eps = 1e-9
+            out = ~((moved[..., 0] >= x_lo - eps) & (moved[..., 0] <= x_hi + eps)
+                    & (moved[..., 1] >= y_lo - eps) & (moved[..., 1] <= y_hi + eps))
+            c = c.masked_fill(torch.as_tensor(out)[..., None], -torch.inf)
+        return c.amax(0)
+
+    def _lattice_c(self) -> torch.Tensor:
+        """``_inflated_c`` at every lattice state (S, A), from one network pass: the grown
+        cost is the largest over shifted copies of the (ny, nx, A) grid."""
+        c = self.model.c(self.eta, self.model.F)
+        if self.margin == 0.0:
+            return c
+        lat = self.model.lattice
+        if lat.resolution != POLICY_RESOLUTION:
+            return self._inflated_c(lat.centres)
+        ny, nx = lat.shape
+        grid = c.reshape(ny, nx, -1)
+        out = grid.clone()
+        for dx, dy in np.rint(margin_offsets(self.margin) / POLICY_RESOLUTION).astype(int):
+            shifted = torch.full_like(grid, -torch.inf)
+            ys, yd = slice(max(dy, 0), ny + min(dy, 0)), slice(max(-dy, 0), ny + min(-dy, 0))
+            xs, xd = slice(max(dx, 0), nx + min(dx, 0)), slice(max(-dx, 0), nx + min(-dx, 0))
+            shifted[yd, xd] = grid[ys, xs]        # shifted[i, j] = grid[i + dy, j + dx]
+            out = torch.maximum(out, shifted)
+        return out.reshape(ny * nx, -1)
 
     @classmethod
     def from_params(cls, method: str, config: dict, theta: torch.Tensor, eta: torch.Tensor,
@@ -266,7 +291,7 @@ class AdaptedModel:
                            use_cost=get(method).learns_cost)
         out = cls(method, fine, theta.to(fine.dtype), eta.to(fine.dtype), goal_box,
                   config['gamma'], solver_calls, plan_weight(config, method),
-                  plan_margin(config))
+                  plan_margin(config, method))
         out.config = config
         return out
 
