@@ -113,6 +113,7 @@ class Micrl(Method):
     name, label = 'micrl', 'M-ICRL'
     published = {'sr': (0.96, 0.02), 'cvr': (0.02, 0.02)}
     cost_weight = 3.0            # bench/cost_weight.py on validation (seed 2), README
+    margin = 0.1                 # evaluate --margin, closed loop, dynamic + gusts, validation
 
     def effective_budget(self, prior, budget, config):
         if budget is None:
