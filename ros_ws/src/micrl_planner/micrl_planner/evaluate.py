@@ -1,9 +1,15 @@
 """`evaluate`: headless episodes → SR / CVR for the registered methods and the expert (CLI).
 
 For each test layout: its one demonstration bag (``--demos N``: plus N − 1 more flown by the
-expert from the demonstration start distribution), each method adapted from it, R stochastic
-rollouts of the adapted soft policy plus the greedy plan, all flown in the PyBullet simulator
-(drone_sim), events counted. Prints the paper's Table 1 drone row in Markdown beside ours.
+expert from the demonstration start distribution), each method adapted from it and, from each
+of R starts, the flights of ``--kinds`` (default all three): a stochastic rollout of the
+adapted soft policy (the paper's), the greedy policy (argmax, re-decided from the live pose
+every step) and the closed loop (the plan ``adapt`` sends, followed as the sim node follows
+it, re-planned from the live pose by the node's rule ``--replan-distance`` /
+``--replan-period``), all flown in the PyBullet simulator (drone_sim), events counted.
+``--margin M`` plans every method with its learned cost grown by M metres (default: each
+method's validated margin, ``methods.Method.margin``). Prints the paper's Table 1 drone row
+in Markdown beside ours.
 
 Protocols (issue 5):
 - ``paper``: starts from the demonstration start distribution (design.md), as Table 1.
@@ -21,23 +27,26 @@ results.json (format_version 1)::
 
     {"format_version": 1, "protocol": str, "mode": str, "gust_prob": float, "seed": int,
      "rollouts": int, "tasks": int, "budget": int | null, "wind": [vx, vy] (m/s),
+     "kinds": [str], "replan": {"distance": m, "period_s": s}, "margin": m | null,
      "methods": {name: {"sr_mean", "sr_std", "cvr_mean", "cvr_std", "spl_mean",
-                        "greedy_sr", "greedy_cvr", "greedy_spl", "clearance_min",
+                        "greedy_sr", "greedy_cvr", "greedy_spl", "closed_sr",
+                        "closed_cvr", "closed_spl", "clearance_min",
                         "clearance_median", "solver_calls", "adapt_s",
                         "constraint_auc", "constraint_auc_std", "constraint_auc_tasks",
                         "free_forbidden"}},
      "published": {name: {"sr": [mean, std], "cvr": [mean, std]}},
      "episodes": [{"method", "task", "layout": {"goal": [x, y], "obstacle": [x, y]},
-                   "kind": "rollout" | "greedy", "start": [x, y, z],
+                   "kind": "rollout" | "greedy" | "closed-loop", "start": [x, y, z],
                    "path": [[x, y, z], ...], "event": str, "length": m,
                    "ref_length": m (the expert's from that start; null where the expert
                    failed from it), "clearance": m}]}
 
 SR and CVR of a method are the mean ± std over test layouts of each layout's rate over its R
-stochastic rollouts; greedy_sr / greedy_cvr the same for the greedy policy flown from the same
-R starts. SPL (success weighted by path length, Anderson et al. 2018) weighs each success by
-the expert's path length from its start over the flight's; clearance_min / _median: the least
-hull–obstacle separation along the successful rollouts (the least of all, and the median).
+stochastic rollouts (null when ``--kinds`` flies none); greedy_* and closed_* the same for
+the greedy and the closed-loop flights from the same R starts. SPL (success weighted by path
+length, Anderson et al. 2018) weighs each success by the expert's path length from its start
+over the flight's; clearance_min / _median: the least hull–obstacle separation along the
+successful rollouts (the least of all, and the median).
 constraint_auc (mean, std, per layout) and free_forbidden score each adapted cost map as the
 constraint (``evaluation.constraint``; null for the expert).
 
