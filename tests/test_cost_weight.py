@@ -26,7 +26,7 @@ LAYOUT = Layout(goal=(5.0, 10.5), obstacle=(1.0, 4.5))
 
 
 def model_with(kappa: float) -> AdaptedModel:
-    cfg = dict(default_config(fourier=4), plan={'cost_weight': kappa})
+    cfg = dict(default_config(fourier=4), plan={'cost_weight': kappa, 'margin': 0.0})
     theta, omega = build_model(cfg).initial()
     return AdaptedModel.from_params('micrl', cfg, theta, omega, LAYOUT.goal_box(), 0)
 
