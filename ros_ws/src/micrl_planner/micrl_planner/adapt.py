@@ -78,7 +78,13 @@ import warnings
 
 import numpy as np
 
-from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS, obstacle_clearance
+from drone_sim.arena import (
+    ARENA,
+    DEFAULT_N_HEADINGS,
+    SUPPORTED_N_HEADINGS,
+    headings,
+    obstacle_clearance,
+)
 from drone_sim.errors import MicrlError
 from micrl_planner import MAX_BUDGET
 from micrl_planner.mavlink import GeoOrigin
@@ -354,8 +360,6 @@ def settle_in_goal(path: np.ndarray, box, n_headings: int, inset: float = ARENA.
     may lie on the square's edge, where a vehicle that stops within its acceptance radius of
     the last waypoint (a follower's half step, an autopilot's radius, a controller's settling
     error) can come to rest outside it."""
-    from drone_sim.arena import headings
-
     x0, x1, y0, y1 = box
 
     def depth(p):
