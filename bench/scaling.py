@@ -1,7 +1,7 @@
 """Scaling over ranks: meta-training tasks/s, evaluation layouts/min, communication per step.
 
-    python bench/scaling.py [--ranks 1,2] [--data MANIFEST] [--train-tasks 4] [--batch 4]
-                            [--iterations 3] [--K 6] [--resolution 0.2] [--eval-tasks 8]
+    python bench/scaling.py [--ranks 1,2] [--data MANIFEST] [--train-tasks 8] [--batch 8]
+                            [--iterations 6] [--K 6] [--resolution 0.2] [--eval-tasks 24]
                             [--rollouts 8] [--methods micrl,meta-irl,expert] [--seed 0]
 
 Every rank runs one torch thread (``micrl_planner.distributed``; N = 1 is one process).
@@ -18,6 +18,9 @@ the share's demonstrations, adaptation, flights, the gather), without the start 
 processes and their imports. Prints each figure for each N side by side
 with its ratio to N = 1.
 Meaningful only on an otherwise idle machine (a load average above 1 is warned about).
+The defaults give each of two ranks 12 layouts and 4 tasks a step, over 6 timed steps: with 8
+layouts (4 a rank) the slower rank's share decided the time and the ratio moved by ±0.15
+between runs.
 """
 
 from __future__ import annotations
@@ -65,7 +68,7 @@ def train_rank(world, spec: dict, out: str) -> int:
         comm += trainer.comm_s
     wall = time.perf_counter() - t0
     b = min(spec['batch'], len(tasks))
-    width = theta.numel() + 2 * omega.numel() + 3          # a step's task row (task_rows)
+    width = theta.numel() + 2 * omega.numel() + 4          # a step's task row (task_rows)
     rows = {j: torch.zeros(width, dtype=torch.float64) for j in world.mine(b)}
     world.barrier()
     t0 = time.perf_counter()
@@ -166,12 +169,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--ranks', default='1,2')
     ap.add_argument('--data', help='training dataset manifest (default: generate one)')
-    ap.add_argument('--train-tasks', type=int, default=4)
-    ap.add_argument('--batch', type=int, default=4)
-    ap.add_argument('--iterations', type=int, default=3)
+    ap.add_argument('--train-tasks', type=int, default=8)
+    ap.add_argument('--batch', type=int, default=8)
+    ap.add_argument('--iterations', type=int, default=6)
     ap.add_argument('--K', type=int, default=6)
     ap.add_argument('--resolution', type=float, default=0.2)
-    ap.add_argument('--eval-tasks', type=int, default=8)
+    ap.add_argument('--eval-tasks', type=int, default=24)
     ap.add_argument('--rollouts', type=int, default=8)
     ap.add_argument('--methods', default='micrl,meta-irl,expert')
     ap.add_argument('--seed', type=int, default=0)

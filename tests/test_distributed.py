@@ -51,6 +51,14 @@ def dataset(tiny_dataset):
 def test_world_shares_round_robin_and_checks_workers():
     assert [World(r, 3).mine(7) for r in range(3)] == [[0, 3, 6], [1, 4], [2, 5]]
     assert World(1, 2).mine(1) == [] and World().lead and not World(1, 2).lead
+    # dealt by cost: equal costs deal round robin; a long item gets a rank to itself
+    assert [World(r, 3).deal([1.0] * 7) for r in range(3)] == [World(r, 3).mine(7)
+                                                              for r in range(3)]
+    assert [World(r, 2).deal([5, 1, 1, 1, 1, 1]) for r in range(2)] == [[0], [1, 2, 3, 4, 5]]
+    costs = np.random.default_rng(0).uniform(0.5, 1.0, 11)
+    shares = [World(r, 2).deal(costs) for r in range(2)]
+    assert sorted(shares[0] + shares[1]) == list(range(11))
+    assert abs(costs[shares[0]].sum() - costs[shares[1]].sum()) <= costs.max()
     table = World().share_rows({1: torch.arange(3.0)}, 2, 3)
     assert table.tolist() == [[0.0, 0.0, 0.0], [0.0, 1.0, 2.0]]
     assert World().errors(None) == [] and World().errors('bad') == ['bad']

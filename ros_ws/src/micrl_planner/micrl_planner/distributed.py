@@ -12,9 +12,10 @@
 
 Every rank of a group runs with one torch thread (a caller may raise it: ``train
 --threads``). ``World`` is what the work sees: its rank, the group's size, which of n items
-are its own (round robin), and the few collectives the commands use. Work split by
-``World.mine`` and put back together in the items' order gives the single-process result:
-rows are exchanged, never summed in an order that depends on the world size.
+are its own (``mine``: round robin; ``deal``: by their costs), and the few collectives the
+commands use. Work split either way and put back together in the items' order gives the
+single-process result: rows are exchanged, never summed in an order that depends on the
+world size or on which rank computed them.
 """
 
 from __future__ import annotations
@@ -57,6 +58,19 @@ class World:
     def mine(self, n: int) -> list[int]:
         """The indices of ``range(n)`` this rank works on (round robin)."""
         return list(range(self.rank, n, self.size))
+
+    def deal(self, costs) -> list[int]:
+        """The indices of ``costs`` this rank works on, dealt by cost: longest first, each to
+        the rank with the least dealt so far (ties: the lower index, the lower rank), so
+        equal costs deal as ``mine`` does. Every rank must pass the same costs."""
+        load = [0.0] * self.size
+        out = []
+        for j in sorted(range(len(costs)), key=lambda j: (-float(costs[j]), j)):
+            r = min(range(self.size), key=lambda r: (load[r], r))
+            load[r] += float(costs[j])
+            if r == self.rank:
+                out.append(j)
+        return sorted(out)
 
     def gather(self, obj) -> list | None:
         """Every rank's ``obj`` in rank order on rank 0 (None on the others)."""

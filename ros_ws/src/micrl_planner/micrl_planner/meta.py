@@ -261,6 +261,7 @@ class MetaTrainer:
         self.world = World()   # train sets the group's: each rank computes its share
         self.last_calls = 0    # solver calls of the last step, every rank's
         self.comm_s = 0.0      # seconds the last step spent exchanging rows
+        self.task_s = {}       # {task index: seconds its terms last took}, alike on every rank
 
     def batch(self) -> list[int]:
         b = min(self.cfg.batch, len(self.tasks))
@@ -270,9 +271,12 @@ class MetaTrainer:
     def task_rows(self, idx: list[int], terms: Callable, like: tuple, floats: int) -> list:
         """``terms(task)`` -> (tensors shaped as ``like``, then ``floats`` floats) of every
         batch task ``idx``, in batch order. Under a World of several ranks each rank computes
-        its share (``World.mine``) and the rows are exchanged (``World.share_rows``): the
-        same values, hence the same sums in the caller's order, whatever the world size.
-        Sets ``last_calls`` (the batch's solver calls, every rank's) and ``comm_s``."""
+        its share and the rows are exchanged (``World.share_rows``): the same values, hence
+        the same sums in the caller's order, whatever the world size. The share is dealt by
+        cost (``World.deal``): each task's seconds when last computed (``task_s``, exchanged
+        with the rows, so every rank deals alike), a task not yet timed at the mean of those
+        that are (all untimed: round robin). Sets ``last_calls`` (the batch's solver calls,
+        every rank's) and ``comm_s``."""
         world = self.world
         if world.size == 1:
             before = self._calls()
@@ -280,23 +284,27 @@ class MetaTrainer:
             self.last_calls, self.comm_s = self._calls() - before, 0.0
             return rows
         sizes = [t.numel() for t in like]
+        timed = [self.task_s[i] for i in idx if i in self.task_s]
+        guess = float(np.mean(timed)) if timed else 1.0
         mine = {}
-        for j in world.mine(len(idx)):
-            before = self._calls()
+        for j in world.deal([self.task_s.get(i, guess) for i in idx]):
+            before, t0 = self._calls(), time.perf_counter()
             out = terms(self.tasks[idx[j]])
             mine[j] = torch.cat([*(t.detach().double().reshape(-1) for t in out[:len(like)]),
-                                 torch.tensor([*out[len(like):], self._calls() - before],
+                                 torch.tensor([*out[len(like):], self._calls() - before,
+                                               time.perf_counter() - t0],
                                               dtype=torch.float64)])
         t0 = time.perf_counter()
-        table = world.share_rows(mine, len(idx), sum(sizes) + floats + 1)
+        table = world.share_rows(mine, len(idx), sum(sizes) + floats + 2)
         self.comm_s = time.perf_counter() - t0
-        self.last_calls = int(table[:, -1].sum())
+        self.last_calls = int(table[:, -2].sum())
+        self.task_s.update({i: float(s) for i, s in zip(idx, table[:, -1], strict=True)})
         rows = []
         for row in table:
-            parts = torch.split(row, [*sizes, floats + 1])
+            parts = torch.split(row, [*sizes, floats + 2])
             rows.append((*(p.to(t.dtype).reshape(t.shape)
                            for p, t in zip(parts[:len(like)], like, strict=True)),
-                         *(float(v) for v in parts[-1][:-1])))
+                         *(float(v) for v in parts[-1][:-2])))
         return rows
 
     def _calls(self) -> int:
