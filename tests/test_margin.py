@@ -68,6 +68,33 @@ def test_the_planned_cost_is_the_largest_within_the_margin():
     assert flat.solver_calls == grown.solver_calls
 
 
+def test_the_margin_grows_the_walls_too():
+    """Within m of the free arena's edge (the hull within m of a wall) the grown cost is C_c,
+    the most a learned cost can be; farther in, the walls change nothing."""
+    from drone_sim.arena import ARENA
+
+    flat, grown = model(0.0), model(0.2)
+    x_lo, x_hi, y_lo, y_hi = ARENA.free_bounds()
+    assert grown.wall_cost == 50.0
+    near = np.array([[x_lo + 0.05, 5.0, 1.0], [3.0, y_hi - 0.15, 2.0]])
+    assert torch.all(grown._inflated_c(near) == grown.wall_cost)
+    assert torch.all(flat._inflated_c(near) < 49.0)           # the learned cost alone
+    far = np.array([[x_lo + 0.35, 5.0, 1.0]])
+    each = torch.stack([flat.model.c(flat.eta, state_features(far[:, :2] + o,
+                                                              flat.model.lattice.heading))
+                        for o in margin_offsets(0.2)])
+    assert torch.allclose(grown._inflated_c(far), each.amax(0).to(grown.model.F.dtype))
+    lat = grown.model.lattice
+    band = ((lat.centres[:, 0] < x_lo + 0.2 - 1e-6) | (lat.centres[:, 0] > x_hi - 0.2 + 1e-6)
+            | (lat.centres[:, 1] < y_lo + 0.2 - 1e-6) | (lat.centres[:, 1] > y_hi - 0.2 + 1e-6))
+    c = grown._lattice_c()
+    assert band.any() and torch.all(c[torch.as_tensor(band)] == grown.wall_cost)
+    inner = lat.centres[~band]                                # every offset stays inside
+    each = torch.stack([flat.model.c(flat.eta, state_features(inner[:, :2] + o, lat.heading))
+                        for o in margin_offsets(0.2)])
+    assert torch.allclose(c[torch.as_tensor(~band)], each.amax(0).to(c.dtype), atol=1e-5)
+
+
 def test_with_margin_replans_the_same_networks():
     flat = model(0.0)
     assert flat.with_margin(flat.margin) is flat

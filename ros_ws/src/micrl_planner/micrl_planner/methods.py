@@ -69,8 +69,9 @@ class Method:
     #: κ, the planning weight of the learned cost where the config carries none
     #: (``prior.plan_weight``; chosen on validation layouts, README)
     cost_weight: float = 1.0
-    #: the planning margin (m) by which the learned cost is grown where the config carries
-    #: none (``prior.plan_margin``; chosen on validation layouts in dynamic mode, README)
+    #: the planning margin (m) by which the learned cost and the walls are grown where the
+    #: config carries none (``prior.plan_margin``; chosen on validation layouts in dynamic
+    #: mode, README)
     margin: float = 0.0
 
     @property
@@ -113,7 +114,7 @@ class Micrl(Method):
     name, label = 'micrl', 'M-ICRL'
     published = {'sr': (0.96, 0.02), 'cvr': (0.02, 0.02)}
     cost_weight = 3.0            # bench/cost_weight.py on validation (seed 2), README
-    margin = 0.1                 # evaluate --margin, closed loop, dynamic + gusts, validation
+    margin = 0.3                 # evaluate --margin, closed loop, dynamic + gusts, validation
 
     def effective_budget(self, prior, budget, config):
         if budget is None:
@@ -161,6 +162,7 @@ class Icrl(Method):
     name, label = 'icrl', 'ICRL'
     published = {'sr': (0.62, 0.07), 'cvr': (0.16, 0.10)}
     uses_prior = False
+    margin = 0.1                 # the same sweep as M-ICRL's
 
     def effective_budget(self, prior, budget, config):
         return _icrl_budget(config, budget)
@@ -174,6 +176,7 @@ class IcrlPre(Method):
     name, label = 'icrl-pre', 'ICRL(pre)'
     published = {'sr': (0.71, 0.06), 'cvr': (0.11, 0.08)}
     cost_weight = 1.5            # the same sweep (ICRL's best is 1, the default)
+    margin = 0.1                 # the same sweep as M-ICRL's
 
     def effective_budget(self, prior, budget, config):
         return _icrl_budget(config, budget)

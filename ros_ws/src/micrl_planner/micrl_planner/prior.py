@@ -240,11 +240,18 @@ class AdaptedModel:
         out.__dict__.update({k: v for k, v in self.__dict__.items() if k not in out.__dict__})
         return out
 
+    @property
+    def wall_cost(self) -> float:
+        """What a point beyond the free arena's edge costs in the grown cost: C_c, the most
+        the learned cost can say of any state (the walls are a constraint known for sure)."""
+        return float(self.model.cost_net.cfg.bound)
+
     def _inflated_c(self, states) -> torch.Tensor:
         """c(s, a) (N, A) at states (N, ≥2), or with a margin m the largest c(s + o, a) over
-        the offsets o of ``margin_offsets(m)`` that stay in the free arena: the learned cost
-        grown by m, as a costmap's inflation grows an obstacle, so that plans keep m from
-        what it marks as costly."""
+        the offsets o of ``margin_offsets(m)``, an offset beyond the free arena's edge (the
+        hull in a wall) counting as ``wall_cost``: the learned cost grown by m, and the walls
+        by m, as a costmap's inflation grows an obstacle, so that plans keep m from what it
+        marks as costly and from the walls."""
         s = np.asarray(states, dtype=float)
         offsets = margin_offsets(self.margin)
         moved = np.repeat(s[None], len(offsets), axis=0)            # (K, N, d), one batch
@@ -257,12 +264,14 @@ class AdaptedModel:
             eps = 1e-9
             out = ~((moved[..., 0] >= x_lo - eps) & (moved[..., 0] <= x_hi + eps)
                     & (moved[..., 1] >= y_lo - eps) & (moved[..., 1] <= y_hi + eps))
-            c = c.masked_fill(torch.as_tensor(out)[..., None], -torch.inf)
+            c = c.masked_fill(torch.as_tensor(out)[..., None], self.wall_cost)
         return c.amax(0)
 
     def _lattice_c(self) -> torch.Tensor:
         """``_inflated_c`` at every lattice state (S, A), from one network pass: the grown
-        cost is the largest over shifted copies of the (ny, nx, A) grid."""
+        cost is the largest over shifted copies of the (ny, nx, A) grid (the 0.1 m lattice
+        spans the free arena, so a copy shifted in from beyond the grid's edge brings the
+        walls: ``wall_cost``)."""
         c = self.model.c(self.eta, self.model.F)
         if self.margin == 0.0:
             return c
@@ -273,7 +282,7 @@ class AdaptedModel:
         grid = c.reshape(ny, nx, -1)
         out = grid.clone()
         for dx, dy in np.rint(margin_offsets(self.margin) / POLICY_RESOLUTION).astype(int):
-            shifted = torch.full_like(grid, -torch.inf)
+            shifted = torch.full_like(grid, self.wall_cost)
             ys, yd = slice(max(dy, 0), ny + min(dy, 0)), slice(max(-dy, 0), ny + min(-dy, 0))
             xs, xd = slice(max(dx, 0), nx + min(dx, 0)), slice(max(-dx, 0), nx + min(-dx, 0))
             shifted[yd, xd] = grid[ys, xs]        # shifted[i, j] = grid[i + dy, j + dx]
