@@ -173,6 +173,8 @@ def test_bad_bag_exits_2_with_one_line(bags, case, words):
     (['--start', '0.9,4.3'], ['--start', "into the bag's obstacle"]),   # hull, not centre
     (['--budget', '99999999999999999999999'], ['budget must lie in [0, 100000]']),
     (['--method', 'bc'], ['invalid choice']),
+    (['--margin', '1.5'], ['margin must lie in [0, 1] m']),
+    (['--ros-args', '-p', 'margin:=-0.5'], ["margin must be -1 (the method's)"]),
     (['--mavlink', 'udpout:127.0.0.1'], ['MAVLink URL must be']),
     (['--origin-lat', 'north'], ['origin-lat must be a finite number']),
     (['--origin-lon', '200'], ['--origin-lon must lie in [-180, 180]']),
@@ -181,6 +183,24 @@ def test_bad_bag_exits_2_with_one_line(bags, case, words):
 ])
 def test_bad_options_exit_2_with_one_line(bags, args, words):
     assert_one_line_exit_2(run_adapt(bags['good'], '--once', *args), *words)
+
+
+def test_margin_option_reaches_the_plan(bags):
+    """--margin replaces the method's validated margin (M-ICRL 0.3 m): the node says which
+    margin it plans with, and a wider one publishes another plan."""
+    import re
+
+    def plan(*extra):
+        res = run_adapt(bags['good'], '--once', '--ros-args', '-p', 'linger_s:=0.0', '--',
+                        *extra)
+        out = res.stdout + res.stderr
+        assert res.returncode == 0, out
+        margin = re.search(r'plans ([0-9.]+) m clear', out)
+        return float(margin.group(1)), out[out.index('waypoints'):].splitlines()[0]
+
+    default, wide, none = plan(), plan('--margin', '0.8'), plan('--margin', '0')
+    assert (default[0], wide[0], none[0]) == (0.3, 0.8, 0.0)
+    assert wide[1] != none[1]
 
 
 def test_no_bag_argument_exits_2():

@@ -16,6 +16,7 @@
     start: ''                # 'X,Y' in map metres; '' = latest /drone/pose, else demo start
     pose_timeout_s: 2.0      # wait this long for a /drone/pose to plan from
     tolerance: 0.05          # waypoint thinning of the 0.1 m path (m)
+    margin: -1.0             # plan this far (m) clear of the learned cost and the walls; -1 = the method's
     replan_distance: 0.5     # re-plan when the drone is this far off the plan (m)
     replan_period_s: 1.0     # ... at most once per this many seconds
     once: false              # publish one plan, linger, exit

@@ -3,7 +3,7 @@
     adapt BAG [--prior PATH] [--method micrl|icrl|icrl-pre|meta-irl] [--start X,Y]
               [--mavlink URL] [--mavlink-mode mission|setpoints] [--no-fence]
               [--origin-lat DEG] [--origin-lon DEG] [--origin-alt M] [--origin-yaw DEG]
-              [--once] [--seed N] [--budget N]
+              [--once] [--seed N] [--budget N] [--margin M]
               [--ros-args --params-file share/micrl_planner/config/adapt.yaml -p NAME:=VALUE]
 
 The node 'adapt' (micrl_planner.adapt_node.AdaptNode) loads the bag (demo_recorder.loader),
@@ -86,7 +86,7 @@ from drone_sim.arena import (
     obstacle_clearance,
 )
 from drone_sim.errors import MicrlError
-from micrl_planner import MAX_BUDGET
+from micrl_planner import MAX_BUDGET, MAX_MARGIN
 from micrl_planner.mavlink import GeoOrigin
 
 #: micrl_planner.methods.METHODS, restated: importing the registry loads torch (~2 s), which
@@ -117,7 +117,9 @@ class AdaptConfig:
 
     bag: '' is refused; start: (x, y) or None; prior: '' for the method's shipped prior;
     mavlink: '' for none; budget: solver calls allowed for adaptation, 0 for the method's
-    default; mavlink_timeout_s / mavlink_rate_hz: 0 for MavlinkConfig's defaults.
+    default; margin: metres by which the plan grows the learned cost and the walls
+    (``prior.plan_margin``), −1 for the method's validated one; mavlink_timeout_s /
+    mavlink_rate_hz: 0 for MavlinkConfig's defaults.
     """
 
     bag: str = ''
@@ -141,6 +143,7 @@ class AdaptConfig:
     tolerance: float = ReplanRule.tolerance
     seed: int = 0
     budget: int = 0
+    margin: float = -1.0
     n_headings: int = DEFAULT_N_HEADINGS
 
     def __post_init__(self):
@@ -161,6 +164,9 @@ class AdaptConfig:
         if not 0 <= self.budget <= MAX_BUDGET:
             raise AdaptError(f'adapt: budget must lie in [0, {MAX_BUDGET}] solver calls, '
                              f'got {self.budget}')
+        if not (self.margin == -1.0 or 0.0 <= self.margin <= MAX_MARGIN):   # NaN too
+            raise AdaptError(f'adapt: margin must be -1 (the method\'s) or lie in '
+                             f'[0, {MAX_MARGIN:g}] m, got {self.margin!r}')
         if self.start is not None:
             check_start(self.start, '--start')
         from micrl_planner.mavlink import MavlinkError
@@ -432,6 +438,18 @@ class _Parser(argparse.ArgumentParser):
         raise AdaptError(f'adapt: {message}')
 
 
+def _margin(text: str) -> float:
+    """--margin's type: metres in [0, MAX_MARGIN]."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'margin must be metres, got {text!r}') from None
+    if not 0.0 <= v <= MAX_MARGIN:
+        raise argparse.ArgumentTypeError(f'margin must lie in [0, {MAX_MARGIN:g}] m, '
+                                         f'got {text}')
+    return v
+
+
 def _budget(text: str) -> int:
     """--budget's type: an int in [0, MAX_BUDGET] (checked before ROS sees the number)."""
     try:
@@ -525,6 +543,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--budget', type=_budget, metavar='N',
                    help='adaptation solver calls (default: the method default; M-ICRL: '
                         'the 10 learned steps of the shipped prior, more go on with ICRL)')
+    p.add_argument('--margin', type=_margin, metavar='M',
+                   help='plan this many metres clear of what the learned cost marks and '
+                        "of the walls (default: the method's validated margin, M-ICRL "
+                        '0.3 m; README)')
     return p
 
 

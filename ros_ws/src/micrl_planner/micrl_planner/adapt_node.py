@@ -95,6 +95,8 @@ class AdaptNode(Node):
         try:
             self.model = adapt(cfg.method, demo, prior, budget=cfg.budget or None,
                                seed=cfg.seed)
+            if cfg.margin >= 0.0:          # the operator's margin over the method's
+                self.model = self.model.with_margin(cfg.margin)
         except ValueError as err:  # a prior that does not fit this method or demo
             raise AdaptError(f'adapt: {cfg.prior or cfg.method}: '
                              f'{" ".join(str(err).split())}') from None
@@ -102,7 +104,8 @@ class AdaptNode(Node):
                  else 'poses only (goal: square around the last pose)')
         self.get_logger().info(
             f'{cfg.method} adapted to {cfg.bag} ({len(demo)} steps, {where}) in '
-            f'{time.perf_counter() - t0:.2f} s, {self.model.solver_calls} solver calls')
+            f'{time.perf_counter() - t0:.2f} s, {self.model.solver_calls} solver calls; plans '
+            f'{self.model.margin:g} m clear of its cost and the walls')
 
     def first_start(self) -> tuple[np.ndarray, str]:
         """(start xyz, what it is): --start, a fresh /drone/pose, or the demo start."""

@@ -7,8 +7,8 @@ adapted soft policy (the paper's), the greedy policy (argmax, re-decided from th
 every step) and the closed loop (the plan ``adapt`` sends, followed as the sim node follows
 it, re-planned from the live pose by the node's rule ``--replan-distance`` /
 ``--replan-period``), all flown in the PyBullet simulator (drone_sim), events counted.
-``--margin M`` plans every method with its learned cost grown by M metres (default: each
-method's validated margin, ``methods.Method.margin``). Prints the paper's Table 1 drone row
+``--margin M`` plans every method with its learned cost and the walls grown by M metres
+(default: each method's validated margin, ``methods.Method.margin``). Prints the paper's Table 1 drone row
 in Markdown beside ours.
 
 Protocols (issue 5):
@@ -141,7 +141,8 @@ def parse_args(argv):
     p.add_argument('--replan-period', type=float, default=ReplanRule.period_s,
                    help='closed loop: at most one new plan per this many simulated seconds')
     p.add_argument('--margin', type=float, default=None,
-                   help='plan every method with its learned cost grown by this many metres '
+                   help='plan every method with its learned cost and the walls grown by this '
+                        'many metres '
                         "(default: each method's validated margin unless its prior carries one)")
     p.add_argument('--out', default='results.json', help='results file (JSON) to write')
     p.add_argument('--plots', default='plots', help='folder for the PNG plots ("" for none)')

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS
+from micrl_planner import MAX_MARGIN
 from micrl_planner import checkpoint as ck
 from micrl_planner import solver as sv
 from micrl_planner.features import state_features
@@ -47,8 +48,6 @@ MAX_PARAM = 1e4
 MAX_LOG_STEP = 30.0
 #: the largest planning weight κ a prior may carry
 MAX_COST_WEIGHT = 100.0
-#: the largest clearance margin (m) by which the learned cost may be grown before planning
-MAX_MARGIN = 1.0
 
 
 def margin_offsets(margin: float) -> np.ndarray:
