@@ -8,8 +8,8 @@ every step) and the closed loop (the plan ``adapt`` sends, followed as the sim n
 it, re-planned from the live pose by the node's rule ``--replan-distance`` /
 ``--replan-period``), all flown in the PyBullet simulator (drone_sim), events counted.
 ``--margin M`` plans every method with its learned cost and the walls grown by M metres
-(default: each method's validated margin, ``methods.Method.margin``). Prints the paper's Table 1 drone row
-in Markdown beside ours.
+(default: each method's validated margin, ``methods.Method.margin``). Prints the paper's
+Table 1 drone row in Markdown beside ours.
 
 Protocols (issue 5):
 - ``paper``: starts from the demonstration start distribution (design.md), as Table 1.
