@@ -165,7 +165,7 @@ class AdaptConfig:
             raise AdaptError(f'adapt: budget must lie in [0, {MAX_BUDGET}] solver calls, '
                              f'got {self.budget}')
         if not (self.margin == -1.0 or 0.0 <= self.margin <= MAX_MARGIN):   # NaN too
-            raise AdaptError(f'adapt: margin must be -1 (the method\'s) or lie in '
+            raise AdaptError(f"adapt: margin must be -1 (the method's) or lie in "
                              f'[0, {MAX_MARGIN:g}] m, got {self.margin!r}')
         if self.start is not None:
             check_start(self.start, '--start')
