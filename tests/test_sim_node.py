@@ -19,7 +19,7 @@ from std_srvs.srv import Empty
 from visualization_msgs.msg import MarkerArray
 
 from drone_sim.arena import ARENA, Layout
-from drone_sim.env import follow_step
+from drone_sim.env import follow_step, join_index
 from drone_sim.interfaces import absolute, base_frame, frame_problem
 from drone_sim.ros_msgs import markers_layout, transform_msg
 from drone_sim.sim_node import LATCHED, config_from_params, path_problem
@@ -322,6 +322,18 @@ def test_config_from_params_and_path_follower():
         acts.append(a)
         p = p + ARENA.step * h[a, :2]
     assert acts == [0, 0, 0, 1, 1] and np.allclose(p, (0.3, 0.2))
+
+
+def test_a_new_path_is_joined_at_its_nearest_segment():
+    """A plan made from where the drone was a moment ago is joined ahead, not flown back to
+    its first waypoint; a path far from the drone is flown from its start."""
+    wps = np.array([[1.0, 1.0], [1.0, 3.0], [3.0, 3.0]])
+    assert join_index((1.0, 1.0), wps) == 1            # at the first waypoint: toward the next
+    assert join_index((1.05, 1.4), wps) == 1           # passed the first, on the first leg
+    assert join_index((1.05, 2.9), wps) == 1           # nearest the first leg, near its end
+    assert join_index((2.0, 3.1), wps) == 2            # on the second leg
+    assert join_index((4.0, 0.0), wps) == 0            # far from the path: from its start
+    assert join_index((5.0, 5.0), wps[:1]) == 0
 
 
 def test_interfaces_names_frames():

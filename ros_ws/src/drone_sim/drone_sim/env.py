@@ -520,6 +520,27 @@ class DroneEnv:
             pass
 
 
+#: A follower joins a new path at its nearest segment when it is this close to it (m);
+#: farther away it flies to the first waypoint first.
+JOIN_DISTANCE = 0.5
+
+
+def join_index(pose, waypoints: np.ndarray) -> int:
+    """The waypoint a follower flies toward first on a new path (``follow_step``'s k): the end
+    of the segment nearest to the pose when the pose is within JOIN_DISTANCE of the path, so a
+    plan made from where the drone was a moment ago (the planner's latency) is not flown
+    backward to its first waypoint; else 0. waypoints (N, ≥2)."""
+    w = np.asarray(waypoints, dtype=float)[:, :2]
+    if len(w) < 2:
+        return 0
+    p = np.asarray(pose, dtype=float)[:2]
+    a, d = w[:-1], np.diff(w, axis=0)
+    t = np.clip(((p - a) * d).sum(1) / np.maximum((d * d).sum(1), 1e-12), 0.0, 1.0)
+    dist = np.linalg.norm(a + t[:, None] * d - p, axis=1)
+    i = int(np.argmin(dist))
+    return i + 1 if dist[i] <= JOIN_DISTANCE else 0
+
+
 def follow_step(pose, waypoints: np.ndarray, k: int, heading_set: np.ndarray):
     """Next heading toward waypoint k of a path; returns (k', heading index or None). How the
     sim node flies a /planner/path, and `evaluate`'s closed-loop flights the same way.

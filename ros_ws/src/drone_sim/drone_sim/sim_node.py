@@ -17,7 +17,8 @@ to /uav1/...; without a namespace they are the names below):
   horizontal direction per message) and ``/planner/path`` (nav_msgs/Path, latched like the
   planner's publisher, so a sim started or restarted after the plan was published still gets
   it: its waypoints are followed with the shared heading set, one step per timer tick; a new
-  path replaces the old).
+  path replaces the old, joined at its segment nearest to the drone (``env.join_index``), so
+  a plan made from a pose the drone has since left is not flown backward).
 - service ``~/reset`` (std_srvs/Empty): back to the start, event 'none'.
 
 After a terminal event the drone does not move (headings and paths are ignored, with a
@@ -53,7 +54,7 @@ from std_srvs.srv import Empty
 from visualization_msgs.msg import MarkerArray
 
 from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, Event, Layout, LayoutError, sample_layout
-from drone_sim.env import DroneEnv, SimConfig, follow_step
+from drone_sim.env import DroneEnv, SimConfig, follow_step, join_index
 from drone_sim.interfaces import (
     EVENT_TOPIC,
     HEADING_TOPIC,
@@ -258,7 +259,7 @@ class SimNode(Node):
         if problem is not None:
             self.get_logger().warning(f'ignoring path of {len(pts)} waypoints: {problem}')
             return
-        self._path, self._k = pts, 0
+        self._path, self._k = pts, join_index(self.env.pose, pts)
         self.get_logger().info(f'following a path of {len(pts)} waypoints')
 
     def on_timer(self) -> None:

@@ -59,7 +59,7 @@ def fly_closed_loop(env, layout, policy, start, seed, rule=None):
     the goal, or with no plan it may fly, would hover there until the vehicle's time runs
     out: the flight ends as a timeout."""
     from drone_sim.arena import ARENA
-    from drone_sim.env import follow_step
+    from drone_sim.env import follow_step, join_index
     from drone_sim.episode import Episode
     from micrl_planner.adapt import ReplanRule, make_plan, replan_due
 
@@ -73,7 +73,7 @@ def fly_closed_loop(env, layout, policy, start, seed, rule=None):
                             env.config.n_headings, rule.tolerance, layout)
             planned_at = env.sim_time
             if new.contact is None:           # the node never sends a plan into the obstacle
-                plan, k = new, 0
+                plan, k = new, join_index(pose, new.waypoints)
         k, a = (k, None) if plan is None else follow_step(pose, plan.waypoints[:, :2], k,
                                                           env.headings)
         if a is None:
