@@ -40,6 +40,19 @@ def executable(pkg: str, name: str) -> pathlib.Path:
     return path
 
 
+@pytest.fixture(autouse=True)
+def _sigint_handled():
+    """Each test starts with Python's own SIGINT handler: a test run after one that left SIGINT
+    ignored in this process would start subprocesses that ignore Ctrl-C too (an ignored signal
+    stays ignored across exec), e.g. `replay --serve` never stopping on SIGINT."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+
+
 @pytest.fixture(scope='session')
 def tiny_dataset(tmp_path_factory) -> pathlib.Path:
     """The manifest of a small generated dataset (2 training tasks with 2 D_eval demos, 1
