@@ -426,7 +426,9 @@ def test_a_sim_started_after_the_plan_was_latched_flies_it():
         drv.spin_until(lambda: time.monotonic() - t0 > 1.0, what='a pause')
         proc = drv.proc = launch_sim('-r', '__ns:=/late')
         drv.spin_until(lambda: drv.poses, what='a first pose')
-        np.testing.assert_allclose(drv.poses[0][1][:2], START)
+        first = drv.poses[0][1][:2]               # the start, or one step along the plan when
+        assert first[1] == pytest.approx(START[1])          # the sim moved before it arrived
+        assert START[0] - ARENA.step - 1e-9 <= first[0] <= START[0] + 1e-9, first
         drv.spin_until(lambda: drv.pose[0] < START[0] - 0.5, what='a move along the plan')
         assert drv.log_since(0, 'following a path of 2 waypoints')
         np.testing.assert_allclose(drv.pose[1], START[1])
