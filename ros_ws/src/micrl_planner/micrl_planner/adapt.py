@@ -438,28 +438,23 @@ class _Parser(argparse.ArgumentParser):
         raise AdaptError(f'adapt: {message}')
 
 
-def _margin(text: str) -> float:
-    """--margin's type: metres in [0, MAX_MARGIN]."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'margin must be metres, got {text!r}') from None
-    if not 0.0 <= v <= MAX_MARGIN:
-        raise argparse.ArgumentTypeError(f'margin must lie in [0, {MAX_MARGIN:g}] m, '
-                                         f'got {text}')
-    return v
+def _in_range(name: str, cast, noun: str, hi, unit: str):
+    """An argparse type: ``cast(text)`` in [0, hi], else one line (checked before ROS sees
+    the number)."""
+    def parse(text: str):
+        try:
+            value = cast(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{name} must be {noun}, got {text!r}') from None
+        if not 0 <= value <= hi:                       # False for NaN too
+            raise argparse.ArgumentTypeError(f'{name} must lie in [0, {hi:g}]{unit}, '
+                                             f'got {text}')
+        return value
+    return parse
 
 
-def _budget(text: str) -> int:
-    """--budget's type: an int in [0, MAX_BUDGET] (checked before ROS sees the number)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'budget must be a whole number, got {text!r}') from None
-    if not 0 <= value <= MAX_BUDGET:
-        raise argparse.ArgumentTypeError(f'budget must lie in [0, {MAX_BUDGET}] solver calls, '
-                                         f'got {text}')
-    return value
+_margin = _in_range('margin', float, 'metres', MAX_MARGIN, ' m')
+_budget = _in_range('budget', int, 'a whole number', MAX_BUDGET, ' solver calls')
 
 
 def _origin_value(name: str):
