@@ -525,18 +525,25 @@ class DroneEnv:
 JOIN_DISTANCE = 0.5
 
 
+def segment_distances(xy, path: np.ndarray) -> np.ndarray:
+    """Horizontal distance (m) from point xy (≥2,) to each segment of the polyline path
+    (T ≥ 2, ≥2): (T − 1,)."""
+    p = np.asarray(xy, dtype=float)[:2]
+    pts = np.asarray(path, dtype=float)[:, :2]
+    a, ab = pts[:-1], np.diff(pts, axis=0)
+    u = np.clip(((p - a) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-18),
+                0.0, 1.0)
+    return np.linalg.norm(a + u[:, None] * ab - p, axis=1)
+
+
 def join_index(pose, waypoints: np.ndarray) -> int:
     """The waypoint a follower flies toward first on a new path (``follow_step``'s k): the end
     of the segment nearest to the pose when the pose is within JOIN_DISTANCE of the path, so a
     plan made from where the drone was a moment ago (the planner's latency) is not flown
     backward to its first waypoint; else 0. waypoints (N, ≥2)."""
-    w = np.asarray(waypoints, dtype=float)[:, :2]
-    if len(w) < 2:
+    if len(waypoints) < 2:
         return 0
-    p = np.asarray(pose, dtype=float)[:2]
-    a, d = w[:-1], np.diff(w, axis=0)
-    t = np.clip(((p - a) * d).sum(1) / np.maximum((d * d).sum(1), 1e-12), 0.0, 1.0)
-    dist = np.linalg.norm(a + t[:, None] * d - p, axis=1)
+    dist = segment_distances(pose, waypoints)
     i = int(np.argmin(dist))
     return i + 1 if dist[i] <= JOIN_DISTANCE else 0
 

@@ -85,6 +85,7 @@ from drone_sim.arena import (
     headings,
     obstacle_clearance,
 )
+from drone_sim.env import segment_distances
 from drone_sim.errors import MicrlError
 from micrl_planner import MAX_BUDGET, MAX_MARGIN
 from micrl_planner.mavlink import GeoOrigin
@@ -382,15 +383,10 @@ def settle_in_goal(path: np.ndarray, box, n_headings: int, inset: float = ARENA.
 
 def distance_to_path(xy, path: np.ndarray) -> float:
     """Horizontal distance (m) from point xy (2,) to the polyline path (T, ≥2)."""
-    p = np.asarray(xy, dtype=float)[:2]
-    pts = np.asarray(path, dtype=float)[:, :2]
-    if len(pts) == 1:
-        return float(np.linalg.norm(p - pts[0]))
-    a, b = pts[:-1], pts[1:]
-    ab = b - a
-    denom = np.maximum((ab * ab).sum(axis=1), 1e-18)
-    u = np.clip(((p - a) * ab).sum(axis=1) / denom, 0.0, 1.0)
-    return float(np.min(np.linalg.norm(a + u[:, None] * ab - p, axis=1)))
+    if len(path) == 1:
+        return float(np.linalg.norm(np.asarray(xy, dtype=float)[:2]
+                                    - np.asarray(path, dtype=float)[0, :2]))
+    return float(np.min(segment_distances(xy, path)))
 
 
 def replan_due(pose, plan: Plan | None, goal, since_s: float, rule: ReplanRule) -> float | None:
