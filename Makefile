@@ -37,8 +37,25 @@ lock:
 	  --python-version 3.11 --find-links $(TORCH_WHEELS) --quiet
 	! grep -q '^nvidia-' requirements.lock || { echo 'requirements.lock: pulls nvidia-* (a CUDA torch)'; exit 1; }
 
+# tf2_msgs/TFMessage (the sim's /tf), which the ROS wheels do not ship: built from
+# interfaces/tf2_msgs into the venv, beside the wheels' own messages. Skipped where a ROS
+# install already provides tf2_msgs (the Docker image).
+TF2 := interfaces/tf2_msgs
+TF2_BUILD := $(CURDIR)/build-interfaces/tf2_msgs
+$(VENV)/.tf2_msgs: $(VENV)/.installed $(wildcard $(TF2)/* $(TF2)/msg/*)
+	if [ ! -e $@ ] && $(PY) -c 'import tf2_msgs.msg' 2>/dev/null; then \
+	  echo 'tf2_msgs: provided by this ROS install'; \
+	else \
+	  rm -rf $(TF2_BUILD) && mkdir -p $(TF2_BUILD) && { cmake -S $(TF2) -B $(TF2_BUILD) -DBUILD_TESTING=OFF \
+	    -DCMAKE_INSTALL_PREFIX=$(CURDIR)/$(VENV) -DCMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) \
+	    -DPython3_EXECUTABLE=$(PY) && cmake --build $(TF2_BUILD) -j2 \
+	    && cmake --install $(TF2_BUILD); } > $(CURDIR)/build-interfaces/tf2_msgs.log 2>&1 \
+	  || { tail -40 $(CURDIR)/build-interfaces/tf2_msgs.log; exit 1; }; \
+	fi
+	touch $@
+
 build: $(WS)/install/.built
-$(WS)/install/.built: $(VENV)/.installed $(SRC)
+$(WS)/install/.built: $(VENV)/.installed $(VENV)/.tf2_msgs $(SRC)
 	cd $(WS) && $(CURDIR)/$(VENV)/bin/colcon build --event-handlers console_cohesion- \
 	  > $(CURDIR)/$(WS)/colcon-build.log 2>&1 || { tail -40 $(CURDIR)/$(WS)/colcon-build.log; exit 1; }
 	printf '%s\n' $(foreach p,$(PKGS),$(CURDIR)/$(WS)/src/$(p)) \
@@ -68,4 +85,4 @@ bench: build
 	for b in bench/*.py; do $(PY) $$b || exit 1; done
 
 clean:
-	rm -rf $(WS)/build $(WS)/install $(WS)/log $(WS)/colcon-build.log
+	rm -rf $(WS)/build $(WS)/install $(WS)/log $(WS)/colcon-build.log build-interfaces

@@ -14,8 +14,10 @@ from conftest import executable, ros_env
 from geometry_msgs.msg import PoseStamped, Vector3
 from nav_msgs.msg import Odometry, Path
 from rclpy.executors import SingleThreadedExecutor
+from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import String
 from std_srvs.srv import Empty
+from tf2_msgs.msg import TFMessage  # built into the venv by make (interfaces/tf2_msgs)
 from visualization_msgs.msg import MarkerArray
 
 from drone_sim.arena import ARENA, Layout
@@ -354,15 +356,11 @@ def test_interfaces_names_frames():
 
 def test_odometry_and_tf_match_the_pose(drv):
     """drone/odom (REP 105): frame map, child base_link, the pose of the same instant, and a
-    twist that is the finite difference of consecutive poses; /tf the same transform (where
-    tf2_msgs is installed; the pip wheels lack it, and the sim says so)."""
-    try:
-        from tf2_msgs.msg import TFMessage
-    except ImportError:
-        TFMessage = None
+    twist that is the finite difference of consecutive poses; /tf the same transform, as
+    tf2_msgs/msg/TFMessage of ROS 2 Jazzy (its type hash as rosbags' Jazzy store computes it,
+    so RViz and tf2 on a ROS install take it)."""
     tfs = []
-    if TFMessage is not None:
-        drv.node.create_subscription(TFMessage, '/tf', tfs.append, 100)
+    drv.node.create_subscription(TFMessage, '/tf', tfs.append, 100)
     drv.spin_until(lambda: drv.path.get_subscription_count() > 0, what='the path subscription')
     n_odom = len(drv.odoms)
     drv.send_path([(3.5, 2.0), (3.5, 3.5)])
@@ -386,10 +384,11 @@ def test_odometry_and_tf_match_the_pose(drv):
     np.testing.assert_allclose(v[1:], np.diff(xyz, axis=0) / (1e-9 * np.diff(t_ns))[:, None],
                                rtol=1e-9, atol=1e-9)
     assert np.abs(v[:, 1]).max() > 1.0        # one 0.1 m step per 20 Hz tick: 2 m/s
-    if TFMessage is None:
-        assert drv.log_since(0, 'tf2_msgs is not installed: no /tf')
-        return
     assert len(tfs) >= 10
+    jazzy = get_typestore(Stores.ROS2_JAZZY).hash_rihs01('tf2_msgs/msg/TFMessage')
+    infos = drv.node.get_publishers_info_by_topic('/tf')
+    assert infos and {(i.topic_type, str(i.topic_type_hash)) for i in infos} == {
+        ('tf2_msgs/msg/TFMessage', jazzy)}
     for msg in tfs:
         (tf,) = msg.transforms
         assert (tf.header.frame_id, tf.child_frame_id) == ('map', 'base_link')

@@ -15,7 +15,7 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
-  <!-- /tf; optional at run time (no pip wheel): without it the sim publishes no /tf -->
+  <!-- /tf; no pip wheel (make builds interfaces/tf2_msgs): without it the sim publishes no /tf -->
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -11,7 +11,7 @@ without rclpy: the QoS profiles are built on first use (``latched_qos``, ``strea
     drone/event     std_msgs/String             'none' | 'goal' | 'obstacle' | ... (latched)
     arena/markers   visualization_msgs/MarkerArray   the layout (latched)
     planner/path    nav_msgs/Path               the adapted plan (latched)
-    /tf             tf2_msgs/TFMessage          map → base_link (sim, when tf2_msgs exists)
+    /tf             tf2_msgs/TFMessage          map → base_link (sim; make builds tf2_msgs)
 
 Namespaces: the topic names are relative, so a node resolves them under its namespace
 (``--ros-args -r __ns:=/uav1`` → /uav1/drone/pose) and, without one, to exactly /drone/pose

@@ -6,8 +6,8 @@ to /uav1/...; without a namespace they are the names below):
 - publishes ``/drone/pose`` (geometry_msgs/PoseStamped, frame ``map``) after every step and
   on a timer at ``rate`` Hz, and with each pose ``/drone/odom`` (nav_msgs/Odometry, REP 105:
   frame ``map``, child the body frame, twist the finite difference of the last two poses in
-  m/s) and the transform map → body frame on ``/tf`` (tf2_msgs/TFMessage; only where
-  tf2_msgs is installed: the pip wheels lack it, and the sim then says so once at start). The
+  m/s) and the transform map → body frame on ``/tf`` (tf2_msgs/TFMessage; the pip wheels
+  lack tf2_msgs and `make` builds it into the venv; without it the sim says so once at start). The
   body frame is ``interfaces.base_frame(namespace)``: 'base_link', 'uav1/base_link' under
   /uav1 (/tf stays absolute: one tree, map shared). Also ``/arena/markers``
   (visualization_msgs/MarkerArray, latched: TRANSIENT_LOCAL, depth 1); ``/drone/event``
