@@ -67,27 +67,37 @@ def main(argv=None) -> int:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.9), sharey=True)
+    tops = [1.0]
     if by_tasks:
         n = sorted(by_tasks)
         for key, color in (('sr', 'tab:green'), ('cvr', 'tab:red')):
-            axes[0].errorbar(n, [by_tasks[i][key + '_mean'] for i in n],
-                             yerr=[by_tasks[i][key + '_std'] for i in n], marker='o',
-                             capsize=3, color=color, label=f'M-ICRL {key.upper()}')
+            mean = [by_tasks[i][key + '_mean'] for i in n]
+            std = [by_tasks[i][key + '_std'] for i in n]
+            tops += [m + s for m, s in zip(mean, std, strict=True)]
+            axes[0].errorbar(n, mean, yerr=std, marker='o', capsize=3, color=color,
+                             label=f'M-ICRL {key.upper()}')
         axes[0].set_xticks(n)
-        axes[0].legend(fontsize=7)
-    axes[0].set_xlabel('training tasks (meta-training)')
+        axes[0].legend(fontsize=7, loc='upper center', bbox_to_anchor=(0.5, -0.2), ncol=2)
+    axes[0].set_xlabel('training tasks in meta-training (1 demonstration of the test task)')
+    axes[0].set_ylabel('rate over rollouts (mean ± std over layouts)', fontsize=8)
     k = sorted(by_demos)
+    width = 0.06 * (max(k) - min(k) or 1)            # side by side, so the bars do not hide
     for mi, m in enumerate(methods):
+        off = (mi - (len(methods) - 1) / 2) * width
         for key, ls in (('sr', '-'), ('cvr', '--')):
-            axes[1].plot(k, [by_demos[i][m][key + '_mean'] for i in k], ls, marker='o',
-                         color=f'C{mi}', label=f'{ev.label(m)} {key.upper()}')
+            mean = [by_demos[i][m][key + '_mean'] for i in k]
+            std = [by_demos[i][m][key + '_std'] for i in k]
+            tops += [v + e for v, e in zip(mean, std, strict=True)]
+            axes[1].errorbar([i + off for i in k], mean, yerr=std, fmt=ls, marker='o',
+                             capsize=2, color=f'C{mi}', label=f'{ev.label(m)} {key.upper()}')
     axes[1].set_xticks(k)
-    axes[1].set_xlabel('demonstrations of the test task')
-    axes[1].legend(fontsize=7)
-    axes[0].set_ylim(-0.02, 1.02)
-    fig.suptitle(f'protocol {args.protocol}, {len(tasks)} test layouts × {args.rollouts} '
-                 'rollouts', fontsize=9)
+    axes[1].set_xlabel('demonstrations of the test task (shipped priors)')
+    axes[1].legend(fontsize=7, loc='upper center', bbox_to_anchor=(0.5, -0.2),
+                   ncol=len(methods))
+    axes[0].set_ylim(-0.03, max(tops) + 0.05)        # error bars never clipped
+    fig.suptitle(f'SR and CVR, protocol {args.protocol}, {base.mode}, {len(tasks)} test layouts'
+                 f' × {args.rollouts} rollouts', fontsize=9)
     fig.tight_layout()
     out = pathlib.Path(args.plot)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -91,7 +91,7 @@ def main(argv=None) -> int:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.0), sharey=True)
     print('\n| method | distance | Spearman ρ | Pearson r | loss mean ± std |')
     print('| --- | --- | --- | --- | --- |')
     for ax, key, label in ((axes[0], 'd_mean', '(1/m) Σ_i d(μ_i, μ_new)'),
@@ -103,9 +103,9 @@ def main(argv=None) -> int:
             ax.scatter(x, y, s=10, alpha=0.7, label=f'{ev.label(m)} (ρ = {rho:.2f})')
             print(f'| {ev.label(m)} | {key} | {rho:.2f} | {r:.2f} | '
                   f'{y.mean():.3f} ± {y.std():.3f} |')
-        ax.set_xlabel(label)
-        ax.legend(fontsize=7)
-    axes[0].set_ylabel('test loss: held-out NLL per step')
+        ax.set_xlabel(f'{label}: L1 distance of visitations (0–2, no unit)', fontsize=8)
+        ax.legend(fontsize=7, loc='upper center', bbox_to_anchor=(0.5, -0.22), ncol=2)
+    axes[0].set_ylabel('test loss: held-out NLL per step (nats)', fontsize=8)
     fig.suptitle(f'{len(rows)} new tasks (seed {args.seed}), μ_i from {len(ds.train_tasks)} '
                  'training tasks', fontsize=9)
     fig.tight_layout()

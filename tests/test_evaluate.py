@@ -278,3 +278,24 @@ def test_constraint_scores_of_a_cost_that_is_the_obstacle():
     s1 = constraint_scores(fitted, layout)
     assert s1['auc'] > 0.95 and s1['free_forbidden'] < 0.05, s1
     assert np.isfinite(s1['auc'])
+
+
+@pytest.mark.parametrize('protocol,mode,drawn', [('paper', 'dynamic', True),
+                                                 ('paper', 'kinematic', False),
+                                                 ('generalize', 'dynamic', False)])
+def test_paper_figures_only_beside_what_they_measured(protocol, mode, drawn):
+    """Table 1 was counted in the paper's simulator of the real drone (dynamic) from the
+    demonstration starts (protocol paper): its marks appear on that chart only."""
+    import matplotlib.pyplot as plt
+
+    from micrl_planner.evaluation.report import table_figure
+
+    row = {'sr_mean': 0.9, 'sr_std': 0.2, 'cvr_mean': 0.1, 'cvr_std': 0.05}
+    results = {'protocol': protocol, 'mode': mode, 'task_ids': ['a', 'b'],
+               'methods': {'micrl': row, 'expert': row}}
+    fig = table_figure(results)
+    (ax,) = fig.axes
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert ('paper (Table 1)' in labels) is drawn
+    assert ax.get_ylim()[1] >= 1.1 - 1e-9         # 0.9 + 0.2: the error bar is not clipped
+    plt.close(fig)

@@ -4,7 +4,7 @@
     tasks      TestTask, tasks_from_manifest / tasks_from_seed / with_extra_demos, starts
     cache      adapt_cached: the adapted-model cache
     protocol   run_protocol(cfg, tasks, adapters) and evaluate(cfg, tasks, priors)
-    report     table_markdown, save_plots, check (the CI gate), paired (95 % interval)
+    report     table_markdown, save_plots, save_table, check (the CI gate), paired (95 % interval)
     constraint constraint_scores: the learned cost scored as the constraint (ROC AUC)
 """
 
@@ -34,7 +34,7 @@ from micrl_planner.evaluation.protocol import (
     run_protocol,
     summarise,
 )
-from micrl_planner.evaluation.report import check, paired, save_plots, table_markdown
+from micrl_planner.evaluation.report import check, paired, save_plots, save_table, table_markdown
 from micrl_planner.evaluation.tasks import (
     TEST_SEED_OFFSET,
     TestTask,
@@ -48,5 +48,5 @@ __all__ = ['DEFAULT_GUSTS', 'EXPERT', 'FORMAT_VERSION', 'KINDS', 'MODES', 'PROTO
            'TEST_SEED_OFFSET', 'EvalConfig', 'EvaluateError', 'TestTask', 'adapt_cached', 'check',
            'episode_record', 'evaluate', 'fly_closed_loop', 'fly_expert', 'fly_policy', 'label',
            'paired', 'parse_wind', 'published', 'rates', 'rollout_seeds', 'row_names',
-           'run_protocol', 'save_plots', 'starts', 'summarise', 'table_markdown',
+           'run_protocol', 'save_plots', 'save_table', 'starts', 'summarise', 'table_markdown',
            'tasks_from_manifest', 'tasks_from_seed', 'with_extra_demos']

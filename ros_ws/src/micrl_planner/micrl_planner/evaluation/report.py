@@ -88,9 +88,57 @@ def save_maps(models: dict, path: pathlib.Path) -> pathlib.Path | None:
     return path
 
 
+def table_figure(results: dict):
+    """Bar chart of the table (mean ± std over layouts), a matplotlib figure. The paper's
+    Table 1 figures were counted in its Gazebo simulator of the real drone from the
+    demonstration start distribution, so they are drawn only beside protocol ``paper`` in
+    dynamic mode."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    names = list(results['methods'])
+    comparable = (results['protocol'], results['mode']) == ('paper', 'dynamic')
+    paper = published() if comparable else {}
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    x = np.arange(len(names))
+    for k, (key, off) in enumerate((('sr', -0.2), ('cvr', 0.2))):
+        ours = [results['methods'][m][key + '_mean'] for m in names]
+        err = [results['methods'][m][key + '_std'] for m in names]
+        ax.bar(x + off, ours, 0.38, yerr=err, capsize=3, label=f'{key.upper()} (ours)',
+               color=('tab:green', 'tab:red')[k])
+        if paper:
+            pub = [paper.get(m, {}).get(key, (np.nan, 0))[0] for m in names]
+            ax.scatter(x + off, pub, marker='_', s=300, color='k',
+                       label='paper (Table 1)' if k == 0 else None, zorder=3)
+    ax.set_xticks(x, [label(m) for m in names])
+    top = max(1.0, *(results['methods'][m][k + '_mean'] + results['methods'][m][k + '_std']
+                     for m in names for k in ('sr', 'cvr')))
+    ax.set_ylim(0, top + 0.05)                     # error bars never clipped
+    ax.set_ylabel('rate over rollouts (mean ± std over layouts)', fontsize=8)
+    ax.set_title(f"SR / CVR, protocol {results['protocol']}, mode {results['mode']}, "
+                 f"{len(results.get('task_ids') or results.get('per_layout') or [])} layouts",
+                 fontsize=10)
+    ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.0, 1.0),
+              title=None if paper else "paper's figures: protocol\npaper, dynamic only",
+              title_fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def save_table(results: dict, path: pathlib.Path) -> None:
+    """``table_figure`` saved as a PNG."""
+    import matplotlib.pyplot as plt
+
+    fig = table_figure(results)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: pathlib.Path):
-    """Bar chart of the table, per layout the arena with demo, greedy paths, cost map, and
-    every adapted map in ``maps.npz`` (``save_maps``)."""
+    """The table's bar chart (``save_table``), per layout the arena with demo, greedy paths,
+    cost map, and every adapted map in ``maps.npz`` (``save_maps``)."""
     import matplotlib
 
     matplotlib.use('Agg')
@@ -101,28 +149,8 @@ def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: path
 
     out_dir.mkdir(parents=True, exist_ok=True)
     save_maps(models, out_dir / 'maps.npz')
+    save_table(results, out_dir / 'table.png')
     names = list(results['methods'])
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    paper = published()
-    x = np.arange(len(names))
-    for k, (key, off) in enumerate((('sr', -0.2), ('cvr', 0.2))):
-        ours = [results['methods'][m][key + '_mean'] for m in names]
-        err = [results['methods'][m][key + '_std'] for m in names]
-        ax.bar(x + off, ours, 0.38, yerr=err, capsize=3, label=f'{key.upper()} (ours)',
-               color=('tab:green', 'tab:red')[k])
-        pub = [paper.get(m, {}).get(key, (np.nan, 0))[0] for m in names]
-        ax.scatter(x + off, pub, marker='_', s=300, color='k',
-                   label='paper' if k == 0 else None, zorder=3)
-    ax.set_xticks(x, [label(m) for m in names])
-    top = max(1.0, *(results['methods'][m][k + '_mean'] + results['methods'][m][k + '_std']
-                     for m in names for k in ('sr', 'cvr')))
-    ax.set_ylim(0, top + 0.05)                     # error bars never clipped
-    ax.set_ylabel('rate over rollouts (mean ± std over layouts)', fontsize=8)
-    ax.set_title(f"SR / CVR, protocol {results['protocol']}, mode {results['mode']}")
-    ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.0, 1.0))
-    fig.tight_layout()
-    fig.savefig(out_dir / 'table.png', dpi=110)
-    plt.close(fig)
 
     learned = [m for m in names if m != EXPERT]
     for task in tasks:
