@@ -98,7 +98,7 @@ def plot(out: dict, path: pathlib.Path) -> None:
         for ax, key in zip(axes, ('sr', 'cvr'), strict=True):
             m = np.array([by_b[b][key + '_mean'] for b in bs])
             se = np.array([by_b[b][key + '_std'] for b in bs]) / np.sqrt(max(1, out['tasks'] - 1))
-            ax.errorbar(bs, m, yerr=1.96 * se, marker='o', capsize=3, label=name)
+            ax.errorbar(bs, m, yerr=1.96 * se, marker='o', capsize=3, label=ev.label(name))
     for ax, label in zip(axes, ('success rate (SR)', 'constraint violation rate (CVR)'),
                          strict=True):
         ax.set_xscale('log')
@@ -107,7 +107,7 @@ def plot(out: dict, path: pathlib.Path) -> None:
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     axes[1].legend(fontsize=8, loc='upper right')
-    fig.suptitle(f"{out['protocol']}, {out['tasks']} layouts (seed {out['seed']}) × "
+    fig.suptitle(f"{out['protocol']}, kinematic, {out['tasks']} layouts (seed {out['seed']}) × "
                  f"{out['rollouts']} rollouts; bars: 95 % interval of the mean over layouts",
                  fontsize=9)
     fig.tight_layout()
