@@ -13,7 +13,6 @@ from drone_sim.arena import ARENA, Event, Layout, headings
 from drone_sim.env import (
     CONTACT_TOL,
     MAX_SPEED,
-    POS_GAIN,
     SWEEP_MIN,
     VEL_GAIN,
     DroneEnv,
@@ -371,32 +370,42 @@ def straight(cfg, seed=0, n=20, action=2):
 
 
 @pytest.mark.parametrize('wind', [(0.5, 0.0), (-0.25, 0.0), (0.3, 0.3)])
-def test_dynamic_wind_pushes_the_drone_downwind(wind):
-    """A straight plan (heading 2, +y) in a steady wind: the tracked drone sits w / POS_GAIN
-    downwind of the calm flight's path, and its physics really felt the force."""
+def test_dynamic_wind_is_estimated_and_cancelled(wind):
+    """A straight plan (heading 2, +y) in a steady wind: the controller's estimate of the
+    external force becomes what PyBullet applied (F_w, read from velocity changes alone) and
+    is cancelled: after the first steps the drone flies the calm flight's path."""
     calm = straight(SimConfig(mode='dynamic'))
-    windy = straight(SimConfig(mode='dynamic', wind=wind))
-    assert np.array_equal(calm[0], windy[0])
     w = np.array(wind)
-    drift = windy[-1, :2] - calm[-1, :2]
-    np.testing.assert_allclose(drift, w / POS_GAIN, atol=0.012)
-    assert float(drift @ w) / np.linalg.norm(w) > 0.025  # measurably downwind
-    np.testing.assert_allclose(windy[:, 2], calm[:, 2], atol=1e-3)  # altitude held
+    with DroneEnv(SimConfig(mode='dynamic', wind=wind)) as env:
+        path = [env.reset(LAYOUT, seed=0, start=(3.5, 1.5))]
+        estimates = []
+        for _ in range(20):
+            path.append(env.step(2)[0])
+            estimates.append(env.force_estimate)
+    path = np.array(path)
+    np.testing.assert_allclose(estimates[-1], wind_force(w), atol=1e-9)
+    first = estimates[0] @ w / (wind_force(w) @ w)      # the share learned in step one
+    assert 0.0 < first < 1.0
+    np.testing.assert_allclose(path[5:, :2], calm[5:, :2], atol=0.012)
+    np.testing.assert_allclose(path[:, 2], calm[:, 2], atol=1e-3)  # altitude held
 
 
-def test_dynamic_wind_under_velocity_hold_drifts_at_the_wind_speed():
-    """With no position loop (a gust's hold) the drone drifts at w: the gust's 0.2 m plus the
-    wind's drift while the hold settles."""
+def test_a_gusts_hold_stays_put_in_the_wind():
+    """Once the wind is estimated, a gust's velocity hold does not drift with it: each step
+    with a 0.2 m gust moves the drone as in calm air (same gust draws)."""
     gusty = SimConfig(mode='dynamic', gust_prob=1.0, gust_range=(0.2, 0.2))
-    with DroneEnv(gusty) as calm, DroneEnv(dataclasses.replace(gusty, wind=(0.5, 0.0))) as env:
-        p0 = calm.reset(LAYOUT, seed=3, start=(3.5, 2.0))
-        env.reset(LAYOUT, seed=3, start=(3.5, 2.0))
-        t0 = env.sim_time
-        p1, _ = calm.step(2)
-        q1, _ = env.step(2)
-    assert q1[0] - p1[0] > 0.05                  # pushed downwind (+x) beyond the calm gust
-    assert q1[0] - p1[0] < 0.5 * (env.sim_time - t0) + 0.02   # never faster than w
-    assert np.linalg.norm(p1[:2] - p0[:2] - [0.0, ARENA.step]) == pytest.approx(0.2, abs=0.03)
+    moves = []
+    for cfg in (gusty, dataclasses.replace(gusty, wind=(0.5, 0.0))):
+        with DroneEnv(cfg) as env:
+            path = [env.reset(LAYOUT, seed=3, start=(3.5, 2.0))]
+            for _ in range(6):
+                p, event = env.step(2)
+                assert event is Event.NONE
+                path.append(p)
+        moves.append(np.diff(np.array(path)[:, :2], axis=0))
+    calm, windy = moves
+    assert np.linalg.norm(calm - [0.0, ARENA.step], axis=1) == pytest.approx(0.2, abs=0.03)
+    np.testing.assert_allclose(windy[2:], calm[2:], atol=0.02)   # the estimate has settled
 
 
 def test_zero_wind_changes_nothing():

@@ -67,9 +67,12 @@ STEP_TIME_CAP = 1.0
 Z_GAINS = (40.0, 12.0)
 #: A dynamic gust pushes for this long (s); the hull then coasts under velocity hold.
 GUST_TIME = 0.1
-#: Speed (m/s) below which the gust's velocity hold counts as settled (relative to the wind's
-#: drift, ``wind_force``).
+#: Speed (m/s) below which the gust's velocity hold counts as settled.
 HOLD_SETTLED = 0.02
+#: The controller's estimate of a steady external force (``DroneEnv._tick``): the time
+#: constant (s) of its low-pass and the resolution (N) below which it reads zero.
+WIND_TAU = 0.1
+WIND_RESOLUTION = 1e-6
 GRAVITY = 9.81
 
 #: The pybullet module, imported by the first ``DroneEnv`` (``_pybullet``), not on import of
@@ -130,11 +133,11 @@ def check_wind(wind) -> tuple[float, float]:
 
 def wind_force(wind) -> np.ndarray:
     """The constant horizontal force (2,) in N of a steady wind of drift speed ``wind`` (2,)
-    m/s: F_w = m VEL_GAIN w, the force under which the velocity loop alone (v* = 0, zero
-    position gain: the gust's hold) settles at drift speed w, m VEL_GAIN (0 - v) + F_w = 0
-    <=> v = w. Under the position loop the drone holds its setpoint instead, w / POS_GAIN
-    downwind of it (a P loop without integrator): 6.25 cm at 0.5 m/s. 2.6 N at 0.5 m/s for
-    the 0.436 kg AR.Drone."""
+    m/s: F_w = m VEL_GAIN w, the force under which a velocity loop without wind estimate
+    (v* = 0) would settle at drift speed w, m VEL_GAIN (0 - v) + F_w = 0 <=> v = w, and a
+    position loop w / POS_GAIN downwind of its setpoint (6.25 cm at 0.5 m/s). The controller
+    estimates the force and cancels it (``DroneEnv._tick``), as an autopilot's integral term
+    does. 2.6 N at 0.5 m/s for the 0.436 kg AR.Drone."""
     return ARENA.drone_mass * VEL_GAIN * np.asarray(wind, dtype=float)
 
 
@@ -148,10 +151,10 @@ class SimConfig:
     gui: open PyBullet's GUI instead of DIRECT; max_steps: steps before TIMEOUT;
     wind: (vx, vy) m/s, a steady wind given as its drift speed (dynamic mode only, below
     ``MAX_SPEED``): the constant horizontal force ``wind_force(wind)`` pushes the drone at every
-    physics tick. Kinematic mode refuses a non-zero wind: its moves are exact, it has no
-    forces and no controller, and a drift added per step would pile up without bound instead
-    of being held off as a tracked drone holds it (a ``w / POS_GAIN`` offset, see
-    ``DroneEnv._fly_dynamic``).
+    physics tick, and the controller estimates and cancels it (``DroneEnv._tick``). Kinematic
+    mode refuses a non-zero wind: its moves are exact, it has no forces and no controller,
+    and a drift added per step would pile up without bound instead of being held off as a
+    tracked drone holds it.
     """
 
     mode: str = 'kinematic'
@@ -218,6 +221,7 @@ class DroneEnv:
         self._wind = np.asarray(self.config.wind, dtype=float)
         self._wind_force = wind_force(self.config.wind)
         self._windy = bool(self._wind.any())
+        self._force_est = np.zeros(2)      # the controller's estimate of an external force
         self._build()
 
     # -- world -----------------------------------------------------------------------------
@@ -352,11 +356,17 @@ class DroneEnv:
         self._pose = p
         self._ref = p.copy()
         self._z_ref = float(p[2])
+        self._force_est = np.zeros(2)
         self._steps = 0
         self._event = Event.NONE
         self.sim_time = 0.0
         self._ready = True
         return p.copy()
+
+    @property
+    def force_estimate(self) -> np.ndarray:
+        """The controller's estimate (2,) in N of the steady external force (``_tick``)."""
+        return self._force_est.copy()
 
     @property
     def pose(self) -> np.ndarray:
@@ -428,22 +438,36 @@ class DroneEnv:
 
     # -- dynamic mode ----------------------------------------------------------------------
     def _tick(self, force_xy) -> tuple[np.ndarray, np.ndarray, Event]:
-        """One 240 Hz physics tick with gravity compensated and a horizontal force (N), plus
-        the steady wind's (``wind_force``), applied with PyBullet's applyExternalForce."""
+        """One 240 Hz physics tick with gravity compensated and a horizontal force (N) less
+        the controller's estimate of an external force, plus the steady wind's
+        (``wind_force``), applied with PyBullet's applyExternalForce.
+
+        The estimate (a disturbance observer, what an autopilot's integral term does): the
+        force the velocity change of the tick needed, m dv / dt, less what the controller
+        applied, low-passed with time constant WIND_TAU and read as zero below
+        WIND_RESOLUTION. It learns a steady wind within a few tenths of a second and then
+        cancels it, so the drone holds its setpoint, and a gust's hold stays put, in the
+        wind. Without wind it reads zero (the model is exact: no damping, and a contact ends
+        the flight), so calm and gusty flights are those of the loop without it. A gust's
+        push is applied by the controller's own command here (the gust model moves the drone
+        by a given length), so the estimate does not see it."""
         c = self._cid
-        if self._windy:
-            force_xy = np.asarray(force_xy, dtype=float) + self._wind_force
+        command = np.asarray(force_xy, dtype=float) - self._force_est
+        applied = command + self._wind_force if self._windy else command
         pos, _ = pb.getBasePositionAndOrientation(self.drone_id, physicsClientId=c)
-        vel, _ = pb.getBaseVelocity(self.drone_id, physicsClientId=c)
+        vel0, _ = pb.getBaseVelocity(self.drone_id, physicsClientId=c)
         m = ARENA.drone_mass
         kz, kvz = Z_GAINS
-        fz = m * (GRAVITY + kz * (self._z_ref - pos[2]) - kvz * vel[2])
-        pb.applyExternalForce(self.drone_id, -1, [float(force_xy[0]), float(force_xy[1]), fz],
+        fz = m * (GRAVITY + kz * (self._z_ref - pos[2]) - kvz * vel0[2])
+        pb.applyExternalForce(self.drone_id, -1, [float(applied[0]), float(applied[1]), fz],
                               pos, pb.WORLD_FRAME, physicsClientId=c)
         pb.stepSimulation(physicsClientId=c)
         self.sim_time += 1.0 / PHYSICS_HZ
         pos, _ = pb.getBasePositionAndOrientation(self.drone_id, physicsClientId=c)
         vel, _ = pb.getBaseVelocity(self.drone_id, physicsClientId=c)
+        seen = m * PHYSICS_HZ * (np.asarray(vel[:2]) - vel0[:2]) - command
+        if float(np.hypot(*seen)) >= WIND_RESOLUTION:
+            self._force_est = self._force_est + (seen - self._force_est) / (WIND_TAU * PHYSICS_HZ)
         d, what = self.clearance(CONTACT_TOL)
         return np.array(pos), np.array(vel), (what if d <= CONTACT_TOL else Event.NONE)
 
@@ -459,16 +483,14 @@ class DroneEnv:
         GUST_TIME for GUST_TIME seconds under velocity hold (v* = 0): the hold integrates to
         exactly L of drift, int v dt = F_g GUST_TIME / (m VEL_GAIN), which then stays.
 
-        Steady wind w (``SimConfig.wind``, force ``wind_force``): the loop, which knows
-        nothing of the wind, settles w / POS_GAIN downwind of the setpoint, so the step
-        returns once the drone is within SETPOINT_TOL of that point (with no wind: the
-        setpoint). The gust's hold drifts at w and counts as settled when |v - w| <
-        HOLD_SETTLED; the drift it made stays, as the gust's does.
+        Steady wind w (``SimConfig.wind``, force ``wind_force``): ``_tick`` cancels the force
+        it has estimated; until the estimate has settled (the first tenths of a second of a
+        flight) the wind pushes the drone off its setpoint and a step may take up to
+        STEP_TIME_CAP.
         """
         m = ARENA.drone_mass
         target = self._ref + u * ARENA.step
         self._ref = target
-        settle = target + np.append(self._wind / POS_GAIN, 0.0) if self._windy else target
         pos = self._pose
         vel, _ = pb.getBaseVelocity(self.drone_id, physicsClientId=self._cid)
         vel = np.array(vel)
@@ -477,7 +499,7 @@ class DroneEnv:
         for _ in range(ticks_cap):
             e = (target - pos)[:2]
             dist = float(np.hypot(*e))
-            if float(np.hypot(*(settle - pos)[:2])) < SETPOINT_TOL:
+            if dist < SETPOINT_TOL:
                 break
             v_ref = e / dist * min(MAX_SPEED, POS_GAIN * dist) if dist > 0 else 0.0 * e
             pos, vel, event = self._tick(m * VEL_GAIN * (v_ref - vel[:2]))
@@ -493,7 +515,7 @@ class DroneEnv:
                 pos, vel, event = self._tick(hold + (f_gust if i < n_push else 0.0))
                 if event is not Event.NONE:
                     return pos, event
-                if i >= n_push and float(np.hypot(*(vel[:2] - self._wind))) < HOLD_SETTLED:
+                if i >= n_push and float(np.hypot(*vel[:2])) < HOLD_SETTLED:
                     break
             self._ref = pos.copy()
         return pos, Event.NONE
