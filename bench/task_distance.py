@@ -92,16 +92,16 @@ def main(argv=None) -> int:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.0), sharey=True)
-    print('\n| method | distance | Spearman ρ | Pearson r | loss mean ± std |')
+    print('\n| method | distance | Spearman ρ (p) | Pearson r | loss mean ± std |')
     print('| --- | --- | --- | --- | --- |')
     for ax, key, label in ((axes[0], 'd_mean', '(1/m) Σ_i d(μ_i, μ_new)'),
                            (axes[1], 'd_avg', 'd((1/m) Σ_i μ_i, μ_new)')):
         x = np.array([r[key] for r in rows])
         for m in methods:
             y = np.array([r[m] for r in rows])
-            rho, r = stats.spearmanr(x, y)[0], stats.pearsonr(x, y)[0]
+            (rho, p), r = stats.spearmanr(x, y), stats.pearsonr(x, y)[0]
             ax.scatter(x, y, s=10, alpha=0.7, label=f'{ev.label(m)} (ρ = {rho:.2f})')
-            print(f'| {ev.label(m)} | {key} | {rho:.2f} | {r:.2f} | '
+            print(f'| {ev.label(m)} | {key} | {rho:.2f} ({p:.3f}) | {r:.2f} | '
                   f'{y.mean():.3f} ± {y.std():.3f} |')
         ax.set_xlabel(f'{label}: L1 distance of visitations (0–2, no unit)', fontsize=8)
         ax.legend(fontsize=7, loc='upper center', bbox_to_anchor=(0.5, -0.22), ncol=2)
