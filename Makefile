@@ -42,6 +42,7 @@ lock:
 # install already provides tf2_msgs (the Docker image).
 TF2 := interfaces/tf2_msgs
 TF2_BUILD := $(CURDIR)/build-interfaces/tf2_msgs
+TF2_LOG := $(TF2_BUILD).log
 $(VENV)/.tf2_msgs: $(VENV)/.installed $(wildcard $(TF2)/* $(TF2)/msg/*)
 	if [ ! -e $@ ] && $(PY) -c 'import tf2_msgs.msg' 2>/dev/null; then \
 	  echo 'tf2_msgs: provided by this ROS install'; \
@@ -49,8 +50,8 @@ $(VENV)/.tf2_msgs: $(VENV)/.installed $(wildcard $(TF2)/* $(TF2)/msg/*)
 	  rm -rf $(TF2_BUILD) && mkdir -p $(TF2_BUILD) && { cmake -S $(TF2) -B $(TF2_BUILD) -DBUILD_TESTING=OFF \
 	    -DCMAKE_INSTALL_PREFIX=$(CURDIR)/$(VENV) -DCMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) \
 	    -DPython3_EXECUTABLE=$(PY) && cmake --build $(TF2_BUILD) -j2 \
-	    && cmake --install $(TF2_BUILD); } > $(CURDIR)/build-interfaces/tf2_msgs.log 2>&1 \
-	  || { tail -40 $(CURDIR)/build-interfaces/tf2_msgs.log; exit 1; }; \
+	    && cmake --install $(TF2_BUILD); } > $(TF2_LOG) 2>&1 \
+	  || { tail -40 $(TF2_LOG); exit 1; }; \
 	fi
 	touch $@
 

@@ -291,7 +291,7 @@ def test_paper_figures_only_beside_what_they_measured(protocol, mode, drawn):
     from micrl_planner.evaluation.report import table_figure
 
     row = {'sr_mean': 0.9, 'sr_std': 0.2, 'cvr_mean': 0.1, 'cvr_std': 0.05}
-    results = {'protocol': protocol, 'mode': mode, 'task_ids': ['a', 'b'],
+    results = {'protocol': protocol, 'mode': mode, 'tasks': 2,
                'methods': {'micrl': row, 'expert': row}}
     fig = table_figure(results)
     (ax,) = fig.axes

@@ -218,9 +218,8 @@ class DroneEnv:
         self.sim_time = 0.0
         #: Dynamic mode: highest horizontal speed (m/s) under the controller in the last step.
         self.peak_speed = 0.0
-        self._wind = np.asarray(self.config.wind, dtype=float)
         self._wind_force = wind_force(self.config.wind)
-        self._windy = bool(self._wind.any())
+        self._windy = self.config.wind != (0.0, 0.0)
         self._force_est = np.zeros(2)      # the controller's estimate of an external force
         self._build()
 
@@ -549,9 +548,11 @@ JOIN_DISTANCE = 0.5
 
 def segment_distances(xy, path: np.ndarray) -> np.ndarray:
     """Horizontal distance (m) from point xy (≥2,) to each segment of the polyline path
-    (T ≥ 2, ≥2): (T − 1,)."""
+    (T, ≥2): (T − 1,); a one-point path: (1,), the distance to that point."""
     p = np.asarray(xy, dtype=float)[:2]
     pts = np.asarray(path, dtype=float)[:, :2]
+    if len(pts) == 1:
+        return np.linalg.norm(pts - p, axis=1)
     a, ab = pts[:-1], np.diff(pts, axis=0)
     u = np.clip(((p - a) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-18),
                 0.0, 1.0)

@@ -383,9 +383,6 @@ def settle_in_goal(path: np.ndarray, box, n_headings: int, inset: float = ARENA.
 
 def distance_to_path(xy, path: np.ndarray) -> float:
     """Horizontal distance (m) from point xy (2,) to the polyline path (T, ≥2)."""
-    if len(path) == 1:
-        return float(np.linalg.norm(np.asarray(xy, dtype=float)[:2]
-                                    - np.asarray(path, dtype=float)[0, :2]))
     return float(np.min(segment_distances(xy, path)))
 
 

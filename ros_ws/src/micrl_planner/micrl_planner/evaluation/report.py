@@ -118,7 +118,7 @@ def table_figure(results: dict):
     ax.set_ylim(0, top + 0.05)                     # error bars never clipped
     ax.set_ylabel('rate over rollouts (mean ± std over layouts)', fontsize=8)
     ax.set_title(f"SR / CVR, protocol {results['protocol']}, mode {results['mode']}, "
-                 f"{len(results.get('task_ids') or results.get('per_layout') or [])} layouts",
+                 f"{results['tasks']} layouts",
                  fontsize=10)
     ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.0, 1.0),
               title=None if paper else "paper's figures: protocol\npaper, dynamic only",
