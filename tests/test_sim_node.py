@@ -20,8 +20,8 @@ from std_srvs.srv import Empty
 from tf2_msgs.msg import TFMessage  # built into the venv by make (interfaces/tf2_msgs)
 from visualization_msgs.msg import MarkerArray
 
-from drone_sim.arena import ARENA, Layout
-from drone_sim.env import follow_step, join_index
+from drone_sim.arena import ARENA, Layout, headings
+from drone_sim.env import TRACK_TOLERANCE, follow_step, join_index, segment_distances
 from drone_sim.interfaces import absolute, base_frame, frame_problem
 from drone_sim.ros_msgs import markers_layout, transform_msg
 from drone_sim.sim_node import LATCHED, config_from_params, path_problem
@@ -324,6 +324,33 @@ def test_config_from_params_and_path_follower():
         acts.append(a)
         p = p + ARENA.step * h[a, :2]
     assert acts == [0, 0, 0, 1, 1] and np.allclose(p, (0.3, 0.2))
+
+
+def test_a_follower_pushed_off_its_leg_returns_to_it():
+    """Pushed 0.35 m off a long leg (a gust), the follower steers back onto the leg within a
+    few steps, not along a line to the waypoint that keeps the offset for most of the leg
+    (toward an obstacle beside the leg, that line is the contact), and then reaches the
+    waypoint; on the leg it heads for the waypoint as before."""
+    h = headings(8)
+    wps = np.array([[0.0, 0.0], [3.0, 0.0]])
+
+    def fly(p, k=1, steps=60):
+        path = [np.asarray(p, dtype=float)]
+        for _ in range(steps):
+            k, a = follow_step(path[-1], wps, k, h)
+            if a is None:
+                break
+            path.append(path[-1] + ARENA.step * h[a, :2])
+        return np.array(path)
+
+    path = fly((0.5, 0.35))
+    off = [segment_distances(q, wps)[0] for q in path]
+    assert off[4] <= TRACK_TOLERANCE                       # back on the leg after 4 steps
+    assert max(off[4:]) <= TRACK_TOLERANCE + 1e-9 and max(off) <= 0.35 + 1e-9
+    assert np.linalg.norm(path[-1] - wps[1]) <= ARENA.step / 2
+    # (heading straight for the waypoint, the previous rule, held 0.35 m off for 17 steps)
+    on_leg = fly((0.5, 0.05))                              # within the tolerance: as before
+    assert np.allclose(on_leg[1] - on_leg[0], ARENA.step * h[0, :2])
 
 
 def test_a_new_path_is_joined_at_its_nearest_segment():

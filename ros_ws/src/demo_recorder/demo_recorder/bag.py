@@ -147,6 +147,25 @@ def make_qos(depth: int = 100, reliable: bool = True, transient_local: bool = Fa
                liveliness_lease_duration=_INFINITE, avoid_ros_namespace_conventions=False)
 
 
+def _qos_time(duration) -> QosTime:
+    ns = int(duration.nanoseconds)
+    return QosTime(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
+
+
+def to_bag_qos(profile) -> Qos:
+    """An rclpy QoSProfile (a publisher's offered QoS, as the recorder sees it) as the rosbags
+    Qos record stored in offered_qos_profiles; read by attribute, so this module needs no
+    rclpy."""
+    return Qos(history=QosHistory[profile.history.name],
+               depth=int(profile.depth),
+               reliability=QosReliability[profile.reliability.name],
+               durability=QosDurability[profile.durability.name],
+               deadline=_qos_time(profile.deadline), lifespan=_qos_time(profile.lifespan),
+               liveliness=QosLiveliness[profile.liveliness.name],
+               liveliness_lease_duration=_qos_time(profile.liveliness_lease_duration),
+               avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
 #: QoS of /drone/pose (reliable stream) and of /arena/markers (latched, depth 1; design.md).
 POSE_QOS = make_qos(depth=100)
 LATCHED_QOS = make_qos(depth=1, transient_local=True)

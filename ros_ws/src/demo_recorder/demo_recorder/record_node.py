@@ -35,16 +35,8 @@ import rclpy
 import rclpy.logging
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosbags.interfaces import (
-    Qos,
-    QosDurability,
-    QosHistory,
-    QosLiveliness,
-    QosReliability,
-    QosTime,
-)
 
-from demo_recorder.bag import BagWriter, WriteError, recover_bag, typestore
+from demo_recorder.bag import BagWriter, WriteError, recover_bag, to_bag_qos, typestore
 from demo_recorder.record_cli import RecordConfig
 from drone_sim.nodes import run_node
 
@@ -53,23 +45,6 @@ def message_class(msgtype: str):
     """The rclpy message class of 'pkg/msg/Name'."""
     pkg, kind, name = msgtype.split('/')
     return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
-
-
-def _qos_time(duration) -> QosTime:
-    ns = int(duration.nanoseconds)
-    return QosTime(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
-
-
-def to_bag_qos(profile: QoSProfile) -> Qos:
-    """An rclpy QoSProfile as the rosbags Qos record stored in offered_qos_profiles."""
-    return Qos(history=QosHistory[profile.history.name],
-               depth=int(profile.depth),
-               reliability=QosReliability[profile.reliability.name],
-               durability=QosDurability[profile.durability.name],
-               deadline=_qos_time(profile.deadline), lifespan=_qos_time(profile.lifespan),
-               liveliness=QosLiveliness[profile.liveliness.name],
-               liveliness_lease_duration=_qos_time(profile.liveliness_lease_duration),
-               avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
 
 
 def subscription_qos(offered: list[QoSProfile], depth: int) -> QoSProfile:

@@ -571,23 +571,47 @@ def join_index(pose, waypoints: np.ndarray) -> int:
     return i + 1 if dist[i] <= JOIN_DISTANCE else 0
 
 
+#: A follower farther than this (m) from the leg it flies (pushed off it, by a gust) steers
+#: back onto the leg, at a point one step ahead of the nearest; closer, it heads for the
+#: waypoint. One lattice step: above what the heading set's zigzag along a thinned leg
+#: leaves (< half a step), so an undisturbed flight never steers back.
+TRACK_TOLERANCE = ARENA.step
+
+
 def follow_step(pose, waypoints: np.ndarray, k: int, heading_set: np.ndarray):
     """Next heading toward waypoint k of a path; returns (k', heading index or None). How the
     sim node flies a /planner/path, and `evaluate`'s closed-loop flights the same way.
 
     waypoints (N, 2); heading_set (n, 3). Waypoint k is passed when the centre is within half
-    a step of it or no heading brings it closer; None once the last one is passed.
+    a step of it or no heading brings it closer; None once the last one is passed. The
+    heading is the one that comes nearest to the waypoint, or, more than TRACK_TOLERANCE off
+    the leg from waypoint k − 1 to k, to the point of the leg one step ahead of the nearest
+    (capped at waypoint k): a drone pushed off the path returns to it, as an autopilot
+    tracks the line between its waypoints, instead of cutting across to the waypoint.
     """
     p = np.asarray(pose, dtype=float)[:2]
+    moves = p + ARENA.step * heading_set[:, :2]
     while k < len(waypoints):
         target = waypoints[k]
         here = float(np.linalg.norm(target - p))
-        nxt = np.linalg.norm(target - (p + ARENA.step * heading_set[:, :2]), axis=1)
-        a = int(np.argmin(nxt))
-        if here > ARENA.step / 2 and nxt[a] < here:
-            return k, a
+        nxt = np.linalg.norm(target - moves, axis=1)
+        if here > ARENA.step / 2 and nxt.min() < here:
+            aim = target if k == 0 else _track_aim(p, waypoints[k - 1], target)
+            return k, int(np.argmin(np.linalg.norm(aim - moves, axis=1)))
         k += 1
     return k, None
+
+
+def _track_aim(p: np.ndarray, a, b) -> np.ndarray:
+    """Where a follower at p heads on the leg a → b: b when p lies within TRACK_TOLERANCE of
+    the leg, else the leg's point nearest to p moved one step toward b (at most b)."""
+    a, b = np.asarray(a, dtype=float)[:2], np.asarray(b, dtype=float)[:2]
+    if float(segment_distances(p, np.array([a, b]))[0]) <= TRACK_TOLERANCE:
+        return b
+    ab = b - a
+    length = float(np.linalg.norm(ab))
+    u = float(np.clip((p - a) @ ab / length, 0.0, length)) if length > 0 else 0.0
+    return a + ab / max(length, 1e-18) * min(u + ARENA.step, length)
 
 
 def policy_rng(seed: int) -> np.random.Generator:
