@@ -13,7 +13,12 @@ import pytest
 from conftest import ROOT
 
 from drone_sim.arena import Layout, sample_layout
-from drone_sim.launch_args import LaunchArgumentError, parse_layout, sim_parameters
+from drone_sim.launch_args import (
+    LaunchArgumentError,
+    parse_layout,
+    sim_arguments,
+    sim_parameters,
+)
 
 SIM_LAUNCH = ROOT / 'ros_ws/src/drone_sim/launch/sim.launch.py'
 ADAPT_LAUNCH = ROOT / 'ros_ws/src/micrl_planner/launch/adapt_sim.launch.py'
@@ -84,9 +89,22 @@ def test_launch_files_compile(path):
 @pytest.mark.parametrize('path', [SIM_LAUNCH, ADAPT_LAUNCH], ids=lambda p: p.name)
 def test_launch_files_declare_and_check_mode_layout_start(path):
     tree = ast.parse(path.read_text())
-    declared = {c.args[0].value for c in _calls(tree, 'DeclareLaunchArgument')}
+    declared = {c.args[0].value for c in _calls(tree, 'DeclareLaunchArgument')
+                if isinstance(c.args[0], ast.Constant)}
+    if _calls(tree, 'sim_arguments'):                 # the sim's three, from launch_args
+        declared |= {name for name, _, _ in sim_arguments('', '')}
     assert {'mode', 'layout', 'start'} <= declared
     assert _calls(tree, 'sim_parameters')
+
+
+def test_sim_arguments_are_what_sim_parameters_takes():
+    import inspect
+
+    args = sim_arguments('sim.yaml', 'the start distribution')
+    params = inspect.signature(sim_parameters).parameters
+    assert [n for n, _, _ in args] == ['mode', 'layout', 'start']
+    assert all(params[n].default == d for n, d, _ in args)
+    assert 'empty: sim.yaml' in args[1][2] and 'dynamic' in args[0][2]
 
 
 def test_adapt_sim_shuts_down_when_adapt_exits_and_reads_adapt_yaml():

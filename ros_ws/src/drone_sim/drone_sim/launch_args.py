@@ -14,6 +14,8 @@ one place that reads them, so it is tested without a launch install (tests/test_
 - start: '' (``default_start``, else the sim draws one from the start distribution) or
   'X,Y' (metres) inside the arena and clear of the layout's obstacle.
 
+Both launch files declare these three from ``sim_arguments`` (names, defaults, help).
+
 A bad value raises ``LaunchArgumentError``, one line naming the argument; ``ros2 launch``
 prints it and exits non-zero before any node starts.
 """
@@ -61,6 +63,15 @@ def parse_layout(text: str, default: Layout | None = None) -> Layout | None:
             raise
         raise LaunchArgumentError(f'layout:={text!r}: {err}') from None
     return layout
+
+
+def sim_arguments(empty_layout: str, empty_start: str) -> list[tuple[str, str, str]]:
+    """The sim's launch arguments as (name, default, description): mode, layout and start, the
+    names ``sim_parameters`` takes; ``empty_layout`` / ``empty_start`` say what an empty one
+    means in the launch file at hand."""
+    return [('mode', 'kinematic', f'{" or ".join(MODES)}: exact 0.1 m moves, or PyBullet'),
+            ('layout', '', f'GX,GY,OX,OY or a layout seed; empty: {empty_layout}'),
+            ('start', '', f'start X,Y; empty: {empty_start}')]
 
 
 def sim_parameters(mode: str = 'kinematic', layout: str = '', start: str = '',

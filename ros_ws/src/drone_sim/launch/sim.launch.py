@@ -17,7 +17,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from drone_sim.launch_args import sim_parameters
+from drone_sim.launch_args import sim_arguments, sim_parameters
 
 
 def _sim(context):
@@ -30,11 +30,7 @@ def _sim(context):
 
 def generate_launch_description():
     return LaunchDescription([
-        DeclareLaunchArgument('mode', default_value='kinematic',
-                              description='kinematic (exact 0.1 m moves) or dynamic (PyBullet)'),
-        DeclareLaunchArgument('layout', default_value='',
-                              description='GX,GY,OX,OY or a layout seed; empty: sim.yaml'),
-        DeclareLaunchArgument('start', default_value='',
-                              description='start X,Y; empty: the start distribution'),
+        *[DeclareLaunchArgument(name, default_value=default, description=text)
+          for name, default, text in sim_arguments('sim.yaml', 'the start distribution')],
         OpaqueFunction(function=_sim),
     ])

@@ -24,7 +24,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from demo_recorder.loader import read_poses
-from drone_sim.launch_args import LaunchArgumentError, sim_parameters
+from drone_sim.launch_args import LaunchArgumentError, sim_arguments, sim_parameters
 
 
 def _nodes(context):
@@ -65,12 +65,8 @@ def generate_launch_description():
                               description="prior checkpoint; empty: the method's shipped one"),
         DeclareLaunchArgument('method', default_value='micrl',
                               description='micrl | icrl | icrl-pre | meta-irl'),
-        DeclareLaunchArgument('mode', default_value='kinematic',
-                              description='kinematic (exact 0.1 m moves) or dynamic (PyBullet)'),
         DeclareLaunchArgument('rate', default_value='20.0', description='sim rate (Hz, >= 20)'),
-        DeclareLaunchArgument('layout', default_value='',
-                              description="GX,GY,OX,OY or a layout seed; empty: the bag's"),
-        DeclareLaunchArgument('start', default_value='',
-                              description="sim start X,Y; empty: the demonstration's first pose"),
+        *[DeclareLaunchArgument(name, default_value=default, description=text)
+          for name, default, text in sim_arguments("the bag's", "the demonstration's first pose")],
         OpaqueFunction(function=_nodes),
     ])
