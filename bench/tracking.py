@@ -37,9 +37,9 @@ import numpy as np
 from drone_sim.arena import Event, sample_layouts
 from drone_sim.env import DroneEnv, SimConfig
 from drone_sim.expert import demonstrate
+from drone_sim.seeds import eval_demo_seed, eval_layouts_seed
 
 DEFAULT_GUSTS = 0.15  # micrl_planner.evaluation.DEFAULT_GUSTS (checked in main)
-TEST_SEED_OFFSET = 1_000_003  # micrl_planner.evaluation.tasks (checked in main)
 
 
 class TracedEnv(DroneEnv):
@@ -91,11 +91,11 @@ def fly_plan(env: TracedEnv, layout, actions, start, seed: int) -> tuple[float, 
 
 def expert_plans(layouts, seed: int) -> list:
     """(layout, start, actions) of each layout's demonstration, as ``tasks_from_seed``
-    flies it (kinematic, seed ``seed * 1000 + i``)."""
+    flies it (kinematic, ``seeds.eval_demo_seed``, as evaluate does)."""
     out = []
     with DroneEnv(SimConfig()) as env:
         for i, lay in enumerate(layouts):
-            ep = demonstrate(env, lay, seed=seed * 1000 + i)
+            ep = demonstrate(env, lay, seed=eval_demo_seed(seed, i))
             out.append((lay, ep.path[0], [int(a) for a in ep.actions]))
     return out
 
@@ -148,11 +148,10 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.plans == 'micrl':
         from micrl_planner.evaluation import DEFAULT_GUSTS as dg
-        from micrl_planner.evaluation import TEST_SEED_OFFSET as off
 
-        assert (dg, off) == (DEFAULT_GUSTS, TEST_SEED_OFFSET)
+        assert dg == DEFAULT_GUSTS
     t0 = time.perf_counter()
-    layouts = sample_layouts(args.layouts, args.seed + TEST_SEED_OFFSET)
+    layouts = sample_layouts(args.layouts, eval_layouts_seed(args.seed))
     plans = (expert_plans(layouts, args.seed) if args.plans == 'expert'
              else micrl_plans(args.layouts, args.seed))
     print(f'tracking: {args.plans} plans of {len(plans)} layouts (seed {args.seed}), '

@@ -20,7 +20,8 @@ Layouts: training layouts from ``sample_layouts``-style draws on the generator
 comes within ``MIN_LAYOUT_SEPARATION`` (max-norm over goal and obstacle coordinates) of a
 training layout is redrawn, so test layouts never coincide with training ones. Flight seeds
 come from ``SeedSequence([seed, 2, layout_index, demo_index, attempt])``; a flight that does
-not reach the goal is retried with the next attempt (the manifest stores the seed used).
+not reach the goal is retried with the next attempt (the manifest stores the seed used);
+every stream is in ``drone_sim.seeds``.
 Everything is a function of the seed: the same seed gives the same bag bytes.
 
 Resumable: each bag is written to ``<bag>.partial``, its manifest entry (with its SHA-256)
@@ -82,6 +83,7 @@ from drone_sim.arena import (
 from drone_sim.cli import Parser
 from drone_sim.errors import MicrlError, report
 from drone_sim.interfaces import MODES
+from drone_sim.seeds import dataset_layout_rng, episode_rng, flight_seeds
 
 log = logging.getLogger(__name__)
 
@@ -157,9 +159,9 @@ def _separated(a: Layout, b: Layout) -> bool:
 
 def plan_layouts(cfg: GenerateConfig) -> list[tuple[str, str, Layout]]:
     """[(id, split, Layout)]: training layouts, then test layouts distinct from them."""
-    rng = np.random.default_rng([cfg.seed, 0])
+    rng = dataset_layout_rng(cfg.seed, 'train')
     train = [sample_layout(rng) for _ in range(cfg.train_tasks)]
-    rng = np.random.default_rng([cfg.seed, 1])
+    rng = dataset_layout_rng(cfg.seed, 'test')
     test = []
     while len(test) < cfg.test_tasks:
         cand = sample_layout(rng)
@@ -167,12 +169,6 @@ def plan_layouts(cfg: GenerateConfig) -> list[tuple[str, str, Layout]]:
             test.append(cand)
     return ([(f'train_{i:03d}', 'train', lay) for i, lay in enumerate(train)]
             + [(f'test_{i:03d}', 'test', lay) for i, lay in enumerate(test)])
-
-
-def flight_seeds(seed: int, layout_index: int, demo_index: int) -> tuple[int, ...]:
-    """The MAX_ATTEMPTS flight seeds of one demonstration (deterministic, 31-bit)."""
-    return tuple(int(np.random.SeedSequence([seed, 2, layout_index, demo_index, a])
-                     .generate_state(1)[0] >> 1) for a in range(MAX_ATTEMPTS))
 
 
 def plan_bags(cfg: GenerateConfig, layouts) -> list[BagJob]:
@@ -187,7 +183,8 @@ def plan_bags(cfg: GenerateConfig, layouts) -> list[BagJob]:
         for di, (role, name) in enumerate(demos):
             start = cfg.eval_starts if role == 'eval' else 'demo'
             jobs.append(BagJob(path=f'{lid}/{name}', layout_id=lid, role=role, layout=layout,
-                               seeds=flight_seeds(cfg.seed, li, di), start=start))
+                               seeds=flight_seeds(cfg.seed, li, di, MAX_ATTEMPTS),
+                               start=start))
     return jobs
 
 
@@ -208,7 +205,7 @@ def _run_job(args) -> dict:
     ep = seed = None
     for seed in job.seeds:
         try:
-            start = (sample_generalize_start(np.random.default_rng(seed))
+            start = (sample_generalize_start(episode_rng(seed))
                      if job.start == 'generalize' else None)
             ep = demonstrate(_ENV, job.layout, seed=seed, start=start)
             break

@@ -233,8 +233,10 @@ def sample_layout(rng: np.random.Generator) -> Layout:
 
 
 def sample_layouts(n: int, seed: int) -> list[Layout]:
-    """n layouts from one seed (deterministic)."""
-    rng = np.random.default_rng(seed)
+    """n layouts from one seed (deterministic; ``seeds.layout_rng``)."""
+    from drone_sim.seeds import layout_rng
+
+    rng = layout_rng(seed)
     return [sample_layout(rng) for _ in range(n)]
 
 

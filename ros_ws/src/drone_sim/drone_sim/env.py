@@ -48,6 +48,7 @@ from drone_sim.arena import (
 )
 from drone_sim.episode import Episode
 from drone_sim.interfaces import MODES
+from drone_sim.seeds import episode_rng, policy_rng
 
 log = logging.getLogger(__name__)
 
@@ -214,7 +215,7 @@ class DroneEnv:
         self._z_ref = ARENA.altitude
         self._steps = 0
         self._event = Event.NONE
-        self._rng = np.random.default_rng(0)
+        self._rng = episode_rng(0)
         self.sim_time = 0.0
         #: Dynamic mode: highest horizontal speed (m/s) under the controller in the last step.
         self.peak_speed = 0.0
@@ -335,12 +336,12 @@ class DroneEnv:
         start: (x, y) or (x, y, z) inside the free arena (z defaults to the flight altitude);
         None draws ``sample_start`` from the seeded generator. A start whose hull touches a
         wall or the obstacle raises ValueError. All randomness of the episode (start, gusts)
-        comes from ``np.random.default_rng(seed)``.
+        comes from ``seeds.episode_rng(seed)``.
         """
         if not isinstance(layout, Layout):
             raise TypeError(f'reset needs a Layout, got {type(layout).__name__}')
         self._ready = False  # a failed reset leaves no episode to step in
-        self._rng = np.random.default_rng(seed)
+        self._rng = episode_rng(seed)
         self._place_layout(layout)
         if start is None:
             start = sample_start(self._rng)
@@ -614,15 +615,11 @@ def _track_aim(p: np.ndarray, a, b) -> np.ndarray:
     return a + ab / max(length, 1e-18) * min(u + ARENA.step, length)
 
 
-def policy_rng(seed: int) -> np.random.Generator:
-    """The policy's generator for an episode of ``seed``, independent of the env's."""
-    return np.random.default_rng([int(seed), 1])
-
-
 def fly(env: DroneEnv, layout: Layout, policy, seed: int = 0, start=None) -> Episode:
     """Fly one episode: reset, then ``policy(pose (3,), rng) -> heading index`` until an event.
 
-    The environment draws from ``default_rng(seed)``, the policy from ``policy_rng(seed)``.
+    The environment draws from ``seeds.episode_rng(seed)``, the policy from
+    ``seeds.policy_rng(seed)``.
     Returns an Episode with path (T+1, 3), actions (T,), the terminal event.
     """
     pose = env.reset(layout, seed=seed, start=start)

@@ -20,6 +20,7 @@ from drone_sim.cli import Parser
 from drone_sim.env import DroneEnv, SimConfig, check_start, fly
 from drone_sim.expert import ExpertPilot
 from drone_sim.interfaces import MODES
+from drone_sim.seeds import layout_rng
 
 
 def parser() -> Parser:
@@ -52,7 +53,7 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f'fly: {e}', file=sys.stderr)
         return 2
-    layout = sample_layout(np.random.default_rng(args.seed))
+    layout = sample_layout(layout_rng(args.seed))
     try:
         env = DroneEnv(cfg)
     except RuntimeError as e:

@@ -24,11 +24,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from drone_sim.arena import Layout, LayoutError, obstacle_clearance, sample_layout
 from drone_sim.errors import MicrlError
 from drone_sim.interfaces import MODES
+from drone_sim.seeds import layout_rng
 
 
 class LaunchArgumentError(MicrlError, ValueError):
@@ -54,7 +53,7 @@ def parse_layout(text: str, default: Layout | None = None) -> Layout | None:
         return default
     try:
         if text.lstrip('-').isdigit():
-            return sample_layout(np.random.default_rng(int(text)))
+            return sample_layout(layout_rng(int(text)))
         gx, gy, ox, oy = _numbers('layout', text, 4)
         layout = Layout(goal=(gx, gy), obstacle=(ox, oy))
         layout.check_passable()

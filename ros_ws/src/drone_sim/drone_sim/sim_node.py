@@ -16,7 +16,8 @@ to /uav1/...; without a namespace they are the names below):
 - subscribes ``/drone/heading`` (geometry_msgs/Vector3: one ``ARENA.step`` move along its
   horizontal direction per message) and ``/planner/path`` (nav_msgs/Path, latched like the
   planner's publisher, so a sim started or restarted after the plan was published still gets
-  it: its waypoints are followed with the shared heading set, one step per timer tick; a new
+  it: its waypoints are followed with the shared heading set, one step per timer tick
+  (``env.follow_step``: back onto the leg first when pushed off it); a new
   path replaces the old, joined at its segment nearest to the drone (``env.join_index``), so
   a plan made from a pose the drone has since left is not flown backward).
 - service ``~/reset`` (std_srvs/Empty): back to the start, event 'none'.
@@ -70,6 +71,7 @@ from drone_sim.interfaces import (
 )
 from drone_sim.nodes import run_node
 from drone_sim.ros_msgs import layout_markers, odom_msg, pose_msg, transform_msg
+from drone_sim.seeds import layout_rng, node_episode_seed
 from drone_sim.sim_cli import PARAMETERS
 
 LATCHED = latched_qos()
@@ -127,7 +129,7 @@ def config_from_params(params: dict) -> SimNodeConfig:
                             obstacle=(float(p['obstacle_x']), float(p['obstacle_y'])))
             layout.check_passable()
         else:
-            layout = sample_layout(np.random.default_rng(int(p.get('layout_seed', 0))))
+            layout = sample_layout(layout_rng(int(p.get('layout_seed', 0))))
     except (LayoutError, TypeError) as e:
         raise ValueError(f'bad layout: {e}') from None
     start = None
@@ -201,7 +203,7 @@ class SimNode(Node):
         return self.create_publisher(TFMessage, TF_TOPIC, stream_qos(100)), TFMessage
 
     def restart(self) -> None:
-        seed = self.config.seed + self._episode
+        seed = node_episode_seed(self.config.seed, self._episode)
         self._episode += 1
         self.env.reset(self.config.layout, seed=seed, start=self.config.start)
         self._path = np.zeros((0, 2))

@@ -150,15 +150,16 @@ def expert_dataset(train_tasks: int, eval_demos: int, test_tasks: int, seed: int
     from drone_sim.arena import sample_layout
     from drone_sim.env import DroneEnv, SimConfig
     from drone_sim.expert import demonstrate
+    from drone_sim.seeds import dataset_layout_rng, memory_demo_seed
 
     out = {'train': [], 'test': []}
     with DroneEnv(SimConfig(n_headings=n_headings)) as env:
         for split, n, k_eval in (('train', train_tasks, eval_demos), ('test', test_tasks, 0)):
-            rng = np.random.default_rng([seed, 0 if split == 'train' else 1])
+            rng = dataset_layout_rng(seed, split)
             for i in range(n):
                 layout = sample_layout(rng)
-                base = 1000 * i + (0 if split == 'train' else 500)
-                demos = [demonstrate(env, layout, seed=base + k).demonstration('expert')
+                demos = [demonstrate(env, layout, seed=memory_demo_seed(i, k, split))
+                         .demonstration('expert')
                          for k in range(1 + k_eval)]
                 out[split].append(TaskData(f'{split}_{i:03d}', layout, demos[:1], demos[1:]))
     return Dataset(train_tasks=out['train'], test_tasks=out['test'],

@@ -15,11 +15,10 @@ import pathlib
 import sys
 import time
 
-import numpy as np
-
 from drone_sim.arena import GENERALIZE_START_BOX, Event, sample_generalize_start, sample_layouts
 from drone_sim.cli import Parser
 from drone_sim.interfaces import MODES
+from drone_sim.seeds import demo_layout_seed, episode_rng, node_episode_seed
 
 
 def parse_args(argv):
@@ -55,7 +54,7 @@ def main(argv=None) -> int:
     from micrl_planner.methods import adapt, load_default_prior
     from micrl_planner.path import greedy_path
 
-    layout = sample_layouts(1, args.seed + 424_242)[0]
+    layout = sample_layouts(1, demo_layout_seed(args.seed))[0]
     print(f'layout: goal centre ({layout.goal[0]:.2f}, {layout.goal[1]:.2f}), obstacle corner '
           f'({layout.obstacle[0]:.2f}, {layout.obstacle[1]:.2f})')
     with DroneEnv(SimConfig(mode=args.mode)) as env:
@@ -82,11 +81,11 @@ def main(argv=None) -> int:
         flown = fly_policy(env, layout, model.policy, start, args.seed, greedy=True)
         print(f'   flown from the demonstration start: {flown.event.value} after '
               f'{len(flown.actions)} steps')
-        rng = np.random.default_rng(args.seed)
+        rng = episode_rng(args.seed)
         events = []
         for k in range(args.rollouts):
             s = sample_generalize_start(rng)
-            events.append(fly_policy(env, layout, model.policy, s, args.seed + k,
+            events.append(fly_policy(env, layout, model.policy, s, node_episode_seed(args.seed, k),
                                      greedy=False).event)
         n = max(len(events), 1)
         sr = sum(e is Event.GOAL for e in events) / n

@@ -41,6 +41,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import torch
 
+from drone_sim.seeds import batch_rng
 from micrl_planner.distributed import World
 from micrl_planner.settings import MetaConfig  # noqa: F401  (re-exported)
 
@@ -265,7 +266,7 @@ class MetaTrainer:
 
     def batch(self) -> list[int]:
         b = min(self.cfg.batch, len(self.tasks))
-        rng = np.random.default_rng([self.seed, self.iteration])
+        rng = batch_rng(self.seed, self.iteration)
         return sorted(int(i) for i in rng.choice(len(self.tasks), size=b, replace=False))
 
     def task_rows(self, idx: list[int], terms: Callable, like: tuple, floats: int) -> list:

@@ -36,7 +36,6 @@ from micrl_planner.evaluation.protocol import (
 )
 from micrl_planner.evaluation.report import check, paired, save_plots, save_table, table_markdown
 from micrl_planner.evaluation.tasks import (
-    TEST_SEED_OFFSET,
     TestTask,
     starts,
     tasks_from_manifest,
@@ -45,7 +44,7 @@ from micrl_planner.evaluation.tasks import (
 )
 
 __all__ = ['DEFAULT_GUSTS', 'EXPERT', 'FORMAT_VERSION', 'KINDS', 'MODES', 'PROTOCOLS',
-           'TEST_SEED_OFFSET', 'EvalConfig', 'EvaluateError', 'TestTask', 'adapt_cached', 'check',
+           'EvalConfig', 'EvaluateError', 'TestTask', 'adapt_cached', 'check',
            'episode_record', 'evaluate', 'fly_closed_loop', 'fly_expert', 'fly_policy', 'label',
            'paired', 'parse_wind', 'published', 'rates', 'rollout_seeds', 'row_names',
            'run_protocol', 'save_plots', 'save_table', 'starts', 'summarise', 'table_markdown',

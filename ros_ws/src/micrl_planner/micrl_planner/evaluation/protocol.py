@@ -29,6 +29,7 @@ import sys
 import numpy as np
 
 from drone_sim.arena import Event, obstacle_clearance
+from drone_sim.seeds import eval_rollout_seed
 from micrl_planner.evaluation.cache import adapt_cached
 from micrl_planner.evaluation.config import EXPERT, FORMAT_VERSION, EvalConfig, published
 from micrl_planner.evaluation.constraint import constraint_scores
@@ -171,7 +172,7 @@ def summarise(episodes: list[dict], method: str, n_tasks_ids: list[str]) -> dict
 def rollout_seeds(cfg: EvalConfig, task_index: int) -> list[int]:
     """The rollout seeds of one task, one per start (the greedy flight from start k uses seed
     k too); the same for every row."""
-    return [int(cfg.seed * 100_003 + task_index * 1009 + k) for k in range(cfg.rollouts)]
+    return [eval_rollout_seed(cfg.seed, task_index, k) for k in range(cfg.rollouts)]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -6,13 +6,14 @@ import dataclasses
 import pathlib
 import tempfile
 
-import numpy as np
-
 from drone_sim.arena import Layout, sample_generalize_start, sample_layouts, sample_start
+from drone_sim.seeds import (
+    eval_demo_seed,
+    eval_extra_demo_rng,
+    eval_layouts_seed,
+    eval_starts_rng,
+)
 from micrl_planner.evaluation.config import EvalConfig, EvaluateError
-
-#: Seed offset so that generated test layouts are never the training layouts of seed 0.
-TEST_SEED_OFFSET = 1_000_003
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,7 +32,7 @@ class TestTask:
 
 def starts(cfg: EvalConfig, task_index: int) -> list[tuple[float, float, float]]:
     """The rollout starts of one task; the same for every method (common random numbers)."""
-    rng = np.random.default_rng([cfg.seed, task_index, 7])
+    rng = eval_starts_rng(cfg.seed, task_index)
     draw = sample_start if cfg.protocol == 'paper' else sample_generalize_start
     return [draw(rng) for _ in range(cfg.rollouts)]
 
@@ -77,14 +78,14 @@ def tasks_from_seed(cfg: EvalConfig, workdir: pathlib.Path, only=None) -> list[T
     from drone_sim.env import DroneEnv, SimConfig
     from drone_sim.expert import demonstrate
 
-    layouts = sample_layouts(cfg.tasks, cfg.seed + TEST_SEED_OFFSET)
+    layouts = sample_layouts(cfg.tasks, eval_layouts_seed(cfg.seed))
     out = []
     with DroneEnv(SimConfig(mode='kinematic', n_headings=cfg.n_headings)) as env:
         for i, layout in enumerate(layouts):
             if not _wanted(only, i):
                 out.append(TestTask(f'test_{i:03d}', layout, None))
                 continue
-            ep = demonstrate(env, layout, seed=cfg.seed * 1000 + i)
+            ep = demonstrate(env, layout, seed=eval_demo_seed(cfg.seed, i))
             bag = workdir / f'test_{i:03d}'
             write_episode_bag(bag, ep)
             out.append(TestTask(f'test_{i:03d}', layout,
@@ -119,7 +120,7 @@ def with_extra_demos(cfg: EvalConfig, tasks: list[TestTask],
                 continue
             extra = []
             for k in range(1, cfg.demos):
-                rng = np.random.default_rng([cfg.seed, ti, k, 11])
+                rng = eval_extra_demo_rng(cfg.seed, ti, k)
                 seed = int(rng.integers(2 ** 31))
                 extra.append(_expert_bag(env, task.layout, seed, sample_start(rng),
                                          workdir / f'{task.task_id}_extra_{k:02d}'))
