@@ -6,8 +6,8 @@ after a crash: its ``.mcap`` is read directly). Every problem with the input rai
 ``BagError``, whose text is one line naming the file and the problem.
 
 Reading goes through mcap's reader and rosbags' CDR decoder, not rosbags' directory reader:
-the latter parses metadata.yaml and every QoS profile with ruamel.yaml, which made loading
-~7x slower (34 vs 5 ms per generated bag; 2,560 bags in ~13 s instead of ~90 s).
+the latter parses metadata.yaml and every QoS profile with ruamel.yaml, several times slower
+per bag (what this reader takes: README, "Demonstrations").
 
 Resampling (``resample_path``): walking the pose samples p_0 … p_{N-1} in time order, the
 next state is the point of the polyline at horizontal distance exactly ``ARENA.step`` from

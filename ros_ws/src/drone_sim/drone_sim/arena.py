@@ -4,7 +4,7 @@ Every package (simulator, expert, recorder, planner) imports these values from h
 other file restates a number of the arena. Pure Python + NumPy: no PyBullet, no ROS.
 
 Frame: ``map``, ENU, origin at the arena's lower-left floor corner, metres
-(``shared/design.md``, Appendix B.1 of the paper).
+(Appendix B.1 of the paper).
 """
 
 from __future__ import annotations

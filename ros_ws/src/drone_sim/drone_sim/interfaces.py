@@ -1,7 +1,7 @@
 """The stack's shared interfaces: topic names, frames, QoS profiles, simulator modes, headings.
 
 Every node, the recorder, the bag reader and the planner import these from here; no other
-file spells a topic, a frame or a QoS profile (shared/design.md, "Interfaces"). Importable
+file spells a topic, a frame or a QoS profile (the list below). Importable
 without rclpy: the QoS profiles are built on first use (``latched_qos``, ``stream_qos``,
 ``sensor_qos``).
 

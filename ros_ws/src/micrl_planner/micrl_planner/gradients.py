@@ -2,7 +2,7 @@
 
 The one implementation of the per-task oracle's mathematics (``icrl.Problem`` delegates
 here). Pure torch / NumPy / SciPy; no ROS. Never autograd through truncated value iteration
-(wrong when truncated: shared/notes/solver-measurements.md) and never dense network Hessians.
+(its gradient is the truncation's, not the fixed point's) and never dense network Hessians.
 
 Notation: x(s, a) = r_theta(s, a) - c_eta(s, a) on the lattice, with x = 0 on blocked moves
 (``LatticeNets.x``); J_r = d r / d theta and J_c = d c / d eta (S A x n) never formed (vjp /

@@ -3,7 +3,7 @@
 Both networks are B.1's MLP: inputs (x, y, z, dx, dy, dz) normalised to [-1, 1]
 (``features.features``), two hidden layers of 64 with ReLU, one output f. The outputs are
 bounded (Assumption 1: |r| <= C_r, |c| <= C_c), because r and c enter the policy only through
-r - c and drift apart without limit otherwise (shared/notes/solver-measurements.md)::
+r - c and drift apart without limit otherwise (only their difference is identified)::
 
     r = -(r_floor + (C_r - r_floor) * sigmoid(f_r))     in (-C_r, -r_floor)       (reward)
     c = C_c * sigmoid(f_c)                              in (0, C_c)               (cost)
