@@ -574,8 +574,9 @@ def join_index(pose, waypoints: np.ndarray) -> int:
 
 #: A follower farther than this (m) from the leg it flies (pushed off it, by a gust) steers
 #: back onto the leg, at a point one step ahead of the nearest; closer, it heads for the
-#: waypoint. One lattice step: above what the heading set's zigzag along a thinned leg
-#: leaves (< half a step), so an undisturbed flight never steers back.
+#: waypoint. One lattice step: an undisturbed flight of a thinned lattice plan seldom strays
+#: that far (the heading set's zigzag), so it flies nearly as before; on a leg at an angle
+#: the heading set cannot fly (any /planner/path), the rule keeps it within about 0.14 m.
 TRACK_TOLERANCE = ARENA.step
 
 

@@ -9,7 +9,8 @@ Streams (function: derivation; who draws it):
 - ``layout_rng(N)``: default_rng(N); the layout named by seed N: sim ``layout_seed``,
   ``fly --seed``, launch ``layout:=N``, ``arena.sample_layouts(n, N)``.
 - ``episode_rng(s)``: default_rng(s); an episode of seed s, its start (when not given) and
-  gusts: ``DroneEnv.reset(seed=s)``; a generated ``generalize`` flight's start.
+  gusts: ``DroneEnv.reset(seed=s)``; a generated ``generalize`` flight's start; ``micrl
+  demo``'s rollout starts.
 - ``policy_rng(s)``: default_rng([s, 1]); the policy in that episode: ``env.fly``.
 - ``node_episode_seed(seed, k)``: seed + k; the sim node's episode k (one more per
   ``~/reset``), ``micrl demo``'s rollout k.
