@@ -80,11 +80,16 @@ def test_closed_loop_replans_when_pushed_off(task_and_model, monkeypatch):
 
     monkeypatch.setattr(adapt_mod, 'make_plan', counting)
     start = tuple(task.demo.states[0][:2])
+    trace = []
     with DroneEnv(SimConfig(mode='dynamic', gust_prob=0.8)) as env:
         ep = fly_closed_loop(env, task.layout, model.policy, start, seed=3,
-                             rule=ReplanRule(distance=0.1, period_s=0.5))
+                             rule=ReplanRule(distance=0.1, period_s=0.5), trace=trace)
         time_flown = env.sim_time
     assert ep.event.terminal
+    # the trace: per step the pose before it, the plan flown and the heading
+    assert [t[2] for t in trace] == list(ep.actions)
+    assert np.array_equal(np.array([t[0] for t in trace]), ep.path[:-1])
+    assert len({id(t[1]) for t in trace}) == len(calls)
     assert 2 <= len(calls) <= 1 + time_flown / 0.5
     assert np.allclose(calls[0], start)
     assert any(np.linalg.norm(c - calls[0]) > 0.3 for c in calls[1:])   # from where it was

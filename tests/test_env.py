@@ -257,6 +257,8 @@ def test_kinematic_gusts_push_by_the_drawn_length_and_are_seeded():
                 assert ev is Event.NONE
                 u = headings(8)[0 if _ % 2 else 4]
                 out.append(np.linalg.norm(p1 - (p0 + ARENA.step * u)))
+                g = env.last_gust                      # the step's push, as drawn
+                assert out[-1] == pytest.approx(0.0 if g is None else np.linalg.norm(g))
             return np.array(out)
         a, b, c = run(1), run(1), run(2)
         np.testing.assert_array_equal(a, b)

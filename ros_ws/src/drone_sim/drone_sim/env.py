@@ -219,6 +219,8 @@ class DroneEnv:
         self.sim_time = 0.0
         #: Dynamic mode: highest horizontal speed (m/s) under the controller in the last step.
         self.peak_speed = 0.0
+        #: The last step's gust, (3,) metres (its push), or None when it had none.
+        self.last_gust = None
         self._wind_force = wind_force(self.config.wind)
         self._windy = self.config.wind != (0.0, 0.0)
         self._force_est = np.zeros(2)      # the controller's estimate of an external force
@@ -342,6 +344,7 @@ class DroneEnv:
             raise TypeError(f'reset needs a Layout, got {type(layout).__name__}')
         self._ready = False  # a failed reset leaves no episode to step in
         self._rng = episode_rng(seed)
+        self.last_gust = None
         self._place_layout(layout)
         if start is None:
             start = sample_start(self._rng)
@@ -420,6 +423,7 @@ class DroneEnv:
         gust = None
         if gust_draw < self.config.gust_prob:
             gust = np.array([math.cos(gust_ang), math.sin(gust_ang), 0.0]) * gust_len
+        self.last_gust = gust
         if self.config.mode == 'kinematic':
             p, event = self._sweep(self._pose, u * ARENA.step)
             self.sim_time += ARENA.step / MAX_SPEED

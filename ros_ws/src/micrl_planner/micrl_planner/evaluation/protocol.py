@@ -49,7 +49,7 @@ def fly_policy(env, layout, policy, start, seed, greedy: bool):
     return fly(env, layout, act, seed=seed, start=start)
 
 
-def fly_closed_loop(env, layout, policy, start, seed, rule=None):
+def fly_closed_loop(env, layout, policy, start, seed, rule=None, trace=None):
     """Fly an adapted policy the way ``adapt`` drives a vehicle: the greedy plan from the
     pose (``adapt.make_plan``: thinned to waypoints, refused when it would touch the known
     obstacle), its waypoints followed as the sim node follows /planner/path
@@ -58,7 +58,8 @@ def fly_closed_loop(env, layout, policy, start, seed, rule=None):
     than ``distance``, at most every ``period_s`` of simulated time); ``rule``: the node's
     ``adapt.ReplanRule`` (default: its defaults). A drone left at the end of a plan short of
     the goal, or with no plan it may fly, would hover there until the vehicle's time runs
-    out: the flight ends as a timeout."""
+    out: the flight ends as a timeout. ``trace``: a list that gets, per step, (pose before
+    it, the plan flown, the heading index), for diagnoses (``bench/contacts.py``)."""
     from drone_sim.arena import ARENA
     from drone_sim.env import follow_step, join_index
     from drone_sim.episode import Episode
@@ -80,6 +81,8 @@ def fly_closed_loop(env, layout, policy, start, seed, rule=None):
         if a is None:
             event = Event.TIMEOUT
             break
+        if trace is not None:
+            trace.append((pose, plan, a))
         pose, event = env.step(a)
         path.append(pose)
         actions.append(a)
