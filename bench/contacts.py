@@ -46,17 +46,28 @@ def main(argv=None) -> int:
     from micrl_planner.evaluation.tasks import starts
     from micrl_planner.methods import load_default_prior
 
-    res = json.loads(pathlib.Path(args.results).read_text())
-    hits = [e for e in res['episodes'] if e['method'] == args.method
-            and e['kind'] == 'closed-loop' and e['event'] == 'obstacle']
-    ids = sorted({int(e['task'].split('_')[1]) for e in hits})
-    if res['mode'] != 'dynamic':
-        print('contacts: the results are not of dynamic mode', file=sys.stderr)
+    try:
+        res = json.loads(pathlib.Path(args.results).read_text())
+        hits = [e for e in res['episodes'] if e['method'] == args.method
+                and e['kind'] == 'closed-loop' and e['event'] == 'obstacle']
+        cfg = EvalConfig(protocol=res['protocol'], mode=res['mode'], tasks=res['tasks'],
+                         seed=res['seed'], rollouts=res['rollouts'],
+                         gust_prob=res['gust_prob'], wind=tuple(res['wind']),
+                         methods=(args.method,), kinds=('closed-loop',))
+        rule = ReplanRule(distance=res['replan']['distance'],
+                          period_s=res['replan']['period_s'])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        print(f'contacts: {args.results}: not an evaluate results file with episodes '
+              f'({type(err).__name__}: {err})', file=sys.stderr)
         return 2
-    cfg = EvalConfig(protocol=res['protocol'], mode='dynamic', tasks=res['tasks'],
-                     seed=res['seed'], rollouts=res['rollouts'], gust_prob=res['gust_prob'],
-                     wind=tuple(res['wind']), methods=(args.method,), kinds=('closed-loop',))
-    rule = ReplanRule(distance=res['replan']['distance'], period_s=res['replan']['period_s'])
+    if cfg.mode != 'dynamic':
+        print(f'contacts: {args.results}: mode {cfg.mode}, not dynamic', file=sys.stderr)
+        return 2
+    # the contacts' (task index, start) pairs: only those are flown again
+    wanted = {}
+    for e in hits:
+        wanted.setdefault(int(e['task'].split('_')[1]), []).append(np.asarray(e['start']))
+    ids = sorted(wanted)
     prior = load_default_prior(args.method)
     print(f'{len(hits)} contacts of {args.method} on {len(ids)} layouts '
           f'({args.results}, seed {cfg.seed}, {cfg.protocol}, gusts {cfg.gust_prob}, '
@@ -72,6 +83,8 @@ def main(argv=None) -> int:
                                     pathlib.Path(args.cache))
             st, sd = starts(cfg, ti), rollout_seeds(cfg, ti)
             for k in range(cfg.rollouts):
+                if not any(np.allclose(st[k], w) for w in wanted[ti]):
+                    continue
                 trace = []
                 ep = fly_closed_loop(env, task.layout, model.policy, st[k], sd[k], rule, trace)
                 if ep.event.value != 'obstacle':

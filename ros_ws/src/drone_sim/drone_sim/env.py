@@ -612,12 +612,14 @@ def _track_aim(p: np.ndarray, a, b) -> np.ndarray:
     """Where a follower at p heads on the leg a → b: b when p lies within TRACK_TOLERANCE of
     the leg, else the leg's point nearest to p moved one step toward b (at most b)."""
     a, b = np.asarray(a, dtype=float)[:2], np.asarray(b, dtype=float)[:2]
-    if float(segment_distances(p, np.array([a, b]))[0]) <= TRACK_TOLERANCE:
-        return b
     ab = b - a
     length = float(np.linalg.norm(ab))
-    u = float(np.clip((p - a) @ ab / length, 0.0, length)) if length > 0 else 0.0
-    return a + ab / max(length, 1e-18) * min(u + ARENA.step, length)
+    if length == 0.0:
+        return b
+    along = float(np.clip((p - a) @ ab, 0.0, length * length)) / length   # 0 .. length
+    if float(np.linalg.norm(a + ab * (along / length) - p)) <= TRACK_TOLERANCE:
+        return b
+    return a + ab * (min(along + ARENA.step, length) / length)
 
 
 def fly(env: DroneEnv, layout: Layout, policy, seed: int = 0, start=None) -> Episode:
