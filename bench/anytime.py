@@ -8,9 +8,10 @@
 For every budget B (solver calls: a soft solve with its occupancy, or a Hessian–vector product,
 each count; ``evaluate --budget B``), every method adapts within B on the same test layouts
 (generated and demonstrated by ``evaluate`` from ``--seed``) and flies the same rollout starts
-with the same seeds. ``--variant NAME=PATH`` adds a row flown by the method that made the prior
-at PATH (its ``Prior.method``) with that prior (the controls: the pooled prior with M-ICRL's
-procedure, M-ICRL meta-trained from the networks' initialisation). Prints per budget SR / CVR
+with the same seeds (only the sampled rollouts, the flights it reports). ``--variant NAME=PATH``
+adds a row flown by the method that made the prior at PATH (its ``Prior.method``) with that
+prior (the controls: the pooled prior with M-ICRL's procedure, M-ICRL meta-trained from the
+networks' initialisation). Prints per budget SR / CVR
 (mean ± std over layouts), the mean adaptation wall time, and M-ICRL minus each other row: the
 mean paired difference of the per-layout SR (and CVR) with its 95 % t-interval over layouts.
 "M-ICRL beats X at B" means the whole interval lies above 0.
@@ -26,13 +27,14 @@ import tempfile
 
 import numpy as np
 
+from drone_sim.seeds import TREE
 from micrl_planner import evaluate as ev
 from micrl_planner.methods import Prior
 
 
 def run(args) -> dict:
     base = ev.EvalConfig(protocol=args.protocol, tasks=args.tasks, rollouts=args.rollouts,
-                         seed=args.seed, methods=('micrl',))
+                         seed=args.seed, methods=('micrl',), kinds=('rollout',))
     variants = {}
     for spec in args.variant:
         name, _, path = spec.partition('=')
@@ -49,7 +51,7 @@ def run(args) -> dict:
             for name, method, pri in jobs:
                 cfg = ev.EvalConfig(protocol=args.protocol, tasks=len(tasks),
                                     rollouts=args.rollouts, seed=args.seed, methods=(method,),
-                                    budget=b)
+                                    budget=b, kinds=('rollout',))
                 res, _ = ev.evaluate(cfg, tasks, pri, progress=not args.quiet,
                                      cache=args.cache)
                 sr, cvr = ev.rates(res['episodes'], method, ids)
@@ -62,7 +64,7 @@ def run(args) -> dict:
                 print(f'B={b:>3} {name:<14} SR {sr.mean():.2f} ± {sr.std():.2f}  '
                       f'CVR {cvr.mean():.2f} ± {cvr.std():.2f}  calls {r["solver_calls"] - 1:.0f}'
                       f'  adapt {r["adapt_s"]:.2f} s', flush=True)
-    return {'tasks': len(ids), 'seed': args.seed, 'rollouts': args.rollouts,
+    return {'tasks': len(ids), 'seed': args.seed, 'seeds': TREE, 'rollouts': args.rollouts,
             'protocol': args.protocol, 'budgets': list(args.budgets), 'rows': rows}
 
 

@@ -4,7 +4,8 @@
 
 RESULTS.json: an ``evaluate`` results file (with its episodes) of the closed loop in dynamic
 mode; CACHE: the ``--cache`` folder of that run, so every adaptation is read back, not redone.
-The test layouts and starts are regenerated from the file's seed and protocol, and every
+The test layouts and starts are regenerated from the file's seed and protocol (a file drawn by
+another seed tree, ``"seeds"`` other than ``drone_sim.seeds.TREE``, is refused), and every
 closed-loop flight of ``--method`` that ended on the obstacle is flown again
 (``evaluation.fly_closed_loop`` with a trace; the same seed gives the same flight: the bench
 says how many of the contacts it reproduced).
@@ -40,6 +41,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     from drone_sim.env import DroneEnv, SimConfig
+    from drone_sim.seeds import TREE
     from micrl_planner.adapt import ReplanRule, distance_to_path
     from micrl_planner.evaluation import EvalConfig, adapt_cached, tasks_from_seed
     from micrl_planner.evaluation.protocol import fly_closed_loop, rollout_seeds
@@ -59,6 +61,10 @@ def main(argv=None) -> int:
     except (OSError, ValueError, KeyError, TypeError) as err:
         print(f'contacts: {args.results}: not an evaluate results file with episodes '
               f'({type(err).__name__}: {err})', file=sys.stderr)
+        return 2
+    if res.get('seeds', 1) != TREE:
+        print(f"contacts: {args.results}: drawn by seed tree {res.get('seeds', 1)}, this code "
+              f'draws tree {TREE}: its flights cannot be flown again here', file=sys.stderr)
         return 2
     if cfg.mode != 'dynamic':
         print(f'contacts: {args.results}: mode {cfg.mode}, not dynamic', file=sys.stderr)

@@ -114,7 +114,7 @@ def test_ci_gate_micrl_no_worse_at_equal_budget(tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert 'check PASS' in proc.stdout
     res = json.loads((tmp_path / 'results.json').read_text())
-    assert res['protocol'] == 'generalize' and res['budget'] == 10
+    assert res['protocol'] == 'generalize' and res['budget'] == 10 and res['seeds'] == 2
     m, i, p = (res['methods'][k] for k in ('micrl', 'icrl', 'icrl-pre'))
     assert m['solver_calls'] - 1 == 10 == i['solver_calls'] - 1 == p['solver_calls'] - 1
     assert m['sr_mean'] >= p['sr_mean'], (m, p)

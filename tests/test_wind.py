@@ -65,18 +65,18 @@ def test_an_expert_pushed_into_the_obstacle_is_a_result_not_a_crash():
     """Found on the held-out layouts with wind 0.5 m/s and gusts (before the controller
     estimated the wind): the expert's reference flight from one start ended in the obstacle.
     The protocol records such a flight (no SPL reference) instead of ending the evaluation with
-    a traceback. With the wind estimated, gusts on half the steps still do it from this start."""
+    a traceback. With the wind estimated, gusts on half the steps still do it from this start
+    (its start and seed as seed tree 1 drew them: start 0 of task 9, seed 1)."""
     from drone_sim.arena import Layout
     from drone_sim.env import DroneEnv, SimConfig
     from drone_sim.expert import ExpertFailure, demonstrate
-    from micrl_planner.evaluation.protocol import fly_expert, rollout_seeds
-    from micrl_planner.evaluation.tasks import starts
+    from micrl_planner.evaluation.protocol import fly_expert
 
     cfg = EvalConfig(protocol='generalize', mode='dynamic', seed=1, rollouts=10,
                      gust_prob=0.5, wind=(0.5, 0.0), methods=('expert',))
     layout = Layout(goal=(3.5200857540461645, 10.5954741658588),
                     obstacle=(1.632068585451345, 4.426539105781955))
-    start, seed = starts(cfg, 9)[0], rollout_seeds(cfg, 9)[0]
+    start, seed = np.array([2.692234264681973, 1.571733679057397, 1.0]), 109_084
     with DroneEnv(SimConfig(mode='dynamic', gust_prob=cfg.gust_prob, wind=cfg.wind)) as env:
         with pytest.raises(ExpertFailure):
             demonstrate(env, layout, seed=seed, start=start)

@@ -28,7 +28,7 @@ PARAMETERS = {
     'mode': ('kinematic', 'kinematic (exact 0.1 m moves) or dynamic (PyBullet physics)'),
     'rate': (20.0, 'pose timer and path-following steps (Hz, >= 20)'),
     'gust_prob': (0.0, 'chance per step of a lateral gust (0.1-0.3 m push), in [0, 1]'),
-    'seed': (0, 'seed of the start and the gusts (episode k uses seed + k)'),
+    'seed': (0, 'seed of the starts and the gusts (episode k: seeds.node_episode_seed)'),
     'n_headings': (DEFAULT_N_HEADINGS, 'size of the heading set (8 or 16)'),
 }
 

@@ -143,8 +143,8 @@ def expert_dataset(train_tasks: int, eval_demos: int, test_tasks: int, seed: int
                    n_headings: int = 8) -> Dataset:
     """A dataset flown by the expert pilot in memory (kinematic mode), no bags.
 
-    Layouts from ``sample_layouts`` on seeds (seed, 0) and (seed, 1) (training, test);
-    flight k of a layout uses seed 1000 * layout + k. For tests and benchmarks; training
+    Layouts from ``seeds.dataset_layout_rng`` (training, test); flight k of a layout is
+    flown with ``seeds.memory_demo_seed``. For tests and benchmarks; training
     for real reads bags through ``load_dataset``.
     """
     from drone_sim.arena import sample_layout
@@ -158,7 +158,7 @@ def expert_dataset(train_tasks: int, eval_demos: int, test_tasks: int, seed: int
             rng = dataset_layout_rng(seed, split)
             for i in range(n):
                 layout = sample_layout(rng)
-                demos = [demonstrate(env, layout, seed=memory_demo_seed(i, k, split))
+                demos = [demonstrate(env, layout, seed=memory_demo_seed(seed, i, k, split))
                          .demonstration('expert')
                          for k in range(1 + k_eval)]
                 out[split].append(TaskData(f'{split}_{i:03d}', layout, demos[:1], demos[1:]))

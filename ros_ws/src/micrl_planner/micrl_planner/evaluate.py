@@ -26,7 +26,8 @@ B ∈ {1, 3, 10, 30, 100}.
 results.json (format_version 1)::
 
     {"format_version": 1, "protocol": str, "mode": str, "gust_prob": float, "seed": int,
-     "rollouts": int, "tasks": int, "budget": int | null, "wind": [vx, vy] (m/s),
+     "seeds": int (the seed tree, drone_sim.seeds.TREE), "rollouts": int, "tasks": int,
+     "budget": int | null, "wind": [vx, vy] (m/s),
      "kinds": [str], "replan": {"distance": m, "period_s": s}, "margin": m | null,
      "methods": {name: {"sr_mean", "sr_std", "cvr_mean", "cvr_std", "spl_mean",
                         "greedy_sr", "greedy_cvr", "greedy_spl", "closed_sr",

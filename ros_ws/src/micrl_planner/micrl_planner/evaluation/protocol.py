@@ -29,7 +29,7 @@ import sys
 import numpy as np
 
 from drone_sim.arena import Event, obstacle_clearance
-from drone_sim.seeds import eval_rollout_seed
+from drone_sim.seeds import TREE, eval_rollout_seed
 from micrl_planner.evaluation.cache import adapt_cached
 from micrl_planner.evaluation.config import EXPERT, FORMAT_VERSION, EvalConfig, published
 from micrl_planner.evaluation.constraint import constraint_scores
@@ -337,8 +337,9 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
     if summary is None:
         return None, {}
     results = {'format_version': FORMAT_VERSION, 'protocol': cfg.protocol, 'mode': cfg.mode,
-               'gust_prob': cfg.gust_prob, 'seed': cfg.seed, 'rollouts': cfg.rollouts,
-               'tasks': len(tasks), 'demos': cfg.demos, 'budget': cfg.budget,
+               'gust_prob': cfg.gust_prob, 'seed': cfg.seed, 'seeds': TREE,
+               'rollouts': cfg.rollouts, 'tasks': len(tasks), 'demos': cfg.demos,
+               'budget': cfg.budget,
                'wind': list(cfg.wind), 'kinds': list(cfg.kinds),
                'replan': {'distance': cfg.replan.distance, 'period_s': cfg.replan.period_s},
                'margin': cfg.margin,
