@@ -152,10 +152,12 @@ def test_msgd_meta_training_lowers_heldout_objective(split):
     cfg = meta.MetaConfig(**MSGD)
     tr = meta.MetaTrainer(train, theta, omega, cfg, seed=0)
     before = _heldout_objective(held, theta, omega, tr.log_step, cfg.K - 1)
-    for _ in range(60):
+    for _ in range(100):
         tr.step(heldout=False)
     after = _heldout_objective(held, tr.theta, tr.omega, tr.log_step, cfg.K - 1)
-    assert after < 0.95 * before, (before, after)     # measured: 56.2 -> 51.4
+    # measured (AMD EPYC, AVX2): 56.2 -> 50.1; the path is not monotone (55.2 after 60
+    # iterations, 51.9 after 80; another machine had 51.4 after 60)
+    assert after < 0.95 * before, (before, after)
     assert not torch.equal(tr.log_step, torch.full_like(omega, float(torch.log(
         torch.tensor(cfg.tau)))))                       # the step sizes were learned too
 
