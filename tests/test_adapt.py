@@ -287,16 +287,11 @@ def test_prior_of_another_method_or_for_icrl_exits_2(bags, tmp_path):
                                      path), 'icrl learns from no prior')
 
 
-def test_help_shows_defaults_an_example_and_answers_fast():
+def test_help_shows_defaults_an_example_and_imports_neither_torch_nor_rclpy():
     """`adapt --help`: usage, every option with a help text and its default, an example;
-    parsed before rclpy or torch is imported, so it answers in under 0.5 s."""
-    import time
-
-    times, res = [], None
-    for _ in range(3):
-        t0 = time.perf_counter()
-        res = run_adapt('--help')
-        times.append(time.perf_counter() - t0)
+    parsed before rclpy or torch is imported (what keeps it fast: bench/cli_help.py times it).
+    """
+    res = run_adapt('--help')
     assert res.returncode == 0 and res.stderr == ''
     out = res.stdout
     assert out.startswith('usage: adapt BAG') and 'example:\n  adapt ' in out
@@ -308,7 +303,13 @@ def test_help_shows_defaults_an_example_and_answers_fast():
     assert all(a.help for a in actions)
     assert all(f.name in ' '.join(out.split()).replace('-', '_') for f in
                dataclasses.fields(ad.AdaptConfig))   # every parameter is named
-    assert min(times) < 0.5, times
+    probe = ('import sys\nfrom micrl_planner import adapt\ntry:\n    adapt.main(["--help"])\n'
+             'except SystemExit as e:\n    assert e.code in (0, None), e.code\n'
+             'print(sorted(m for m in ("torch", "rclpy") if m in sys.modules))')
+    done = subprocess.run([sys.executable, '-c', probe], env=ros_env(), capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == '[]', done.stdout
 
 
 def test_ros_args_are_split_off_without_rclpy():
