@@ -100,9 +100,13 @@ def node_episode_seed(seed: int, episode: int) -> int:
     return _int_seed(seed, key('sim.episode'), episode)
 
 
+#: a dataset split's index in its streams
+SPLITS = {'train': 0, 'test': 1}
+
+
 def dataset_layout_rng(seed: int, split: str) -> np.random.Generator:
     """The layouts of a dataset's 'train' or 'test' split."""
-    return np.random.default_rng([int(seed), {'train': 0, 'test': 1}[split]])
+    return np.random.default_rng([int(seed), SPLITS[split]])
 
 
 def flight_seeds(seed: int, layout_index: int, demo_index: int, attempts: int) -> tuple[int, ...]:
@@ -112,7 +116,7 @@ def flight_seeds(seed: int, layout_index: int, demo_index: int, attempts: int) -
 
 def memory_demo_seed(seed: int, task_index: int, demo_index: int, split: str) -> int:
     """The expert flight seed of an in-memory dataset's demonstration."""
-    return _int_seed(seed, key('memory.demo'), {'train': 0, 'test': 1}[split], task_index,
+    return _int_seed(seed, key('memory.demo'), SPLITS[split], task_index,
                      demo_index)
 
 
