@@ -139,10 +139,14 @@ def main(argv=None) -> int:
     args.budgets = [int(b) for b in args.budgets.split(',') if b]
     args.methods = [m for m in args.methods.split(',') if m]
     out = run(args) if (args.methods or args.variant) else {
-        'tasks': args.tasks, 'seed': args.seed, 'rollouts': args.rollouts,
+        'tasks': args.tasks, 'seed': args.seed, 'seeds': TREE, 'rollouts': args.rollouts,
         'protocol': args.protocol, 'budgets': [], 'rows': {}}
     for path in args.merge:
         other = json.loads(pathlib.Path(path).read_text())
+        if other.get('seeds') != TREE:
+            print(f'{path}: drawn by seed tree {other.get("seeds", 1)}, not {TREE}; '
+                  'fly it again', file=sys.stderr)
+            return 2
         if (other['tasks'], other['seed'], other['rollouts'], other['protocol']) != (
                 out['tasks'], out['seed'], out['rollouts'], out['protocol']) and out['rows']:
             print(f'{path}: other layouts or settings', file=sys.stderr)

@@ -119,3 +119,25 @@ def test_contacts_refuses_a_results_file_of_another_seed_tree(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count('\n') == 1 and 'seed tree 1' in proc.stderr
     assert f'this code draws tree {seeds.TREE}' in proc.stderr
+
+
+def test_anytime_merges_only_files_of_this_seed_tree(tmp_path):
+    """bench/anytime.py --merge: a tree-1 file is refused (one line, exit 2); one of this tree
+    is joined and the joined file records the tree."""
+    row = {'sr': [1.0], 'cvr': [0.0], 'sr_mean': 1.0, 'sr_std': 0.0, 'cvr_mean': 0.0,
+           'cvr_std': 0.0, 'solver_calls': 10, 'adapt_s': 0.5}
+    part = {'tasks': 1, 'seed': 1, 'rollouts': 1, 'protocol': 'generalize', 'budgets': [10],
+            'rows': {'micrl': {'10': row}}}
+    old, new, out = tmp_path / 'old.json', tmp_path / 'new.json', tmp_path / 'out.json'
+    old.write_text(json.dumps(part))
+    new.write_text(json.dumps({**part, 'seeds': seeds.TREE}))
+    cmd = [sys.executable, str(ROOT / 'bench/anytime.py'), '--methods', '', '--out', str(out)]
+    proc = subprocess.run([*cmd, '--merge', str(old)], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 2 and proc.stderr.count('\n') == 1, proc.stderr
+    assert 'seed tree 1' in proc.stderr and not out.exists()
+    proc = subprocess.run([*cmd, '--merge', str(new)], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    joined = json.loads(out.read_text())
+    assert joined['seeds'] == seeds.TREE and joined['rows']['micrl']['10']['sr'] == [1.0]
