@@ -198,9 +198,9 @@ def save_plots(results: dict, tasks: list[TestTask], models: dict, out_dir: path
             ax.set_ylabel('y (m)', fontsize=7)
             ax.set_title(label(method), fontsize=9)
             ax.legend(fontsize=6, loc='upper left')
-        fig.suptitle(f'{task.task_id}: demonstration, greedy flights from the rollout starts, '
-                     'learned cost map',
-                     fontsize=9)
+        flights = (', greedy flights from the rollout starts'
+                   if 'greedy' in results.get('kinds', ()) else '')
+        fig.suptitle(f'{task.task_id}: demonstration{flights}, learned cost map', fontsize=9)
         fig.tight_layout()
         fig.savefig(out_dir / f'{task.task_id}.png', dpi=100)
         plt.close(fig)
