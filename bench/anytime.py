@@ -27,7 +27,7 @@ import tempfile
 
 import numpy as np
 
-from drone_sim.seeds import TREE
+from drone_sim.seeds import TREE, other_tree
 from micrl_planner import evaluate as ev
 from micrl_planner.methods import Prior
 
@@ -143,9 +143,8 @@ def main(argv=None) -> int:
         'protocol': args.protocol, 'budgets': [], 'rows': {}}
     for path in args.merge:
         other = json.loads(pathlib.Path(path).read_text())
-        if other.get('seeds') != TREE:
-            print(f'{path}: drawn by seed tree {other.get("seeds", 1)}, not {TREE}; '
-                  'fly it again', file=sys.stderr)
+        if (why := other_tree(other)) is not None:
+            print(f'{path}: {why}; fly it again', file=sys.stderr)
             return 2
         if (other['tasks'], other['seed'], other['rollouts'], other['protocol']) != (
                 out['tasks'], out['seed'], out['rollouts'], out['protocol']) and out['rows']:

@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     from drone_sim.env import DroneEnv, SimConfig
-    from drone_sim.seeds import TREE
+    from drone_sim.seeds import other_tree
     from micrl_planner.adapt import ReplanRule, distance_to_path
     from micrl_planner.evaluation import EvalConfig, adapt_cached, tasks_from_seed
     from micrl_planner.evaluation.protocol import fly_closed_loop, rollout_seeds
@@ -62,9 +62,9 @@ def main(argv=None) -> int:
         print(f'contacts: {args.results}: not an evaluate results file with episodes '
               f'({type(err).__name__}: {err})', file=sys.stderr)
         return 2
-    if res.get('seeds', 1) != TREE:
-        print(f"contacts: {args.results}: drawn by seed tree {res.get('seeds', 1)}, this code "
-              f'draws tree {TREE}: its flights cannot be flown again here', file=sys.stderr)
+    if (why := other_tree(res)) is not None:
+        print(f'contacts: {args.results}: {why}: its flights cannot be flown again here',
+              file=sys.stderr)
         return 2
     if cfg.mode != 'dynamic':
         print(f'contacts: {args.results}: mode {cfg.mode}, not dynamic', file=sys.stderr)

@@ -47,7 +47,8 @@ and since numpy's SeedSequence reads a trailing 0 as absent, ``dataset_layout_rn
 any other stream.
 
 ``TREE`` numbers this derivation; an evaluation records it in its results (``"seeds"``), and a
-tool that re-flies a results file refuses one drawn by another tree. Tree 1 (main 103864e and
+tool that re-flies or joins a results file refuses one drawn by another tree
+(``other_tree(record)`` says why). Tree 1 (main 103864e and
 before) derived the evaluation streams by integer formulas (seed + 1 000 003, 1000 seed + i,
 100 003 seed + 1009 i + k, seed + k, 1000 i + k, seed + 424 242).
 """
@@ -60,6 +61,13 @@ import numpy as np
 
 #: This derivation's number, recorded in every evaluation's results as ``"seeds"``.
 TREE = 2
+
+
+def other_tree(record: dict) -> str | None:
+    """Why a results file (its ``"seeds"``; absent: tree 1) cannot be joined to or re-flown
+    with this code's streams, or None when it was drawn by ``TREE``."""
+    tree = record.get('seeds', 1)
+    return None if tree == TREE else f'drawn by seed tree {tree}, this code draws tree {TREE}'
 
 
 def key(name: str) -> int:
