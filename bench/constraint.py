@@ -22,6 +22,7 @@ import tempfile
 
 import numpy as np
 
+from drone_sim.seeds import TREE
 from micrl_planner import evaluate as ev
 from micrl_planner.evaluation.constraint import constraint_scores
 from micrl_planner.methods import Prior, load_default_prior
@@ -69,7 +70,7 @@ def main(argv=None) -> int:
         print(f'| {name} | {a.mean():.3f} ± {a.std():.3f} | '
               f'{np.mean(r["free_forbidden"]):.3f} | {d} |')
     pathlib.Path(args.out).write_text(json.dumps({'tasks': args.tasks, 'seed': args.seed,
-                                                  'rows': out}))
+                                                  'seeds': TREE, 'rows': out}))
     return 0
 
 
