@@ -109,3 +109,12 @@ def test_evaluate_flies_the_kinds_asked_for(task_and_model, tmp_path):
     assert row['sr_mean'] is None and row['closed_sr'] == 1.0 and row['closed_spl'] > 0.8
     assert results['kinds'] == ['closed-loop'] and results['replan']['distance'] == 0.3
     assert '| SR (ours) | — | 1.00 ± 0.00 |' in table_markdown(results)
+    # the chart (`evaluate --plots`) draws the closed-loop flights; it once failed on the
+    # absent rollout rates after the results were written
+    import matplotlib.pyplot as plt
+
+    from micrl_planner.evaluation.report import table_figure
+    (ax,) = table_figure(results).axes
+    assert [p.get_height() for p in ax.patches] == [1.0, 1.0, 0.0, 0.0]  # SR, CVR per row
+    assert 'closed-loop flights' in ax.get_ylabel()
+    plt.close('all')

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from micrl_planner.evaluation.config import EXPERT, label, published
+from micrl_planner.evaluation.config import EXPERT, KINDS, label, published
 from micrl_planner.evaluation.tasks import TestTask
 
 
@@ -88,24 +88,43 @@ def save_maps(models: dict, path: pathlib.Path) -> pathlib.Path | None:
     return path
 
 
+def _drawn_rates(results: dict) -> tuple[str, dict]:
+    """The kind of flight the chart draws (the first flown of ``KINDS``: the sampled rollouts,
+    else greedy, else closed-loop) and {row: (SR, its std, CVR, its std) over layouts}. The
+    expert's are its demonstrations from the same starts, its only flights."""
+    from micrl_planner.evaluation.protocol import rates
+
+    kind = next((k for k in KINDS if k in results.get('kinds', KINDS)), KINDS[0])
+    ids = sorted({e['task'] for e in results.get('episodes', ())})
+    out = {}
+    for m, r in results['methods'].items():
+        if kind == KINDS[0] or m == EXPERT:
+            out[m] = (r['sr_mean'], r['sr_std'], r['cvr_mean'], r['cvr_std'])
+            continue
+        sr, cvr = rates(results['episodes'], m, ids, kind)
+        out[m] = tuple(float(f(v)) for v in (sr, cvr) for f in (np.nanmean, np.nanstd))
+    return kind, out
+
+
 def table_figure(results: dict):
-    """Bar chart of the table (mean ± std over layouts), a matplotlib figure. The paper's
-    Table 1 figures were counted in its Gazebo simulator of the real drone from the
-    demonstration start distribution, so they are drawn only beside protocol ``paper`` in
-    dynamic mode."""
+    """Bar chart of the table (mean ± std over layouts) for the kind of flight
+    ``_drawn_rates`` picks, a matplotlib figure. The paper's Table 1 figures were counted
+    in its Gazebo simulator of the real drone from the demonstration start distribution, so
+    they are drawn only beside the sampled rollouts of protocol ``paper`` in dynamic mode."""
     import matplotlib
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    names = list(results['methods'])
-    comparable = (results['protocol'], results['mode']) == ('paper', 'dynamic')
+    kind, drawn = _drawn_rates(results)
+    names = list(drawn)
+    comparable = (results['protocol'], results['mode'], kind) == ('paper', 'dynamic', KINDS[0])
     paper = published() if comparable else {}
     fig, ax = plt.subplots(figsize=(8, 3.5))
     x = np.arange(len(names))
     for k, (key, off) in enumerate((('sr', -0.2), ('cvr', 0.2))):
-        ours = [results['methods'][m][key + '_mean'] for m in names]
-        err = [results['methods'][m][key + '_std'] for m in names]
+        ours = [drawn[m][2 * k] for m in names]
+        err = [drawn[m][2 * k + 1] for m in names]
         ax.bar(x + off, ours, 0.38, yerr=err, capsize=3, label=f'{key.upper()} (ours)',
                color=('tab:green', 'tab:red')[k])
         if paper:
@@ -113,10 +132,11 @@ def table_figure(results: dict):
             ax.scatter(x + off, pub, marker='_', s=300, color='k',
                        label='paper (Table 1)' if k == 0 else None, zorder=3)
     ax.set_xticks(x, [label(m) for m in names])
-    top = max(1.0, *(results['methods'][m][k + '_mean'] + results['methods'][m][k + '_std']
-                     for m in names for k in ('sr', 'cvr')))
+    top = max(1.0, *(v[0] + v[1] for m in names for v in (drawn[m][:2], drawn[m][2:])))
     ax.set_ylim(0, top + 0.05)                     # error bars never clipped
-    ax.set_ylabel('rate over rollouts (mean ± std over layouts)', fontsize=8)
+    flights = 'rollouts' if kind == KINDS[0] else f'{kind} flights' + (
+        ' (the expert: its own)' if EXPERT in drawn else '')
+    ax.set_ylabel(f'rate over {flights}\n(mean ± std over layouts)', fontsize=8)
     ax.set_title(f"SR / CVR, protocol {results['protocol']}, mode {results['mode']}, "
                  f"{results['tasks']} layouts",
                  fontsize=10)
