@@ -3,7 +3,7 @@
     python bench/anytime.py [--tasks 100] [--seed 1] [--budgets 1,3,10,30,100]
         [--methods micrl,icrl,icrl-pre,meta-irl] [--variant NAME=PRIOR.pt ...]
         [--rollouts 10] [--protocol generalize] [--cache DIR] [--out anytime.json]
-        [--plot docs/results/anytime.png] [--reference icrl-pre]
+        [--plot docs/results/anytime.png] [--merge EARLIER.json ...] [--quiet]
 
 For every budget B (solver calls: a soft solve with its occupancy, or a Hessian–vector product,
 each count; ``evaluate --budget B``), every method adapts within B on the same test layouts
