@@ -8,6 +8,7 @@ import sys
 import numpy as np
 
 from micrl_planner.evaluation.config import EXPERT, KINDS, label, published
+from micrl_planner.evaluation.protocol import rates
 from micrl_planner.evaluation.tasks import TestTask
 
 
@@ -92,8 +93,6 @@ def _drawn_rates(results: dict) -> tuple[str, dict]:
     """The kind of flight the chart draws (the first flown of ``KINDS``: the sampled rollouts,
     else greedy, else closed-loop) and {row: (SR, its std, CVR, its std) over layouts}. The
     expert's are its demonstrations from the same starts, its only flights."""
-    from micrl_planner.evaluation.protocol import rates
-
     kind = next((k for k in KINDS if k in results.get('kinds', KINDS)), KINDS[0])
     ids = sorted({e['task'] for e in results.get('episodes', ())})
     out = {}
