@@ -278,6 +278,9 @@ def test_constraint_scores_of_a_cost_that_is_the_obstacle():
     s1 = constraint_scores(fitted, layout)
     assert s1['auc'] > 0.95 and s1['free_forbidden'] < 0.05, s1
     assert np.isfinite(s1['auc'])
+    # the level: the fitted cost is high on the obstacle's cells and low on the free ones
+    assert s1['obstacle_median'] > 25.0 > 5.0 > s1['free_median'], s1
+    assert abs(s0['obstacle_median'] - s0['free_median']) < 5.0, s0
 
 
 @pytest.mark.parametrize('protocol,mode,drawn', [('paper', 'dynamic', True),

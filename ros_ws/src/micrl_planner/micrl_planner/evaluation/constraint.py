@@ -12,6 +12,9 @@ actions (``AdaptedModel.cost_map('mean')``).
   cost that does not know where the obstacle is (a learner that learns no cost scores 0.5).
 - ``free_forbidden``: the share of free cells whose cost is at least half the cost network's
   bound C_c (25 of 50): the free arena the learned constraint forbids.
+- ``obstacle_median``, ``free_median``: the cost's level, its median over the constrained and
+  over the free cells of the max over actions (``cost_map('max')``, what a plan through the
+  cell may pay at most).
 
 One demonstration shows where the pilot flew, not where the obstacle is; a cost that is
 "everything but the corridor" forbids much free space and ranks the obstacle no higher than
@@ -46,13 +49,20 @@ def constrained_cells(xs: np.ndarray, ys: np.ndarray, layout: Layout) -> np.ndar
 
 
 def constraint_scores(model, layout: Layout) -> dict:
-    """{'auc', 'free_forbidden'} of an adapted model's cost map (module docstring)."""
-    cost = model.cost_map('mean')
+    """{'auc', 'free_forbidden', 'obstacle_median', 'free_median'} of an adapted model's
+    cost map (module docstring)."""
     lat = model.model.lattice
     inside = constrained_cells(lat.xs, lat.ys, layout)
-    ok = np.isfinite(cost)
+    cost, peak = model.cost_map('mean'), model.cost_map('max')
+    ok = np.isfinite(cost) & np.isfinite(peak)
     bound = float(model.model.cost_net.cfg.bound)
     free = cost[ok & ~inside]
     return {'auc': roc_auc(cost[ok & inside], free),
             'free_forbidden': float(np.mean(free >= FORBID_SHARE * bound)) if free.size
-            else float('nan')}
+            else float('nan'),
+            'obstacle_median': _median(peak[ok & inside]),
+            'free_median': _median(peak[ok & ~inside])}
+
+
+def _median(x: np.ndarray) -> float:
+    return float(np.median(x)) if x.size else float('nan')
