@@ -27,7 +27,6 @@ import numpy as np
 from drone_sim.seeds import TREE
 from micrl_planner import evaluate as ev
 from micrl_planner.evaluation.constraint import constraint_scores
-from micrl_planner.evaluation.tasks import with_extra_demos
 from micrl_planner.methods import Prior, load_default_prior
 
 DEFAULT_ROWS = 'micrl@10,icrl@10,icrl-pre@10,icrl@100,icrl-pre@100,meta-irl@10'
@@ -56,8 +55,8 @@ def main(argv=None) -> int:
     cache = pathlib.Path(args.cache) if args.cache else None
     out = {}
     with tempfile.TemporaryDirectory(prefix='constraint-') as tmp:
-        tasks = with_extra_demos(base, ev.tasks_from_seed(base, pathlib.Path(tmp)),
-                                 pathlib.Path(tmp))
+        tasks = ev.with_extra_demos(base, ev.tasks_from_seed(base, pathlib.Path(tmp)),
+                                    pathlib.Path(tmp))
         for name, method, prior, budget in rows:
             per = [constraint_scores(ev.adapt_cached(method, t, prior, budget, base.seed,
                                                      cache)[0], t.layout) for t in tasks]

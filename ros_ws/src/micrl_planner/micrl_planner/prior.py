@@ -332,12 +332,12 @@ class AdaptedModel:
     def reward_map(self, reduce: str = 'max') -> np.ndarray:
         """r(s, ·) over the lattice, max (or mean) over actions, (ny, nx)."""
         with torch.no_grad():
-            return self._grid(self._maps()[0], reduce)
+            return self._grid(self.r_fn(self.model.F), reduce)
 
     def cost_map(self, reduce: str = 'max') -> np.ndarray:
         """c(s, ·) over the lattice, max (or mean) over actions, (ny, nx)."""
         with torch.no_grad():
-            return self._grid(self._maps()[1], reduce)
+            return self._grid(self.c_fn(self.model.F), reduce)
 
     def map_extent(self) -> tuple[float, float, float, float]:
         lat = self.model.lattice
