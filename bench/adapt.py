@@ -45,15 +45,15 @@ def main(argv=None) -> int:
     ap.add_argument('--heldout', type=int, default=10)
     ap.add_argument('--icrl-calls', type=int, default=50)
     ap.add_argument('--seed', type=int, default=0)
-    ap.add_argument('--methods', default=','.join(M.METHODS))
+    ap.add_argument('--methods', default=','.join(M.names()))
     args = ap.parse_args(argv)
     torch.set_num_threads(2)
     ds = load_dataset(args.data) if args.data else expert_dataset(0, 0, args.tasks, args.seed)
     tasks = ds.test_tasks[:args.tasks]
     priors = {m: M.Prior.load(pathlib.Path(args.priors) / f'{m}.pt')
-              for m in ('micrl', 'icrl-pre', 'meta-irl')
+              for m in M.names(uses_prior=True)
               if (pathlib.Path(args.priors) / f'{m}.pt').is_file()}
-    names = [m for m in args.methods.split(',') if m == 'icrl' or m in priors]
+    names = [m for m in args.methods.split(',') if not M.get(m).uses_prior or m in priors]
     res = {m: {'nll': [], 'calls': [], 'secs': []} for m in names}
     with DroneEnv(SimConfig()) as env:
         for t in tasks:

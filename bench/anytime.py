@@ -29,7 +29,7 @@ import numpy as np
 
 from drone_sim.seeds import TREE, other_tree
 from micrl_planner import evaluate as ev
-from micrl_planner.methods import Prior
+from micrl_planner.methods import Prior, get, names
 
 
 def run(args) -> dict:
@@ -69,8 +69,9 @@ def run(args) -> dict:
 
 
 def report(out: dict, ref: str = 'micrl') -> str:
-    lines = ['| B | row | SR | CVR | solver calls | adaptation (s) | ΔSR vs M-ICRL [95 % CI] '
-             '| ΔCVR [95 % CI] |', '| --- | --- | --- | --- | --- | --- | --- | --- |']
+    lines = ['| B | row | SR | CVR | solver calls | adaptation (s) | '
+             f'ΔSR vs {get(ref).label} [95 % CI] | ΔCVR [95 % CI] |',
+             '| --- | --- | --- | --- | --- | --- | --- | --- |']
     for b in out['budgets']:
         for name, by_b in out['rows'].items():
             r = by_b.get(b)
@@ -124,7 +125,7 @@ def main(argv=None) -> int:
     p.add_argument('--tasks', type=int, default=100)
     p.add_argument('--seed', type=int, default=1)
     p.add_argument('--budgets', default='1,3,10,30,100')
-    p.add_argument('--methods', default='micrl,icrl,icrl-pre,meta-irl')
+    p.add_argument('--methods', default=','.join(names()))
     p.add_argument('--variant', action='append', default=[], metavar='NAME=PATH')
     p.add_argument('--prior', action='append', default=[], metavar='METHOD=PATH')
     p.add_argument('--rollouts', type=int, default=10)

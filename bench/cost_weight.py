@@ -24,7 +24,7 @@ import tempfile
 from micrl_planner import evaluate as ev
 from micrl_planner.evaluation.cache import adapt_cached
 from micrl_planner.evaluation.protocol import run_protocol
-from micrl_planner.methods import AdaptedModel, load_default_prior
+from micrl_planner.methods import AdaptedModel, get, load_default_prior, names
 
 KEYS = ('sr_mean', 'cvr_mean', 'spl_mean', 'greedy_sr', 'greedy_cvr', 'greedy_spl',
         'clearance_min')
@@ -78,7 +78,8 @@ def main(argv=None) -> int:
     p.add_argument('--rollouts', type=int, default=10)
     p.add_argument('--budget', type=int, default=None)
     p.add_argument('--protocol', default='generalize', choices=('paper', 'generalize'))
-    p.add_argument('--methods', type=lambda s: s.split(','), default=['micrl', 'icrl', 'icrl-pre'])
+    p.add_argument('--methods', type=lambda s: s.split(','),
+                   default=[n for n in names() if get(n).learns_cost])
     p.add_argument('--weights', type=lambda s: [float(v) for v in s.split(',')],
                    default=[1.0, 2.0, 4.0, 8.0])
     p.add_argument('--cache', default=None)

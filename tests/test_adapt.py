@@ -139,13 +139,8 @@ def test_config_is_read_once_from_options_then_parameters():
 
 
 def test_core_imports_without_rclpy_or_torch():
-    """The config, parsing and error paths of `adapt` load neither rclpy nor torch.
-
-    So ``--method``'s choices are a tuple of adapt's own, the registry's names.
-    """
-    from micrl_planner.methods import METHODS
-
-    assert ad.METHODS == METHODS
+    """The config, parsing and error paths of `adapt` load neither rclpy nor torch (the
+    method registry they check ``--method`` against included)."""
     code = ('import sys; from micrl_planner import adapt; adapt.parser(); '
             'print(sorted(m for m in ("rclpy", "torch") if m in sys.modules))')
     out = subprocess.run([sys.executable, '-c', code], env=ros_env(), capture_output=True,
@@ -319,11 +314,14 @@ def test_ros_args_are_split_off_without_rclpy():
     assert ros == ['--ros-args', '-p', 'x:=1', '--', '--ros-args', '--params-file', 'f.yaml']
 
 
-def test_shipped_params_file_holds_every_parameter_at_its_default():
+def test_shipped_params_file_holds_parameters_at_their_defaults():
+    """Every parameter the shipped file lists is a field at its default (a new one may be
+    left out: it keeps its default); today it lists them all."""
     import yaml
 
     path = pathlib.Path(__file__).parents[1] / 'ros_ws/src/micrl_planner/config/adapt.yaml'
     params = yaml.safe_load(path.read_text())['/**/adapt']['ros__parameters']
     fields = {f.name: f.default for f in dataclasses.fields(ad.AdaptConfig)}
-    assert set(params) == set(fields) - {'bag'}
+    assert set(params) <= set(fields) - {'bag'}
     assert all(params[k] == ('' if k == 'start' else fields[k]) for k in params), params
+    assert len(params) > 20                          # the tunables are there

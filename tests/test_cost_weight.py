@@ -34,7 +34,8 @@ def model_with(kappa: float) -> AdaptedModel:
 def test_the_policy_is_that_of_r_minus_kappa_c():
     one, three = model_with(1.0), model_with(3.0)
     assert (one.cost_weight, three.cost_weight) == (1.0, 3.0)
-    r, c = three._maps()
+    F = three.model.F
+    r, c = three.model.r(three.theta, F), three.model.c(three.eta, F)
     direct = sv.soft_solve(r, 3.0 * c, three.task)
     assert torch.allclose(three.solution.V, direct.V, rtol=1e-5, atol=1e-4)
     assert not torch.allclose(one.solution.V, three.solution.V, atol=1e-2)

@@ -1,7 +1,11 @@
 """The method registry: one record per learner; adding one is a class and a register line."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
+from conftest import ros_env
 
 from micrl_planner import methods as M
 from micrl_planner.evaluation import EvalConfig, evaluate, table_markdown, tasks_from_seed
@@ -49,3 +53,29 @@ def test_a_registered_method_runs_through_evaluate(tmp_path, untrained):
     p = model.policy(np.array([[3.5, 1.0, 1.0]]))
     assert p.shape == (1, 8) and np.isclose(p.sum(), 1.0)
     assert M.load_default_prior('untrained-test') is None   # adapts from no prior
+
+
+def test_the_commands_take_a_registered_method_from_the_registry(untrained):
+    """`adapt` and `train` check --method against the registry itself: no list to extend."""
+    from micrl_planner import adapt, train_cli
+
+    args = adapt.parser().parse_args(['b', '--method', 'untrained-test'])
+    assert args.method == 'untrained-test'
+    assert adapt.AdaptConfig(bag='b', method='untrained-test').method == 'untrained-test'
+    with pytest.raises(adapt.AdaptError, match="unknown method 'nope'; choose one of micrl, icrl"):
+        adapt.AdaptConfig(bag='b', method='nope')
+    with pytest.raises(SystemExit):        # not trainable: no trainer
+        train_cli.parse(['--data', 'd', '--out', 'o.pt', '--method', 'untrained-test'])
+    assert 'untrained-test (Untrained)' in M.describe()
+
+
+def test_importing_the_registry_does_not_load_torch():
+    """adapt and train check options against the registry before torch loads; the names of
+    micrl_planner.prior re-exported by the registry load it on first use."""
+    code = ('import sys; from micrl_planner import methods; methods.names(); '
+            'print("torch" in sys.modules); methods.Prior; print("torch" in sys.modules)')
+    out = subprocess.run([sys.executable, '-c', code], env=ros_env(), capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.split() == ['False', 'True'], out.stderr
+    with pytest.raises(AttributeError, match='no attribute'):
+        M.nothing_here  # noqa: B018

@@ -176,7 +176,9 @@ def _results_dir(tmp_path):
     episodes[-1]['event'] = 'wall'
     data = {'format_version': 1, 'protocol': 'generalize', 'mode': 'kinematic',
             'methods': {m: {'sr_mean': 0.9, 'sr_std': 0.1, 'cvr_mean': 0.05, 'cvr_std': 0.05}
-                        for m in ('micrl', 'icrl', 'expert')}, 'episodes': episodes}
+                        for m in ('micrl', 'icrl', 'expert')},
+            'labels': {'micrl': 'M-ICRL', 'icrl': 'ICRL', 'expert': 'Expert'},
+            'episodes': episodes}
     (tmp_path / 'results.json').write_text(json.dumps(data))
     models = {(m, t): _Model(_grid(lo, hi, k), _grid(-10, -3, k + 7))
               for k, (t, (m, lo, hi)) in enumerate(
@@ -482,3 +484,6 @@ def test_replay_of_a_real_two_layout_evaluation(tmp_path):
     names = [column(b, 'ViewBlueprint:display_name')[0][0] for b in bp.values()
              if column(b, 'ViewBlueprint:class_identifier') == [['2D']]]
     assert sorted(names) == tasks
+    # The legend names each row by the label evaluate wrote from its method registry.
+    ((ctx,),) = column(rec['/results'], 'AnnotationContext:context')
+    assert [c['class_description']['info']['label'] for c in ctx] == ['M-ICRL', 'Expert']

@@ -241,6 +241,9 @@ def test_full_disk_keeps_the_last_checkpoint(dataset, tmp_path):
 def test_the_light_parser_names_the_registry_s_trainable_methods():
     """train_cli parses before torch loads; its method list is the registry's."""
     from micrl_planner.methods import names
-    from micrl_planner.train_cli import TRAINABLE
+    from micrl_planner.train_cli import parse
 
-    assert TRAINABLE == names(trainable=True)
+    assert parse(['--data', 'd', '--out', 'o.pt', '--method', 'icrl-pre']).method == 'icrl-pre'
+    assert 'icrl' not in names(trainable=True)
+    with pytest.raises(SystemExit):
+        parse(['--data', 'd', '--out', 'o.pt', '--method', 'icrl'])

@@ -3,7 +3,8 @@
 # `output` has no default on purpose: every recording names a new bag directory.
 recorder:
   ros__parameters:
-    topics: ['drone/pose', 'arena/markers']   # relative: under the node's namespace
+    # topics: default the pose and the markers topics of drone_sim.interfaces, relative
+    # (under the node's namespace); to record others: topics: ['drone/pose', 'drone/odom']
     flush_period: 0.5      # s between crash-safe flushes (at most this much lost on SIGKILL)
     qos_depth: 1000        # subscription queue depth (1 s of poses at 1 kHz)
     duration: 0.0          # s from the first subscription; 0 = until Ctrl-C / SIGTERM

@@ -26,6 +26,9 @@ node at the root publishes; a recorder under /uav1 stores '/uav1/drone/pose' ins
 demo_recorder.loader finds either).
 
 Only rosbags and rclpy's message serializer are used; nothing here starts a node.
+
+(Over ~300 lines, on purpose: the streaming writer's durability (the provisional tail, the
+atomic metadata, the full-disk path) and the episode writer that uses it.)
 """
 
 from __future__ import annotations
@@ -58,7 +61,7 @@ from rosbags.typesys import Stores, get_typestore
 from drone_sim import interfaces
 from drone_sim.arena import ARENA
 from drone_sim.errors import MicrlError
-from drone_sim.interfaces import MARKERS_TYPE, POSE_TYPE
+from drone_sim.interfaces import MARKERS_TYPE, POSE_TYPE, latched_qos, stream_qos
 
 log = logging.getLogger(__name__)
 
@@ -166,9 +169,17 @@ def to_bag_qos(profile) -> Qos:
                avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
 
 
-#: QoS of /drone/pose (reliable stream) and of /arena/markers (latched, depth 1; design.md).
-POSE_QOS = make_qos(depth=100)
-LATCHED_QOS = make_qos(depth=1, transient_local=True)
+def offered_qos(profile) -> Qos:
+    """The record rosbag2 stores for a publisher offering the rclpy ``profile`` (one of
+    drone_sim.interfaces' profiles: their durations are the defaults, stored as infinite)."""
+    return make_qos(depth=profile.depth, reliable=profile.reliability.name == 'RELIABLE',
+                    transient_local=profile.durability.name == 'TRANSIENT_LOCAL',
+                    keep_all=profile.history.name == 'KEEP_ALL')
+
+
+#: what the sim offers on /drone/pose and /arena/markers (drone_sim.interfaces' profiles)
+POSE_QOS = offered_qos(stream_qos())
+LATCHED_QOS = offered_qos(latched_qos())
 
 
 class WriteError(MicrlError, OSError):

@@ -8,7 +8,7 @@ is kept in a ``Cleaning`` record (``Cleaning.summary()`` is one line).
 
 1. Repeats (``count_repeats``): consecutive samples at the same position (a driver that
    publishes one mocap frame twice) or with the same log time. They add no state; counted.
-2. Altitude (``project_altitude``): the paper fixes z (design.md: z = 1.0, dz = 0, every
+2. Altitude (``project_altitude``): the paper fixes z (``ARENA.altitude``, dz = 0, every
    heading horizontal), so every pose is put on the flight plane z = ``ARENA.altitude``; the
    range flown (take-off from the pad, climbs, landing) is recorded, the horizontal track kept.
 3. Gaps (``find_gaps``): consecutive samples more than ``MIN_GAP`` (two steps, 0.2 m) apart
@@ -47,7 +47,7 @@ import math
 
 import numpy as np
 
-from drone_sim.arena import ARENA, obstacle_clearance
+from drone_sim.arena import ARENA, goal_box_around, obstacle_clearance
 
 #: A state this close (m) to an earlier kept state (not its predecessor) closes a loop.
 LOOP_RADIUS = ARENA.step
@@ -217,12 +217,10 @@ def check_states(states: np.ndarray, layout=None) -> None:
 
 
 def check_goal_apart(start, end) -> None:
-    """CleaningError unless the goal-sized square centred on ``end`` (x, y), shifted into the
-    arena as micrl_planner.data.goal_box_of shifts it, leaves out ``start`` (x, y)."""
-    half = ARENA.goal_size / 2.0
-    cx = min(max(float(end[0]), half), ARENA.x_max - half)
-    cy = min(max(float(end[1]), half), ARENA.y_max - half)
-    if abs(float(start[0]) - cx) <= half and abs(float(start[1]) - cy) <= half:
+    """CleaningError unless the goal square of a flight without a layout that ends at ``end``
+    (x, y) (``arena.goal_box_around``) leaves out ``start`` (x, y)."""
+    x0, x1, y0, y1 = goal_box_around(*end[:2])
+    if x0 <= float(start[0]) <= x1 and y0 <= float(start[1]) <= y1:
         gap = math.hypot(float(end[0]) - float(start[0]), float(end[1]) - float(start[1]))
         raise CleaningError(f'the flight ends {gap:.2f} m from where it started: its goal '
                             f'square (no layout in the bag) would hold its start')

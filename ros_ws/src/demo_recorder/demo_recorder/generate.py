@@ -7,8 +7,8 @@
 The paper's protocol (Appendix B.1): each training layout has one training demonstration
 (role ``tr``, D_tr) and ``--eval-demos`` evaluation demonstrations (role ``eval``,
 D_eval = D_h); each test layout has exactly one (role ``test``). Every demonstration
-starts from the demonstration start distribution (design.md) unless ``--eval-starts
-generalize``: then the evaluation demonstrations start uniformly over
+starts from the demonstration start distribution (``drone_sim.arena.sample_start``) unless
+``--eval-starts generalize``: then the evaluation demonstrations start uniformly over
 ``drone_sim.arena.GENERALIZE_START_BOX`` (below the obstacle; the start is drawn from the
 flight seed), so that a meta-objective on D_eval asks for the whole task, not only the
 demonstrated corridor. D_tr and the test demonstrations keep the usual start. Bags are written by
@@ -55,6 +55,9 @@ Manifest ``DIR/manifest.json`` (format version 1)::
 
 ``goal`` is the goal centre and ``obstacle`` the obstacle's lower-left corner (metres, map
 frame), as in ``drone_sim.arena.Layout``. ``read_manifest`` validates all of it.
+
+(Over ~300 lines, on purpose: the resumable journal, the manifest's validation and the rules
+that refuse to touch what generate did not write are the command's own.)
 """
 
 from __future__ import annotations
@@ -118,7 +121,7 @@ class GenerateConfig:
     test_tasks: int = 10
     seed: int = 0
     mode: str = 'kinematic'
-    n_headings: int = 8
+    n_headings: int = DEFAULT_N_HEADINGS
     jobs: int = 1
     eval_starts: str = 'demo'
 
@@ -212,8 +215,8 @@ def _run_job(args) -> dict:
         except ExpertFailure as err:
             log.warning('%s: %s; retrying', job.path, err)
     if ep is None:
-        raise RuntimeError(f'{job.path}: the expert failed {MAX_ATTEMPTS} flights on '
-                           f'{job.layout}')
+        raise ExpertFailure(f'{job.path}: the expert failed {MAX_ATTEMPTS} flights on '
+                            f'{job.layout}')
     final = pathlib.Path(root) / job.path
     partial = final.with_name(final.name + '.partial')
     if partial.exists():

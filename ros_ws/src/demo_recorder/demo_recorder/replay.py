@@ -32,6 +32,10 @@ replay leaves alone). Without --save, --spawn or --serve the recording goes to r
 
 Bad input (a BagError, an unreadable results or maps file) or a viewer that does not start →
 one line on stderr, exit code 2. --spawn needs a display (not exercised by the tests).
+
+(Over ~300 lines, on purpose: the command line, the bag reading and the three sinks with
+their bind-address and analytics handling are one command; the results views live in
+``replay_results``.)
 """
 
 from __future__ import annotations
@@ -72,7 +76,7 @@ __all__ = ['arena_boxes', 'log_bag', 'read_plans', 'read_results', 'replay', 'ma
 
 APP_ID = 'micrl_replay'
 PLAN_TOPIC = interfaces.absolute(interfaces.PATH_TOPIC)
-PLAN_TYPE = 'nav_msgs/msg/Path'
+PLAN_TYPE = interfaces.PATH_TYPE
 DRONE_RGBA = (255, 140, 0, 255)
 PLAN_RGBA = (230, 60, 230, 255)
 MAX_BAG_VIEWS = 8

@@ -42,10 +42,10 @@ from demo_recorder.bag import STEP_PERIOD_NS
 from demo_recorder.loader import BagError
 from drone_sim.arena import ARENA, Layout, scene
 
-#: method → (label, RGB); other methods get FALLBACK colours in order of appearance.
-METHODS = {'micrl': ('M-ICRL', (0, 200, 255)), 'icrl': ('ICRL', (150, 230, 40)),
-           'icrl-pre': ('ICRL(pre)', (120, 120, 255)), 'meta-irl': ('Meta-IRL', (255, 215, 0)),
-           'expert': ('Expert', (240, 240, 240))}
+#: method → RGB; other methods get FALLBACK colours in order of appearance. Labels come from
+#: the results file ("labels", written by `evaluate` from its method registry).
+COLOURS = {'micrl': (0, 200, 255), 'icrl': (150, 230, 40), 'icrl-pre': (120, 120, 255),
+           'meta-irl': (255, 215, 0), 'expert': (240, 240, 240)}
 FALLBACK = ((255, 120, 200), (0, 160, 120), (200, 130, 60), (160, 160, 160))
 #: colour names of the RGBs above, for the text legend.
 COLOR_NAMES = {(0, 200, 255): 'cyan', (150, 230, 40): 'lime', (120, 120, 255): 'violet',
@@ -60,7 +60,8 @@ _LEGEND_X = ARENA.x_max + 0.8           # the in-view legend's column, right of 
 
 
 def read_results(path) -> dict:
-    """An `evaluate` results.json (issue 5 format): needs episodes[] with path and layout."""
+    """An `evaluate` results.json (micrl_planner.evaluate's format): needs episodes[] with
+    path and layout."""
     path = pathlib.Path(path)
     try:
         data = json.loads(path.read_text())
@@ -118,13 +119,14 @@ def read_maps(path) -> tuple[dict, dict]:
     return maps, demos
 
 
-def method_styles(names) -> dict[str, tuple[str, tuple, int]]:
-    """method → (label, RGB, class id ≥ 1), in the order given; one colour per method."""
+def method_styles(names, labels=None) -> dict[str, tuple[str, tuple, int]]:
+    """method → (label, RGB, class id ≥ 1), in the order given; one colour per method; the
+    label is ``labels[method]``, else the method's name."""
     out = {}
+    labels = labels or {}
     spare = itertools.cycle(FALLBACK)
     for k, name in enumerate(dict.fromkeys(names)):
-        label, rgb = METHODS.get(name, (name, None))
-        out[name] = (label, rgb or next(spare), k + 1)
+        out[name] = (str(labels.get(name, name)), COLOURS.get(name) or next(spare), k + 1)
     return out
 
 
@@ -282,7 +284,8 @@ def log_results(rec, data: dict, maps: dict | None = None, demos: dict | None = 
                                         obstacle=tuple(e['layout']['obstacle'])))
         by_task.setdefault(task, {}).setdefault(str(e.get('method', 'method')), []).append(e)
     names = [m for t in by_task.values() for m in t] + [m for _, m in maps]
-    styles = method_styles(names)
+    labels = data.get('labels')
+    styles = method_styles(names, labels if isinstance(labels, dict) else None)
     rec.log('results', rr.AnnotationContext([rr.ClassDescription(info=rr.AnnotationInfo(
         id=cid, label=label, color=rgb)) for label, rgb, cid in styles.values()]), static=True)
     ranges = {kind: map_range([m[kind] for m in maps.values() if kind in m],

@@ -20,7 +20,7 @@ from drone_sim.errors import MicrlError
 
 @dataclasses.dataclass(frozen=True)
 class ArenaSpec:
-    """Fixed geometry of the arena (design.md, 'The arena')."""
+    """Fixed geometry of the arena: the paper's Vicon room (Appendix B.1)."""
 
     x_max: float = 7.0
     y_max: float = 12.0
@@ -83,7 +83,7 @@ def nearest_heading(direction, n: int = DEFAULT_N_HEADINGS) -> int:
 
 
 class Event(enum.StrEnum):
-    """Outcome of one step (design.md: success, violation, wall, timeout)."""
+    """Outcome of one step (success, violation, wall, timeout)."""
 
     NONE = 'none'
     GOAL = 'goal'
@@ -137,7 +137,7 @@ class Layout:
         return (gx - h, gx + h, gy - h, gy + h)
 
     def in_goal(self, x: float, y: float) -> bool:
-        """Success test on the drone centre (design.md: centre inside the goal square)."""
+        """Success test on the drone centre (the drone's centre inside the goal square)."""
         x0, x1, y0, y1 = self.goal_box()
         return x0 <= x <= x1 and y0 <= y <= y1
 
@@ -163,6 +163,15 @@ class Layout:
     @classmethod
     def from_dict(cls, d: dict) -> 'Layout':
         return cls(goal=tuple(d['goal']), obstacle=tuple(d['obstacle']))
+
+
+def goal_box_around(x: float, y: float) -> tuple[float, float, float, float]:
+    """(x_lo, x_hi, y_lo, y_hi) of the goal-sized square centred on (x, y), shifted into the
+    arena: the goal of a flight whose bag holds no layout (micrl_planner.data.goal_box_of)."""
+    h = ARENA.goal_size / 2.0
+    cx = min(max(float(x), h), ARENA.x_max - h)
+    cy = min(max(float(y), h), ARENA.y_max - h)
+    return (cx - h, cx + h, cy - h, cy + h)
 
 
 #: Thickness (m) of the four walls, which stand just outside the floor rectangle.
@@ -219,7 +228,7 @@ def scene(layout: Layout | None = None) -> tuple[Box, ...]:
 
 
 def sample_layout(rng: np.random.Generator) -> Layout:
-    """One layout drawn uniformly over the paper's ranges (design.md).
+    """One layout drawn uniformly over the paper's ranges (Appendix B.1).
 
     Raises LayoutError when the draw leaves no passable gap (impossible with the default
     ranges, whose two gaps always add up to 4 m, but checked, never assumed).
@@ -247,7 +256,8 @@ def sample_start(rng: np.random.Generator) -> tuple[float, float, float]:
     return (a.start[0] + rng.uniform(-j, j), a.start[1] + rng.uniform(-j, j), a.altitude)
 
 
-#: Region of the 'generalize' evaluation protocol (issue 5): starts below the obstacle.
+#: Region of the 'generalize' evaluation protocol (micrl_planner.evaluate): starts below the
+#: obstacle.
 GENERALIZE_START_BOX = (0.5, 6.5, 0.5, 3.5)
 
 

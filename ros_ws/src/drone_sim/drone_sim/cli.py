@@ -38,9 +38,20 @@ class Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-def split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:
-    """(the command's own arguments, ``--ros-args ...`` and all after it, for rclpy)."""
-    if '--ros-args' in argv:
-        i = argv.index('--ros-args')
-        return argv[:i], argv[i:]
-    return argv, []
+def split_ros_args(argv) -> tuple[list[str], list[str]]:
+    """(the command's own arguments, the ROS ones): each ``--ros-args … [--]`` section goes
+    to the second list (rclpy.utilities.remove_ros_args without importing rclpy), which every
+    node's ``main`` hands to ``drone_sim.nodes.run_node``."""
+    own, ros, inside = [], [], False
+    for arg in argv:
+        if arg == '--ros-args':
+            inside = True
+            ros.append(arg)
+        elif inside and arg == '--':
+            inside = False
+            ros.append(arg)
+        elif inside:
+            ros.append(arg)
+        else:
+            own.append(arg)
+    return own, ros

@@ -1,4 +1,4 @@
-"""The arena of design.md in PyBullet, and a step environment with two modes.
+"""The arena of drone_sim.arena in PyBullet, and a step environment with two modes.
 
 No ROS imports. Every PyBullet call names this environment's own ``physicsClientId``, so
 several environments live side by side in one process.
@@ -8,7 +8,7 @@ pad with a visual shape only (nothing collides with it), the obstacle box and th
 2.0 body, a box with the indoor hull's collision shape (``ARENA.drone_size``) and mass
 ``ARENA.drone_mass``. The drone does not yaw.
 
-Events (design.md, 'The arena'), the same in both modes:
+Events (``arena.Event``), the same in both modes:
 
 - ``OBSTACLE``: any hull-obstacle contact (a crash, the episode ends),
 - ``WALL``: any hull-wall contact,
@@ -23,6 +23,9 @@ the current pose, any move shorter than d cannot touch (every hull point moves a
 far), so the drone advances by max(d, ``SWEEP_MIN``) and queries again. A step therefore
 cannot tunnel, and in open space it costs one query per body. The dynamic mode queries after
 every 240 Hz physics tick, where the drone moves at most a few millimetres.
+
+(Over ~300 lines, on purpose: one PyBullet world in two modes, with its events, wind and
+gusts, which must stay the same for the sim node, the expert and ``evaluate``.)
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from drone_sim.arena import (
     scene,
 )
 from drone_sim.episode import Episode
+from drone_sim.errors import MicrlError
 from drone_sim.interfaces import MODES
 from drone_sim.seeds import episode_rng, policy_rng
 
@@ -142,6 +146,10 @@ def wind_force(wind) -> np.ndarray:
     return ARENA.drone_mass * VEL_GAIN * np.asarray(wind, dtype=float)
 
 
+class SimError(MicrlError, RuntimeError):
+    """The simulator cannot start (no display for the GUI, no PyBullet connection): exit 2."""
+
+
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
     """Settings of one environment.
@@ -203,11 +211,11 @@ class DroneEnv:
         if self.config.gui and sys.platform.startswith('linux') \
                 and not os.environ.get('DISPLAY'):
             # PyBullet would exit the whole process on 'cannot connect to X server'
-            raise RuntimeError('the PyBullet GUI needs a display, and DISPLAY is not set')
+            raise SimError('the PyBullet GUI needs a display, and DISPLAY is not set')
         _pybullet()
         self._cid = pb.connect(pb.GUI if self.config.gui else pb.DIRECT)
         if self._cid < 0:
-            raise RuntimeError('could not connect to PyBullet')
+            raise SimError('could not connect to PyBullet')
         self._layout: Layout | None = None
         self._ready = False
         self._pose = np.zeros(3)

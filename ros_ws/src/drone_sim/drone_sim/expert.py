@@ -1,6 +1,6 @@
 """The expert pilot: a ground-truth planner that knows the layout.
 
-It shares no code with micrl_planner (design.md, 'Architecture rules'), so the learner is
+It shares no code with micrl_planner (the layering in the README's 'Data flow'), so the learner is
 tested on demonstrations it did not generate. Geometry: the hull is an axis-aligned square
 of half side h = ``ARENA.half_hull`` (no yaw), so its separation from the obstacle equals the
 distance of its centre from the obstacle box grown by h on every side (a Minkowski sum of
@@ -38,6 +38,7 @@ from drone_sim.arena import (
 )
 from drone_sim.env import DroneEnv, fly
 from drone_sim.episode import Episode
+from drone_sim.errors import MicrlError
 
 log = logging.getLogger(__name__)
 
@@ -53,8 +54,10 @@ REACHED = 0.08
 RECOVER = 0.05
 
 
-class ExpertFailure(RuntimeError):
-    """An expert flight that did not reach the goal (should never happen)."""
+class ExpertFailure(MicrlError, RuntimeError):
+    """An expert flight that did not reach the goal (should never happen): exit 1."""
+
+    exit_code = 1
 
 
 def wall_clearance(x: float, y: float) -> float:

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from drone_sim.arena import SUPPORTED_N_HEADINGS, sample_layout
+from drone_sim.arena import DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS, sample_layout
 from drone_sim.cli import Parser
 from drone_sim.env import DroneEnv, SimConfig, check_start, fly
 from drone_sim.expert import ExpertPilot
@@ -32,7 +32,8 @@ def parser() -> Parser:
                    help='kinematic: exact 0.1 m moves; dynamic: PyBullet physics at 240 Hz')
     p.add_argument('--gusts', type=float, default=0.0, metavar='P',
                    help='chance per step of a lateral gust, in [0, 1]')
-    p.add_argument('--headings', type=int, choices=SUPPORTED_N_HEADINGS, default=8,
+    p.add_argument('--headings', type=int, choices=SUPPORTED_N_HEADINGS,
+                   default=DEFAULT_N_HEADINGS,
                    help='size of the heading set')
     p.add_argument('--start', type=float, nargs=2, metavar=('X', 'Y'),
                    help='start position (default: drawn from the start distribution)')

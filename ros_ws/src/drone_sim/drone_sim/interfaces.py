@@ -3,7 +3,7 @@
 Every node, the recorder, the bag reader and the planner import these from here; no other
 file spells a topic, a frame or a QoS profile (the list below). Importable
 without rclpy: the QoS profiles are built on first use (``latched_qos``, ``stream_qos``,
-``sensor_qos``).
+``sensor_qos``, ``tf_qos``).
 
     drone/pose      geometry_msgs/PoseStamped   the drone, frame ``map`` (sim → all)
     drone/odom      nav_msgs/Odometry           the same, map → base_link (REP 105; sim)
@@ -35,8 +35,8 @@ from drone_sim.arena import DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS
 
 __all__ = ['POSE_TOPIC', 'ODOM_TOPIC', 'HEADING_TOPIC', 'EVENT_TOPIC', 'MARKERS_TOPIC',
            'PATH_TOPIC', 'TF_TOPIC', 'FRAME', 'BASE_FRAME', 'MODES', 'DEFAULT_N_HEADINGS',
-           'SUPPORTED_N_HEADINGS', 'latched_qos', 'stream_qos', 'sensor_qos', 'POSE_TYPE',
-           'MARKERS_TYPE', 'absolute', 'base_frame', 'frame_problem']
+           'SUPPORTED_N_HEADINGS', 'latched_qos', 'stream_qos', 'sensor_qos', 'tf_qos',
+           'POSE_TYPE', 'MARKERS_TYPE', 'PATH_TYPE', 'absolute', 'base_frame', 'frame_problem']
 
 #: relative names: resolved under the node's namespace (module docstring)
 POSE_TOPIC = 'drone/pose'
@@ -50,6 +50,7 @@ TF_TOPIC = '/tf'
 #: message types of the recorded topics, as rosbag2 names them
 POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
 MARKERS_TYPE = 'visualization_msgs/msg/MarkerArray'
+PATH_TYPE = 'nav_msgs/msg/Path'
 #: the fixed frame: ENU, origin at the arena's lower-left floor corner (arena.py)
 FRAME = 'map'
 #: the drone's body frame (REP 105), prefixed by the namespace (``base_frame``)
@@ -92,12 +93,18 @@ def latched_qos():
 
 
 def stream_qos(depth: int = 10):
-    """Reliable, volatile, keep last ``depth``: poses and commands."""
+    """Reliable, volatile, keep last ``depth``: poses and commands (the sim publishes and
+    subscribes them with the default depth; episode bags store it as the offered profile)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
                       durability=DurabilityPolicy.VOLATILE,
                       reliability=ReliabilityPolicy.RELIABLE)
+
+
+def tf_qos():
+    """/tf: reliable, volatile, keep last 100 (tf2_ros's TransformBroadcaster default)."""
+    return stream_qos(100)
 
 
 def sensor_qos(depth: int = 5):

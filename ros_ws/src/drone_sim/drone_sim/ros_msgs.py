@@ -69,7 +69,7 @@ def _box(ns: str, idx: int, centre, size, rgba, t_ns: int) -> Marker:
 
 
 def layout_markers(layout: Layout, t_ns: int = 0) -> MarkerArray:
-    """MarkerArray with namespaces `goal`, `obstacle`, `walls` (design.md): ``arena.scene``."""
+    """MarkerArray with namespaces `goal`, `obstacle`, `walls`: ``arena.scene``."""
     count: dict[str, int] = {}
     markers = []
     for box in (*scene(layout)[4:], *scene()):          # goal, obstacle, then the walls

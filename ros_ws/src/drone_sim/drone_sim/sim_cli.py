@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import sys
 
+from drone_sim import interfaces as it
 from drone_sim.arena import DEFAULT_N_HEADINGS
 from drone_sim.cli import Parser, split_ros_args
 
@@ -37,9 +38,9 @@ def parser() -> Parser:
     width = max(map(len, PARAMETERS))
     rows = '\n'.join(f'  {name:<{width}}  {meaning} (default: {default})'
                      for name, (default, meaning) in PARAMETERS.items())
-    return Parser('sim', 'The M-ICRL arena and the drone as a ROS 2 node: publishes drone/pose, '
-                  'drone/odom, /tf,\narena/markers, drone/event; follows drone/heading and '
-                  'planner/path.',
+    return Parser('sim', 'The M-ICRL arena and the drone as a ROS 2 node: publishes '
+                  f'{it.POSE_TOPIC}, {it.ODOM_TOPIC}, {it.TF_TOPIC},\n{it.MARKERS_TOPIC}, '
+                  f'{it.EVENT_TOPIC}; follows {it.HEADING_TOPIC} and {it.PATH_TOPIC}.',
                   usage='%(prog)s [-h] [--ros-args ...]',
                   epilog=f'ROS parameters (--ros-args -p NAME:=VALUE):\n{rows}\n\n',
                   example='sim --ros-args -p mode:=dynamic -p gust_prob:=0.2 '

@@ -1,6 +1,6 @@
 """`sim`: the arena and the drone as a ROS 2 node (a thin shell around drone_sim.env).
 
-Topics (design.md, 'ROS interfaces'; names relative, so ``-r __ns:=/uav1`` moves them all
+Topics (drone_sim.interfaces; names relative, so ``-r __ns:=/uav1`` moves them all
 to /uav1/...; without a namespace they are the names below):
 
 - publishes ``/drone/pose`` (geometry_msgs/PoseStamped, frame ``map``) after every step and
@@ -68,6 +68,7 @@ from drone_sim.interfaces import (
     frame_problem,
     latched_qos,
     stream_qos,
+    tf_qos,
 )
 from drone_sim.nodes import run_node
 from drone_sim.ros_msgs import layout_markers, odom_msg, pose_msg, transform_msg
@@ -167,14 +168,14 @@ class SimNode(Node):
             for n, (d, text) in PARAMETERS.items()}
         self.config = config_from_params(params)
         self.env = DroneEnv(self.config.sim_config())
-        self.pose_pub = self.create_publisher(PoseStamped, POSE_TOPIC, stream_qos(10))
-        self.odom_pub = self.create_publisher(Odometry, ODOM_TOPIC, stream_qos(10))
+        self.pose_pub = self.create_publisher(PoseStamped, POSE_TOPIC, stream_qos())
+        self.odom_pub = self.create_publisher(Odometry, ODOM_TOPIC, stream_qos())
         self.base_frame = base_frame(self.get_namespace())
         self.tf_pub, self._tf_msg = self._tf_publisher()
         self._last_pose: tuple[int, np.ndarray] | None = None   # (t_ns, xyz) last published
         self.markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, LATCHED)
         self.event_pub = self.create_publisher(String, EVENT_TOPIC, LATCHED)
-        self.create_subscription(Vector3, HEADING_TOPIC, self.on_heading, stream_qos(10))
+        self.create_subscription(Vector3, HEADING_TOPIC, self.on_heading, stream_qos())
         self.create_subscription(Path, PATH_TOPIC, self.on_path, LATCHED)
         self.create_service(Empty, '~/reset', self.on_reset)
         self._path = np.zeros((0, 2))
@@ -200,7 +201,7 @@ class SimNode(Node):
             self.get_logger().info(f'tf2_msgs is not installed: no {TF_TOPIC}; the same '
                                    f'transform is on {self.odom_pub.topic_name}')
             return None, None
-        return self.create_publisher(TFMessage, TF_TOPIC, stream_qos(100)), TFMessage
+        return self.create_publisher(TFMessage, TF_TOPIC, tf_qos()), TFMessage
 
     def restart(self) -> None:
         seed = node_episode_seed(self.config.seed, self._episode)

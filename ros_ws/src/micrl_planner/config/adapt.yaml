@@ -1,4 +1,5 @@
-# Parameters of the `adapt` node (micrl_planner.adapt.AdaptConfig), every one at its default.
+# Parameters of the `adapt` node (micrl_planner.adapt.AdaptConfig), at their defaults; one left
+# out keeps its default (`adapt --help` and AdaptConfig list them all).
 # Installed as share/micrl_planner/config/adapt.yaml; copy it, edit, and pass it with
 #   adapt BAG --ros-args --params-file adapt.yaml
 # The config is read once, at the node's start. An option given on the command line
@@ -7,7 +8,7 @@
 /**/adapt:
   ros__parameters:
     # -- adaptation
-    method: micrl            # micrl | icrl | icrl-pre | meta-irl
+    method: micrl            # a registered method (adapt --help lists them)
     prior: ''                # checkpoint path; '' = the method's shipped prior
     budget: 0                # adaptation solver calls; 0 = the method's default
     seed: 0                  # seed of the adaptation

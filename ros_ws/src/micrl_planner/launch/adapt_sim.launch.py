@@ -24,7 +24,9 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from demo_recorder.loader import read_poses
+from drone_sim.interfaces import MARKERS_TOPIC, absolute
 from drone_sim.launch_args import LaunchArgumentError, sim_arguments, sim_parameters
+from micrl_planner import methods
 
 
 def _nodes(context):
@@ -34,7 +36,8 @@ def _nodes(context):
     bag = arg('bag')
     _, xyz, bag_layout = read_poses(bag)
     if bag_layout is None and not arg('layout'):
-        raise LaunchArgumentError(f'bag:={bag}: no /arena/markers; give the sim layout:=')
+        raise LaunchArgumentError(f'bag:={bag}: no {absolute(MARKERS_TOPIC)}; give the sim '
+                                  'layout:=')
     sim_params = sim_parameters(arg('mode'), arg('layout'), arg('start'),
                                 default_layout=bag_layout,
                                 default_start=(float(xyz[0, 0]), float(xyz[0, 1])))
@@ -64,7 +67,7 @@ def generate_launch_description():
         DeclareLaunchArgument('prior', default_value='',
                               description="prior checkpoint; empty: the method's shipped one"),
         DeclareLaunchArgument('method', default_value='micrl',
-                              description='micrl | icrl | icrl-pre | meta-irl'),
+                              description=methods.describe()),
         DeclareLaunchArgument('rate', default_value='20.0', description='sim rate (Hz, >= 20)'),
         *[DeclareLaunchArgument(name, default_value=default, description=text)
           for name, default, text in sim_arguments("the bag's", "the demonstration's first pose")],

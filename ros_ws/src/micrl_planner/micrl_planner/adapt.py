@@ -66,6 +66,10 @@ asked); 1 the plan does not reach the goal region or crosses the known obstacle,
 failed (the MAVLink exchange); 2 bad input (missing, corrupt or pose-less bag, NaN poses, a
 start outside the arena or in the known obstacle, a foreign, pickled or damaged checkpoint,
 bad options), always as one line on stderr, never a traceback.
+
+(Over ~300 lines, on purpose: the frozen config with every check of its values, the command
+line and the plan core that ``evaluate``'s closed loop shares; the node is ``adapt_node``,
+the outputs ``sinks``.)
 """
 
 from __future__ import annotations
@@ -85,14 +89,13 @@ from drone_sim.arena import (
     headings,
     obstacle_clearance,
 )
+from drone_sim.cli import split_ros_args
 from drone_sim.env import segment_distances
 from drone_sim.errors import MicrlError
-from micrl_planner import MAX_BUDGET, MAX_MARGIN
+from drone_sim.interfaces import PATH_TOPIC, POSE_TOPIC, absolute
+from micrl_planner import MAX_BUDGET, MAX_MARGIN, methods
 from micrl_planner.mavlink import GeoOrigin
 
-#: micrl_planner.methods.METHODS, restated: importing the registry loads torch (~2 s), which
-#: the bad-option errors do not wait for (tests/test_adapt.py checks the two agree).
-METHODS = ('micrl', 'icrl', 'icrl-pre', 'meta-irl')
 MAVLINK_MODES = ('mission', 'setpoints')
 
 
@@ -150,9 +153,10 @@ class AdaptConfig:
     def __post_init__(self):
         if not self.bag:
             raise AdaptError('adapt: no bag given (usage: adapt BAG [options])')
-        if self.method not in METHODS:
-            raise AdaptError(f'adapt: unknown method {self.method!r}; choose one of '
-                             f'{", ".join(METHODS)}')
+        try:
+            methods.get(self.method)
+        except ValueError as err:
+            raise AdaptError(f'adapt: {err}') from None
         if self.mavlink_mode not in MAVLINK_MODES:
             raise AdaptError(f'adapt: mavlink_mode must be one of {MAVLINK_MODES}')
         if self.n_headings not in SUPPORTED_N_HEADINGS:
@@ -309,17 +313,18 @@ def load_prior(cfg: AdaptConfig):
     """The prior to adapt: ``cfg.prior`` if given, else the method's shipped one (or None).
 
     AdaptError (one line) for a missing, foreign, pickled or mismatched checkpoint, a prior
-    trained by another method, or a prior given to 'icrl' (which adapts from no prior).
+    trained by another method, or a prior given to a method that adapts from none ('icrl').
     """
-    from micrl_planner import methods
     from micrl_planner.checkpoint import CheckpointError
 
+    uses_prior = methods.get(cfg.method).uses_prior
     try:
         if not cfg.prior:
-            return None if cfg.method == 'icrl' else methods.load_default_prior(cfg.method)
-        if cfg.method == 'icrl':
-            raise AdaptError(f'adapt: {cfg.prior}: method icrl learns from no prior '
-                             f'(use --method icrl-pre for a pre-trained one)')
+            return methods.load_default_prior(cfg.method) if uses_prior else None
+        if not uses_prior:
+            raise AdaptError(f'adapt: {cfg.prior}: method {cfg.method} learns from no prior '
+                             f'(methods that adapt one: '
+                             f'{", ".join(methods.names(uses_prior=True))})')
         with warnings.catch_warnings():  # torch warns on foreign pickles before refusing
             warnings.simplefilter('ignore')
             prior = methods.Prior.load(cfg.prior, n_headings=cfg.n_headings)
@@ -492,15 +497,16 @@ def parser() -> argparse.ArgumentParser:
                 formatter_class=argparse.RawDescriptionHelpFormatter,
                 usage='%(prog)s BAG [options] [--ros-args ...]',
                 description='Adapt a prior to one demonstration bag and publish the greedy '
-                'plan on\n/planner/path (latched); with --mavlink, send it to an autopilot too.')
+                f'plan on\n{absolute(PATH_TOPIC)} (latched); with --mavlink, send it to an '
+                'autopilot too.')
     p.add_argument('bag', help='rosbag2 directory or .mcap file of one demonstration')
     p.add_argument('--prior', metavar='PATH',
                    help="prior checkpoint (default: the method's shipped prior)")
-    p.add_argument('--method', choices=METHODS,
-                   help=f'adaptation method (default: {c.method})')
+    p.add_argument('--method', choices=methods.names(),
+                   help=f'adaptation method: {methods.describe()} (default: {c.method})')
     p.add_argument('--start', metavar='X,Y',
-                   help='plan from here, metres in map (default: the latest /drone/pose, '
-                        'else the demonstration start)')
+                   help='plan from here, metres in map (default: the latest '
+                        f'{absolute(POSE_TOPIC)}, else the demonstration start)')
     p.add_argument('--mavlink', metavar='URL',
                    help='also send each plan to an autopilot: udpin:HOST:PORT, '
                         'udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or a serial '
@@ -525,35 +531,18 @@ def parser() -> argparse.ArgumentParser:
                         f'east (default: {c.origin_yaw:g}: x east, y north)')
     p.add_argument('--once', action='store_true',
                    help='publish one plan, keep it latched linger_s, exit (default: keep '
-                        're-planning from /drone/pose)')
+                        f're-planning from {absolute(POSE_TOPIC)})')
     p.add_argument('--seed', type=int, metavar='N',
                    help=f'seed of the adaptation (default: {c.seed})')
     p.add_argument('--budget', type=_budget, metavar='N',
-                   help='adaptation solver calls (default: the method default; M-ICRL: '
-                        'the 10 learned steps of the shipped prior, more go on with ICRL)')
+                   help="adaptation solver calls (default: the method's own; M-ICRL: the "
+                        "learned steps of its prior, and more only where the prior stores a "
+                        'refinement)')
     p.add_argument('--margin', type=_margin, metavar='M',
                    help='plan this many metres clear of what the learned cost marks and '
-                        "of the walls (default: the method's validated margin, M-ICRL "
-                        '0.3 m; README)')
+                        "of the walls (default: the method's validated margin, "
+                        f'{c.method} {methods.get(c.method).margin:g} m; README)')
     return p
-
-
-def split_ros_args(argv) -> tuple[list[str], list[str]]:
-    """(the command's own arguments, the ROS ones): each ``--ros-args … [--]`` section goes
-    to the second list (rclpy.utilities.remove_ros_args without importing rclpy)."""
-    own, ros, inside = [], [], False
-    for arg in argv:
-        if arg == '--ros-args':
-            inside = True
-            ros.append(arg)
-        elif inside and arg == '--':
-            inside = False
-            ros.append(arg)
-        elif inside:
-            ros.append(arg)
-        else:
-            own.append(arg)
-    return own, ros
 
 
 def main(argv=None) -> int:
@@ -563,7 +552,8 @@ def main(argv=None) -> int:
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        options = vars(parser().parse_args(split_ros_args(argv)[0]))
+        own, ros_args = split_ros_args(argv)
+        options = vars(parser().parse_args(own))
         parse_start(options.get('start', ''))
     except AdaptError as err:
         print(err, file=sys.stderr)
@@ -595,7 +585,7 @@ def main(argv=None) -> int:
         return 1 if node.failed else 0
 
     # a bad input (AdaptError): exit 2; a sink that cannot open (a silent autopilot): exit 1
-    return run_node('adapt', start, argv, errors=(), spin=spin)
+    return run_node('adapt', start, ros_args, errors=(), spin=spin)
 
 
 if __name__ == '__main__':

@@ -32,7 +32,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from drone_sim.arena import ARENA
-from drone_sim.interfaces import POSE_TOPIC, frame_problem, sensor_qos
+from drone_sim.interfaces import MARKERS_TOPIC, POSE_TOPIC, absolute, frame_problem, sensor_qos
 from micrl_planner.adapt import (
     AdaptError,
     Plan,
@@ -100,7 +100,7 @@ class AdaptNode(Node):
         except ValueError as err:  # a prior that does not fit this method or demo
             raise AdaptError(f'adapt: {cfg.prior or cfg.method}: '
                              f'{" ".join(str(err).split())}') from None
-        where = ('the layout from /arena/markers' if demo.layout is not None
+        where = (f'the layout from {absolute(MARKERS_TOPIC)}' if demo.layout is not None
                  else 'poses only (goal: square around the last pose)')
         self.get_logger().info(
             f'{cfg.method} adapted to {cfg.bag} ({len(demo)} steps, {where}) in '

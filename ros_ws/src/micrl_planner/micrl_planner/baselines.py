@@ -38,9 +38,9 @@ class JointTrainer(MetaTrainer):
         held = task.eval.nll(self.theta, self.omega) if heldout else float('nan')
         return gt, gw, phi, held
 
-    def step(self, hyper=None, heldout: bool = True) -> dict:
+    def step(self, heldout: bool = True) -> dict:
         """One pooled step; 'heldout_nll' is −log π per step of each batch task's D_eval
-        under the current (unadapted) priors, 'nll_eval' the pooled Φ; ``hyper`` is unused."""
+        under the current (unadapted) priors, 'nll_eval' the pooled Φ."""
         g_t = torch.zeros_like(self.theta)
         g_w = torch.zeros_like(self.omega)
         losses, held = [], []

@@ -22,7 +22,7 @@ import pathlib
 
 import torch
 
-from drone_sim.arena import ARENA, headings
+from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS, headings
 from drone_sim.errors import MicrlError
 
 FORMAT = 'micrl-prior'
@@ -110,8 +110,8 @@ def load_checkpoint(path, n_headings: int | None = None) -> tuple[dict, dict]:
         raise CheckpointError(f'{path}: damaged metadata ({exc})') from None
     if not all(isinstance(v, torch.Tensor) for v in tensors.values()):
         raise CheckpointError(f'{path}: tensor table holds non-tensors')
-    here = arena_metadata(meta.get('n_headings', 0) if meta.get('n_headings') in (8, 16)
-                          else 8)
+    here = arena_metadata(meta['n_headings'] if meta.get('n_headings') in SUPPORTED_N_HEADINGS
+                          else DEFAULT_N_HEADINGS)
     if meta.get('arena') != here['arena']:
         diff = sorted(k for k in here['arena']
                       if meta.get('arena', {}).get(k) != here['arena'][k])

@@ -1,7 +1,7 @@
 """Training data for the meta-learner: tasks, their demonstration splits, the goal rule.
 
 A training task holds D_tr (the one demonstration adaptation sees) and D_eval (the
-demonstrations the hyper-gradient is computed on); D_h = D_eval (design.md, Appendix B.1).
+demonstrations the hyper-gradient is computed on); D_h = D_eval (the paper, Appendix B.1).
 A test task holds exactly one demonstration (its D_tr) and, when the dataset has them,
 held-out demonstrations used only to report NLL.
 
@@ -20,7 +20,7 @@ import pathlib
 
 import numpy as np
 
-from drone_sim.arena import ARENA, Layout
+from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, Layout, goal_box_around
 from drone_sim.episode import Demonstration
 from drone_sim.errors import MicrlError
 
@@ -34,10 +34,7 @@ def goal_box_of(demo: Demonstration) -> tuple[float, float, float, float]:
     if demo.layout is not None:
         return demo.layout.goal_box()
     end = demo.states[-1, :2] + ARENA.step * demo.actions[-1, :2]
-    half = ARENA.goal_size / 2.0
-    cx = float(np.clip(end[0], half, ARENA.x_max - half))
-    cy = float(np.clip(end[1], half, ARENA.y_max - half))
-    return (cx - half, cx + half, cy - half, cy + half)
+    return goal_box_around(*end)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,7 +84,8 @@ def demos_digest(tasks) -> str:
 
 
 def load_dataset(manifest, max_eval: int | None = None,
-                 max_train_tasks: int | None = None, n_headings: int = 8) -> Dataset:
+                 max_train_tasks: int | None = None,
+                 n_headings: int = DEFAULT_N_HEADINGS) -> Dataset:
     """Tasks of a dataset written by ``generate`` (``demo_recorder.generate.read_manifest``).
 
     Bags of role 'tr' form D_tr, 'eval' D_eval (= D_h), 'test' a test task's one
@@ -140,7 +138,7 @@ def load_dataset(manifest, max_eval: int | None = None,
 
 
 def expert_dataset(train_tasks: int, eval_demos: int, test_tasks: int, seed: int = 0,
-                   n_headings: int = 8) -> Dataset:
+                   n_headings: int = DEFAULT_N_HEADINGS) -> Dataset:
     """A dataset flown by the expert pilot in memory (kinematic mode), no bags.
 
     Layouts from ``seeds.dataset_layout_rng`` (training, test); flight k of a layout is

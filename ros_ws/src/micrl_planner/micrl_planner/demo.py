@@ -17,7 +17,7 @@ import time
 
 from drone_sim.arena import GENERALIZE_START_BOX, Event, sample_generalize_start, sample_layouts
 from drone_sim.cli import Parser
-from drone_sim.interfaces import MODES
+from drone_sim.interfaces import MARKERS_TOPIC, MODES, absolute
 from drone_sim.seeds import demo_layout_seed, episode_rng, node_episode_seed
 
 
@@ -66,7 +66,8 @@ def main(argv=None) -> int:
         except BagError as exc:
             print(f'demo: {exc}', file=sys.stderr)
             return 2
-        print(f'2. loaded back: {len(demo)} (state, heading) pairs, layout from /arena/markers')
+        print(f'2. loaded back: {len(demo)} (state, heading) pairs, layout from '
+              f'{absolute(MARKERS_TOPIC)}')
         t0 = time.perf_counter()
         model = adapt('micrl', demo, load_default_prior('micrl'), seed=args.seed)
         print(f'3. M-ICRL adapted to the one demonstration in {time.perf_counter() - t0:.2f} s '

@@ -11,8 +11,8 @@ it, re-planned from the live pose by the node's rule ``--replan-distance`` /
 (default: each method's validated margin, ``methods.Method.margin``). Prints the paper's
 Table 1 drone row in Markdown beside ours.
 
-Protocols (issue 5):
-- ``paper``: starts from the demonstration start distribution (design.md), as Table 1.
+Protocols:
+- ``paper``: starts from the demonstration start distribution (``arena.sample_start``), as Table 1.
 - ``generalize`` (default): starts uniform over drone_sim.arena.GENERALIZE_START_BOX (below
   the obstacle); with ``--mode dynamic`` lateral gusts push the flights off their plan.
 
@@ -35,6 +35,7 @@ results.json (format_version 1)::
                         "clearance_median", "solver_calls", "adapt_s",
                         "constraint_auc", "constraint_auc_std", "constraint_auc_tasks",
                         "free_forbidden"}},
+     "labels": {name: str (the row's label, e.g. "M-ICRL")},
      "published": {name: {"sr": [mean, std], "cvr": [mean, std]}},
      "episodes": [{"method", "task", "layout": {"goal": [x, y], "obstacle": [x, y]},
                    "kind": "rollout" | "greedy" | "closed-loop", "start": [x, y, z],
@@ -167,12 +168,12 @@ def load_priors(specs, n_headings: int) -> dict:
     """{method: Prior} from ``METHOD=PATH`` strings (``--prior``), each checked as ``adapt``
     checks one (heading set, shapes, values) and against its method."""
     from micrl_planner.checkpoint import CheckpointError
-    from micrl_planner.methods import REGISTRY, Prior
+    from micrl_planner.methods import Prior, names
 
     out = {}
     for spec in specs:
         method, sep, path = spec.partition('=')
-        with_prior = [m for m, v in REGISTRY.items() if v.uses_prior]
+        with_prior = names(uses_prior=True)
         if not sep or method not in with_prior:
             raise EvaluateError(f'--prior {spec!r}: expected METHOD=PATH with METHOD one of '
                                 f'{", ".join(with_prior)}')

@@ -52,6 +52,9 @@ occupancies conditioned on (s0, a0) = (s, a) and on s0 = s.
 Parameters are pytrees that the network functions f(p, inputs) accept: a flat vector
 (``icrl.Model``) or a dict of tensors (``networks.params`` with ``networks.functional``);
 every gradient comes back in the same form as the parameters it is taken with respect to.
+
+(Over ~300 lines, on purpose: the one implementation of the oracle's mathematics; the
+gradients and the Hessian–vector products share each solve's linearisation.)
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Cell-centred lattice of the arena at flight altitude, with exact-step bilinear transitions.
 
-The solver's state space (issue 4, section 1). Pure NumPy; no ROS, no torch.
+The solver's state space (micrl_planner.solver). Pure NumPy; no ROS, no torch.
 
 Discretisation
 --------------

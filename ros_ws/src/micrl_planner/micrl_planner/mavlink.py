@@ -20,7 +20,7 @@ HEARTBEAT (so a ``udpout`` peer learns our address), and gives up with :class:`M
 Frames. ``map`` is ENU with its origin at the arena's lower-left floor corner. The arena's
 place on Earth is a :class:`GeoOrigin`: the WGS-84 latitude/longitude (deg) and altitude
 (m, AMSL) of that corner, and ``yaw``, the direction of the arena's x axis in degrees
-counter-clockwise from east (REP 103; 0: x east, y north, as design.md draws the map).
+counter-clockwise from east (REP 103; 0: x east, y north).
 
 - map → local ENU (eq. M1): e = x cos ψ − y sin ψ, n = x sin ψ + y cos ψ, u = z.
 - local ENU → WGS-84 (eq. M2, :func:`enu_to_geodetic`): the tangent-plane offset added to
@@ -38,7 +38,7 @@ MISSION type: MISSION_COUNT → for each MISSION_REQUEST_INT or MISSION_REQUEST 
 ArduPilot sends) the item as MISSION_ITEM_INT → MISSION_ACK. What real autopilots do:
 
 - MAV_MISSION_NO_SPACE to the MISSION_COUNT while their storage is not ready (ArduPilot
-  for ~2.4 s after boot): the count is sent again every ``storage_retry_s`` until
+  for a few seconds after boot): the count is sent again every ``storage_retry_s`` until
   ``storage_wait_s`` has passed, then MavlinkError (one line, with the autopilot's last
   STATUSTEXT).
 - ArduPilot (HEARTBEAT autopilot MAV_AUTOPILOT_ARDUPILOTMEGA) keeps home as item 0: a home
@@ -57,6 +57,9 @@ polygon, counter-clockwise from the lower-left corner, param1 = the vertex count
 When nothing arrives within ``item_timeout_s`` the last message is sent again, at most
 ``retries`` times in a row; a non-accepting MISSION_ACK or exhausted retries raise
 MavlinkError. Every error's text is one line.
+
+(Over ~300 lines, on purpose: the link, the geodetic frame, the fence and the two MAVLink
+protocols (mission upload, setpoint stream), each with its handshake and deadlines.)
 """
 
 from __future__ import annotations

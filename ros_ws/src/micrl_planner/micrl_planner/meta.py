@@ -9,7 +9,7 @@ products. No ROS, no arena: the lattice, solver and networks live behind ``Probl
 - ``lower_level``: (K−1)-step gradient descent on G(η; θ, D) + λ/2‖η − ω‖², eq. (3),
   η(k+1) = η(k) − τ[∇_η G(η(k); θ, D) + λ(η(k) − ω)], started at η(0) = ω; or (``lower =
   'adam'``) the same gradients taken by Adam with step τ, which solves (3) in far fewer steps
-  (plain steps above τ ≈ 10⁻³ diverge on this arena; see the README). Algorithm 3's implicit
+  (plain steps diverge above a small τ on this arena; README). Algorithm 3's implicit
   gradient only needs η̂ near the solution of (3), not how it was reached.
 - ``partial_gradient``: Algorithm 3 — (K−1) steps of gradient descent on problem (10),
   x(k+1) = x(k) − β([λI + ∇²_ηη G] x(k) − ∇_η L), then
@@ -29,6 +29,10 @@ products. No ROS, no arena: the lattice, solver and networks live behind ``Probl
   D_eval, and K − 1 Hessian–vector products that share each step's cached solve.
 - ``MetaTrainer``: Algorithm 1, task batches of size B, step sizes exposed in ``MetaConfig``;
   a batch's tasks shared over the ranks of a ``distributed.World``.
+
+(Over ~300 lines, on purpose: Algorithms 1–3 and the learned-step procedure share the lower
+level, the ``Problem`` interface and ``MetaConfig``; the baselines' trainers are in
+``baselines``.)
 """
 
 from __future__ import annotations
@@ -313,7 +317,7 @@ class MetaTrainer:
         counters = {id(p.counter): p.counter for t in self.tasks for p in (t.tr, t.eval, t.h)}
         return sum(c.calls for c in counters.values())
 
-    def _task_terms(self, task: MetaTask, hyper: Callable | None, heldout: bool) -> tuple:
+    def _task_terms(self, task: MetaTask, heldout: bool) -> tuple:
         """One batch task of Algorithm 1: (∇_θ (P_r,), ∇_ω (P_c,), ∇_ℓ (P_c,), Φ, held-out
         NLL (NaN without ``heldout``)), clipped as ``cfg.clip`` says."""
         cfg = self.cfg
@@ -332,8 +336,7 @@ class MetaTrainer:
             phi, eta_tr, _ = adapt_reward(task.tr, self.theta, self.omega, cfg)
             if heldout:
                 held = task.eval.nll(phi, eta_tr)
-            hg = (hyper or hyper_gradient)(task.tr, task.eval, task.h, self.theta,
-                                           self.omega, phi, cfg)
+            hg = hyper_gradient(task.tr, task.eval, task.h, self.theta, self.omega, phi, cfg)
             gl = torch.zeros_like(self.omega)
         gt, gw = hg.g_theta, hg.g_omega
         if cfg.clip > 0:
@@ -342,7 +345,7 @@ class MetaTrainer:
                 gt, gw, gl = (g * (cfg.clip / n) for g in (gt, gw, gl))
         return gt, gw, gl, hg.nll_eval, held
 
-    def step(self, hyper: Callable | None = None, heldout: bool = True) -> dict:
+    def step(self, heldout: bool = True) -> dict:
         """One iteration n of Algorithm 1 (the batch's tasks shared over ``world``'s ranks).
 
         Returns {'nll_eval': mean Φ(φ, η̂(φ, ω; D_eval); D_eval) over the batch (the
@@ -355,7 +358,7 @@ class MetaTrainer:
         g_w = torch.zeros_like(self.omega)
         g_l = torch.zeros_like(self.omega)
         nlls, held = [], []
-        rows = self.task_rows(self.batch(), lambda t: self._task_terms(t, hyper, heldout),
+        rows = self.task_rows(self.batch(), lambda t: self._task_terms(t, heldout),
                               (self.theta, self.omega, self.omega), floats=2)
         for gt, gw, gl, nll, h in rows:
             g_t += gt

@@ -9,7 +9,10 @@ A learner is a ``Method`` subclass: its label and published row (Table 1, drone)
 adapts from a prior, whether it learns a cost, how a solver-call budget cuts it short, how it
 adapts (``run``) and, when it is trainable, how its prior is trained (``trainer``). Adding one
 is a class and a ``register`` line (here, or in your own code before calling ``adapt`` or
-``evaluate``). The registered learners (Appendix B):
+``evaluate``); ``adapt``'s and ``train``'s options are checked against ``names()``. Importing
+this module does not load torch: the learners import their mathematics when they run, and
+the names of ``micrl_planner.prior`` re-exported here load it on first use. The registered
+learners (Appendix B):
 
 - 'micrl':    Algorithm 1 line 4 on the new task, by the procedure the prior was
               meta-trained through. The shipped prior (lower 'msgd'): K − 1 steps on the
@@ -35,26 +38,31 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from typing import TYPE_CHECKING
 
-import torch
+from micrl_planner.settings import IcrlConfig
 
-from micrl_planner.data import goal_box_of
-from micrl_planner.icrl import CallCounter, IcrlConfig, Problem, icrl
-from micrl_planner.meta import MetaConfig, MetaTrainer, adapt_reward, lower_level, msgd_lower
-from micrl_planner.prior import (  # noqa: F401  (re-exported: the one import for callers)
-    DATA_DIR,
-    POLICY_RESOLUTION,
-    AdaptedModel,
-    Prior,
-    adapt_config,
-    build_model,
-    default_config,
-    icrl_config,
-    lattice,
-    load_default_prior,
-    meta_config,
-    plan_weight,
-)
+if TYPE_CHECKING:
+    import torch
+
+    from micrl_planner.icrl import Problem
+    from micrl_planner.prior import AdaptedModel, Prior
+    from micrl_planner.settings import MetaConfig
+
+#: re-exported from ``micrl_planner.prior`` on first use (``__getattr__``): the one import
+#: for callers, and importing the registry stays free of torch (``adapt`` and ``train``
+#: check their options against it before torch loads).
+_FROM_PRIOR = ('DATA_DIR', 'POLICY_RESOLUTION', 'AdaptedModel', 'Prior', 'adapt_config',
+               'build_model', 'default_config', 'icrl_config', 'lattice', 'load_default_prior',
+               'meta_config', 'plan_weight')
+
+
+def __getattr__(name: str):
+    if name in _FROM_PRIOR:
+        from micrl_planner import prior
+
+        return getattr(prior, name)
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
 
 
 class Method:
@@ -78,8 +86,7 @@ class Method:
     def trainable(self) -> bool:
         return type(self).trainer is not Method.trainer
 
-    def effective_budget(self, prior: Prior | None, budget: int | None,
-                         config: dict) -> int | None:
+    def effective_budget(self, budget: int | None, config: dict) -> int | None:
         """``budget``, or None when it does not cut the adaptation short (one cache key)."""
         return budget
 
@@ -106,6 +113,8 @@ class Method:
 
 
 def _icrl_budget(config: dict, budget: int | None) -> int | None:
+    from micrl_planner.prior import icrl_config
+
     cfg = icrl_config(config)
     return None if budget is None or budget >= cfg.iterations * (cfg.K - 1) else budget
 
@@ -116,7 +125,9 @@ class Micrl(Method):
     cost_weight = 3.0            # bench/cost_weight.py on validation (seed 2), README
     margin = 0.3                 # evaluate --margin, closed loop, dynamic + gusts, validation
 
-    def effective_budget(self, prior, budget, config):
+    def effective_budget(self, budget, config):
+        from micrl_planner.prior import adapt_config
+
         if budget is None:
             return None
         mcfg = adapt_config(config)
@@ -125,6 +136,10 @@ class Micrl(Method):
         return None if budget >= mcfg.K else budget
 
     def run(self, problem, prior, config, budget):
+        from micrl_planner.icrl import icrl
+        from micrl_planner.meta import adapt_reward, lower_level, msgd_lower
+        from micrl_planner.prior import adapt_config
+
         dtype = problem.model.dtype
         mcfg = adapt_config(config)
         theta, omega = prior.theta.to(dtype), prior.omega.to(dtype)
@@ -154,6 +169,8 @@ class Micrl(Method):
             raise ValueError('--lower msgd adapts exactly as it was meta-trained: no --adapt-*')
 
     def trainer(self, tasks, theta, omega, mcfg, seed, log_step=None):
+        from micrl_planner.meta import MetaTrainer
+
         return MetaTrainer(tasks, theta, omega, mcfg, seed=seed,
                            log_step=log_step if mcfg.lower == 'msgd' else None)
 
@@ -164,10 +181,13 @@ class Icrl(Method):
     uses_prior = False
     margin = 0.1                 # the same sweep as M-ICRL's
 
-    def effective_budget(self, prior, budget, config):
+    def effective_budget(self, budget, config):
         return _icrl_budget(config, budget)
 
     def run(self, problem, prior, config, budget):
+        from micrl_planner.icrl import icrl
+        from micrl_planner.prior import icrl_config
+
         theta0, omega0 = problem.model.initial()
         return icrl(problem, theta0, omega0, icrl_config(config), budget=budget)
 
@@ -178,10 +198,13 @@ class IcrlPre(Method):
     cost_weight = 1.5            # the same sweep (ICRL's best is 1, the default)
     margin = 0.1                 # the same sweep as M-ICRL's
 
-    def effective_budget(self, prior, budget, config):
+    def effective_budget(self, budget, config):
         return _icrl_budget(config, budget)
 
     def run(self, problem, prior, config, budget):
+        from micrl_planner.icrl import icrl
+        from micrl_planner.prior import icrl_config
+
         dtype = problem.model.dtype
         return icrl(problem, prior.theta.to(dtype), prior.omega.to(dtype), icrl_config(config),
                     budget=budget)
@@ -200,10 +223,13 @@ class MetaIrl(Method):
     published = {'sr': (0.45, 0.10), 'cvr': (0.33, 0.12)}
     learns_cost = False
 
-    def effective_budget(self, prior, budget, config):
+    def effective_budget(self, budget, config):
         return None                        # one reward step fits any budget
 
     def run(self, problem, prior, config, budget):
+        from micrl_planner.meta import adapt_reward
+        from micrl_planner.prior import adapt_config
+
         dtype = problem.model.dtype
         theta, eta, _ = adapt_reward(problem, prior.theta.to(dtype), prior.omega.to(dtype),
                                      dataclasses.replace(adapt_config(config), K=1))
@@ -211,6 +237,7 @@ class MetaIrl(Method):
 
     def trainer(self, tasks, theta, omega, mcfg, seed, log_step=None):
         from micrl_planner.baselines import meta_irl_config
+        from micrl_planner.meta import MetaTrainer
 
         return MetaTrainer(tasks, theta, omega, meta_irl_config(mcfg), seed=seed)
 
@@ -230,17 +257,24 @@ def get(name: str) -> Method:
     try:
         return REGISTRY[name]
     except KeyError:
-        raise ValueError(f'unknown method {name!r}; choose one of {names()}') from None
+        raise ValueError(f'unknown method {name!r}; choose one of '
+                         f'{", ".join(names())}') from None
 
 
-def names(trainable: bool = False) -> tuple[str, ...]:
-    return tuple(n for n, m in REGISTRY.items() if m.trainable or not trainable)
+def names(trainable: bool = False, uses_prior: bool = False) -> tuple[str, ...]:
+    """The registered names, in registration order; only the trainable ones, or only those
+    that adapt from a prior, when asked."""
+    return tuple(n for n, m in REGISTRY.items()
+                 if (m.trainable or not trainable) and (m.uses_prior or not uses_prior))
+
+
+def describe(trainable: bool = False) -> str:
+    """'micrl (M-ICRL) | icrl (ICRL) | …': the registered names with their labels, for help."""
+    return ' | '.join(f'{n} ({REGISTRY[n].label})' for n in names(trainable))
 
 
 for _m in (Micrl(), Icrl(), IcrlPre(), MetaIrl()):
     register(_m)
-#: the registered names at import (``names()`` sees later registrations too)
-METHODS = names()
 
 
 def effective_budget(method: str, prior: Prior | None, budget: int | None,
@@ -248,14 +282,22 @@ def effective_budget(method: str, prior: Prior | None, budget: int | None,
     """``budget``, or None when it does not cut the method short (ICRL variants that finish
     their ``IcrlConfig.iterations`` within it, M-ICRL when its K fits; Meta-IRL ignores a
     budget): the same adaptation, so one key for it."""
+    from micrl_planner.prior import default_config
+
     config = prior.config if prior is not None else default_config(seed=seed)
-    return get(method).effective_budget(prior, budget, config)
+    return get(method).effective_budget(budget, config)
 
 
 def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = None,
           seed: int = 0, config: dict | None = None) -> AdaptedModel:
     """Adapt ``method`` to one demonstration, or to a list of demonstrations of one task
     (module docstring); returns an AdaptedModel."""
+    import torch
+
+    from micrl_planner.data import goal_box_of
+    from micrl_planner.icrl import CallCounter, Problem
+    from micrl_planner.prior import AdaptedModel, build_model, default_config, load_default_prior
+
     demos = list(demo) if isinstance(demo, (list, tuple)) else [demo]
     if not demos:
         raise ValueError('adapt needs at least one demonstration')

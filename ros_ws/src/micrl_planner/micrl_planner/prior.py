@@ -18,6 +18,9 @@ one), so from a start below the obstacle crossing it is cheaper than the detour.
 safety factor of the planner, like the cost scaling of a navigation costmap, chosen on
 validation layouts per method (README, "Planning with the constraint weighted"); the maps
 (``cost_map``) and the constraint scores stay those of the learned c.
+
+(Over ~300 lines, on purpose: the checkpoint's checks on loading, the adapted model and the
+configurations derived from a prior change together whenever a prior's format does.)
 """
 
 from __future__ import annotations
@@ -302,10 +305,6 @@ class AdaptedModel:
                   plan_margin(config, method))
         out.config = config
         return out
-
-    def _maps(self):
-        F = self.model.F
-        return self.model.r(self.theta, F), self.model.c(self.eta, F)
 
     def r_fn(self, f):
         return self.model.r(self.theta, f)

@@ -1,4 +1,4 @@
-"""Constrained soft Bellman solver on the arena lattice (issue 4, section 1; paper eq. (13)).
+"""Constrained soft Bellman solver on the arena lattice (paper eq. (13)).
 
 Pure torch / NumPy / SciPy; no ROS.
 
@@ -42,12 +42,12 @@ Solving
 V <- V + (I - gamma P_pi)^-1 (T(V) - V), each one sparse LU (SciPy SuperLU, float64). It
 converges quadratically. Once a fresh step has cut the residual 10x, chord steps reuse the
 last LU (undone if they do not halve the residual). A cold solve on a big lattice starts from
-the solution on the 2h lattice (then 5 sweeps): 2 LUs on the fine lattice. A warm start
+the solution on the 2h lattice (then 5 sweeps), which saves fine-lattice LUs. A warm start
 (``warm=`` the previous solution) reuses its LU: chord steps, then the occupancy by GMRES
 preconditioned with that LU, no factorisation at all for small changes. ``method='vi'``:
-plain soft value iteration in torch (input dtype; ~180 sweeps at 0.1 m). Both stop on the
-relative residual max|T(V) - V| <= tol * max(1, max|V|); float32 results are computed in
-float64 and rounded (log pi = Q - V cancels).
+plain soft value iteration in torch (input dtype; ``bench/solver.py`` counts its sweeps).
+Both stop on the relative residual max|T(V) - V| <= tol * max(1, max|V|); float32 results
+are computed in float64 and rounded (log pi = Q - V cancels).
 The fast path is not differentiable (use
 ``gradients.py``); ``dense=True`` is: it converges with dense Newton steps under no_grad and
 then takes two differentiable Newton steps from the detached fixed point, so first to third
@@ -56,6 +56,10 @@ derivatives of V, Q, log pi (and of the dense occupancy) are those of the exact 
 Discretisation error and speed: ``bench/solver.py``, figures in the README ("Solver").
 Pass ``warm=`` (the previous solution), not only ``V0``, in inner loops: its LU is then
 reused.
+
+(Over ~300 lines, on purpose: one numerical object, the fixed point with its Newton, chord and
+value-iteration paths, the differentiable dense path and the cached linearisation that the
+occupancy and the tangents reuse.)
 """
 
 from __future__ import annotations
@@ -261,15 +265,6 @@ def _finite(dx) -> np.ndarray:
     return out
 
 
-def _policy_matrix(task: Task, pi: np.ndarray) -> sp.csr_matrix:
-    """P_pi (S, S) = sum_a pi(a|s) P(.|s, a) for pi (S, A)."""
-    S, A = task.n_states, task.n_actions
-    P = task.P
-    rows = np.repeat(np.arange(S), np.diff(P.indptr).reshape(S, A).sum(1))
-    data = P.data * np.repeat(pi.ravel(), np.diff(P.indptr))
-    return sp.csr_matrix((data, (rows, P.indices)), shape=(S, S))
-
-
 def _system_pattern(task: Task):
     """Fixed CSC sparsity of I - gamma P_pi (the policy only changes values): (indptr,
     indices, position of each stored entry of P, position of each diagonal entry)."""
@@ -402,7 +397,7 @@ def soft_solve(r_sa, c_sa, task: Task, V0=None, tol: float = 1e-6, max_sweeps: i
     (Newton chord steps and the occupancy solves reuse it until it goes stale).
     coarse: a cold Newton solve on a big lattice (>= 3,000 states) starts from the solution
     on the lattice of twice the cell size (x and V moved across by bilinear interpolation):
-    with 5 sweeps after it, 2 LU factorisations on the fine lattice instead of 5-7.
+    with 5 sweeps after it, fewer LU factorisations on the fine lattice (bench/solver.py).
     tol: relative residual max|T(V) - V| / max(1, max|V|). max_sweeps bounds VI sweeps (and
     Newton steps). dense=True gives the exact differentiable path (small lattices).
     Returns tensors of the dtype of r - c (float32 or float64).

@@ -37,7 +37,7 @@ bit-identical to a single process's at the same ``--threads``. Rank 0 alone writ
 checkpoints and the curve and draws the progress bar; ``--resume`` works with any number of
 ranks. Each rank runs ``--threads`` torch threads (default 2 alone, 1 with several ranks).
 
-(About 400 lines, over the ~300 of issue 10: the option checks, the rank driver, the loop with
+(Over ~300 lines, on purpose: the option checks, the rank driver, the loop with
 its interrupt and full-disk handling, and the curve plot are the command's own; the learners
 live in ``meta`` and ``baselines``, the ranks in ``distributed``.)
 """

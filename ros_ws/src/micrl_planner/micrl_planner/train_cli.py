@@ -1,15 +1,14 @@
 """`train`'s command line, parsed before torch loads (``--help`` in well under a second);
-the work is ``train.main``. ``TRAINABLE`` restates the registry's trainable methods
-(``methods.names(trainable=True)``; ``tests/test_train.py`` checks that they agree)."""
+the work is ``train.main``. ``--method`` takes the registry's trainable methods
+(``methods.names(trainable=True)``; importing the registry does not load torch)."""
 
 from __future__ import annotations
 
 import sys
 
 from drone_sim.cli import Parser
+from micrl_planner import methods
 from micrl_planner.settings import IcrlConfig, MetaConfig
-
-TRAINABLE = ('micrl', 'icrl-pre', 'meta-irl')
 
 
 def parse(argv):
@@ -19,9 +18,8 @@ def parse(argv):
                example='train --data data/paper/manifest.json --method micrl --out '
                        'out/micrl.pt --iterations 300')
     p.add_argument('--data', required=True, help='dataset manifest (DIR/manifest.json or DIR)')
-    p.add_argument('--method', default='micrl', choices=TRAINABLE,
-                   help='micrl: M-ICRL; icrl-pre: joint pre-training; meta-irl: MAML on the '
-                        'MaxEnt-IRL reward')
+    p.add_argument('--method', default='micrl', choices=methods.names(trainable=True),
+                   help=f'the learner whose prior is trained: {methods.describe(True)}')
     p.add_argument('--out', required=True, help='checkpoint to write (.pt)')
     p.add_argument('--seed', type=int, default=0, help='seed of the batches and the networks')
     p.add_argument('--iterations', type=int, default=300, help='meta-iterations')

@@ -39,7 +39,7 @@ def label(row: str) -> str:
 
 
 def published() -> dict:
-    """Table 1's drone row (design.md) of every row that has one: {row: {'sr', 'cvr'}}."""
+    """Table 1's drone row (the paper) of every row that has one: {row: {'sr', 'cvr'}}."""
     from micrl_planner.methods import REGISTRY
 
     out = {n: m.published for n, m in REGISTRY.items() if m.published}

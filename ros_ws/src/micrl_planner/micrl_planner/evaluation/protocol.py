@@ -18,6 +18,10 @@ free cells it forbids).
 Over several ranks (``world``, a ``distributed.World``): each flies its share of the tasks,
 task i with the starts and seeds of index i (``fly_task``), and rank 0 puts the gathered
 records together in task order (``summary_of``): the single process's result.
+
+(Over ~300 lines, on purpose: the flight kinds, the expert's reference flights, the split over
+ranks and the summary are one protocol, and splitting them would spread the seeds that pair
+the rows over several modules.)
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ import numpy as np
 from drone_sim.arena import Event, obstacle_clearance
 from drone_sim.seeds import TREE, eval_rollout_seed
 from micrl_planner.evaluation.cache import adapt_cached
-from micrl_planner.evaluation.config import EXPERT, FORMAT_VERSION, EvalConfig, published
+from micrl_planner.evaluation.config import EXPERT, FORMAT_VERSION, EvalConfig, label, published
 from micrl_planner.evaluation.constraint import constraint_scores
 from micrl_planner.evaluation.tasks import TestTask, starts
 
@@ -344,6 +348,7 @@ def evaluate(cfg: EvalConfig, tasks: list[TestTask], priors: dict | None = None,
                'replan': {'distance': cfg.replan.distance, 'period_s': cfg.replan.period_s},
                'margin': cfg.margin,
                'methods': summary,
+               'labels': {m: label(m) for m in summary},
                'published': {m: {'sr': list(v['sr']), 'cvr': list(v['cvr'])}
                              for m, v in published().items()},
                'episodes': episodes}

@@ -233,7 +233,8 @@ def check(results: dict) -> int:
         return 2
     ok = m['sr_mean'] >= i['sr_mean'] and m['cvr_mean'] <= i['cvr_mean']
     verdict = 'PASS' if ok else 'FAIL'
-    print(f"check {verdict}: M-ICRL SR {m['sr_mean']:.2f} vs ICRL {i['sr_mean']:.2f}, "
-          f"CVR {m['cvr_mean']:.2f} vs ICRL {i['cvr_mean']:.2f}")
+    lm, li = label('micrl'), label('icrl')
+    print(f"check {verdict}: {lm} SR {m['sr_mean']:.2f} vs {li} {i['sr_mean']:.2f}, "
+          f"CVR {m['cvr_mean']:.2f} vs {li} {i['cvr_mean']:.2f}")
     return 0 if ok else 1
 
