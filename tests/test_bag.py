@@ -278,3 +278,24 @@ def test_a_failed_write_names_the_bag_and_keeps_the_flushed_part(tmp_path):
     bag.close()                                          # both no-ops now
     with Reader(path) as r:
         assert [t for _, t, _ in r.messages()] == list(range(50))
+
+
+def test_episode_bags_store_the_qos_the_sim_offers():
+    """POSE_QOS / LATCHED_QOS are drone_sim.interfaces' STREAM / LATCHED, the profiles the sim
+    publishes with (one definition), and importing the bag modules loads no rclpy."""
+    import subprocess
+    import sys
+
+    from conftest import ros_env
+
+    from drone_sim.interfaces import latched_qos, stream_qos
+
+    for stored, profile in ((POSE_QOS, stream_qos()), (LATCHED_QOS, latched_qos())):
+        assert stored.depth == profile.depth
+        assert stored.reliability.name == profile.reliability.name
+        assert stored.durability.name == profile.durability.name
+    code = ('import sys; import demo_recorder.bag, demo_recorder.loader; '
+            'print("rclpy" in sys.modules)')
+    out = subprocess.run([sys.executable, '-c', code], env=ros_env(), capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == 'False', out.stderr

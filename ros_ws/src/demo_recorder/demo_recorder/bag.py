@@ -61,7 +61,7 @@ from rosbags.typesys import Stores, get_typestore
 from drone_sim import interfaces
 from drone_sim.arena import ARENA
 from drone_sim.errors import MicrlError
-from drone_sim.interfaces import MARKERS_TYPE, POSE_TYPE, latched_qos, stream_qos
+from drone_sim.interfaces import LATCHED, MARKERS_TYPE, POSE_TYPE, STREAM, QosSpec
 
 log = logging.getLogger(__name__)
 
@@ -169,17 +169,16 @@ def to_bag_qos(profile) -> Qos:
                avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
 
 
-def offered_qos(profile) -> Qos:
-    """The record rosbag2 stores for a publisher offering the rclpy ``profile`` (one of
-    drone_sim.interfaces' profiles: their durations are the defaults, stored as infinite)."""
-    return make_qos(depth=profile.depth, reliable=profile.reliability.name == 'RELIABLE',
-                    transient_local=profile.durability.name == 'TRANSIENT_LOCAL',
-                    keep_all=profile.history.name == 'KEEP_ALL')
+def offered_qos(spec: QosSpec) -> Qos:
+    """The record rosbag2 stores for a publisher offering ``spec`` (drone_sim.interfaces; its
+    durations are the defaults, stored as infinite)."""
+    return make_qos(depth=spec.depth, reliable=spec.reliable,
+                    transient_local=spec.transient_local)
 
 
-#: what the sim offers on /drone/pose and /arena/markers (drone_sim.interfaces' profiles)
-POSE_QOS = offered_qos(stream_qos())
-LATCHED_QOS = offered_qos(latched_qos())
+#: what the sim offers on /drone/pose and /arena/markers (drone_sim.interfaces)
+POSE_QOS = offered_qos(STREAM)
+LATCHED_QOS = offered_qos(LATCHED)
 
 
 class WriteError(MicrlError, OSError):

@@ -458,6 +458,8 @@ def parse_args(argv):
 def main(argv=None) -> int:
     ns = parse_args(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.WARNING, format='%(levelname)s %(name)s: %(message)s')
+    from drone_sim.expert import ExpertFailure
+
     try:
         cfg = GenerateConfig(out=ns.out, train_tasks=ns.train_tasks, eval_demos=ns.eval_demos,
                              test_tasks=ns.test_tasks, seed=ns.seed, mode=ns.mode,
@@ -465,6 +467,8 @@ def main(argv=None) -> int:
                              eval_starts=ns.eval_starts)
         t0 = time.monotonic()
         m = generate(cfg, progress=not ns.quiet)
+    except ExpertFailure as err:      # the expert failed every retry: exit 1, not bad input
+        return report('generate', err)
     except (ValueError, RuntimeError, OSError) as err:
         return report('generate', err, 2)
     size = sum(f.stat().st_size for f in pathlib.Path(cfg.out).rglob('*') if f.is_file())

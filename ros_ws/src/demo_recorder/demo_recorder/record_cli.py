@@ -3,8 +3,9 @@
     record --out BAG [--topics drone/pose arena/markers] [--duration S] [--ros-args ...]
     record --recover DAMAGED_BAG --out BAG
 
-Everything from ``--ros-args`` on goes to rclpy unchanged (``-r __ns:=/uav1``,
-``--params-file``); the recording itself is demo_recorder.record_node.
+Each ``--ros-args … [--]`` section goes to rclpy unchanged (``-r __ns:=/uav1``,
+``--params-file``; ``drone_sim.cli.split_ros_args``); the recording itself is
+demo_recorder.record_node.
 """
 
 from __future__ import annotations

@@ -43,7 +43,8 @@ from demo_recorder.loader import BagError
 from drone_sim.arena import ARENA, Layout, scene
 
 #: method → RGB; other methods get FALLBACK colours in order of appearance. Labels come from
-#: the results file ("labels", written by `evaluate` from its method registry).
+#: the results file ("labels", written by `evaluate` from its method registry; a file written
+#: before evaluate wrote them shows the methods' names).
 COLOURS = {'micrl': (0, 200, 255), 'icrl': (150, 230, 40), 'icrl-pre': (120, 120, 255),
            'meta-irl': (255, 215, 0), 'expert': (240, 240, 240)}
 FALLBACK = ((255, 120, 200), (0, 160, 120), (200, 130, 60), (160, 160, 160))

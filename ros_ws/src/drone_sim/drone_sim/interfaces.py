@@ -2,8 +2,9 @@
 
 Every node, the recorder, the bag reader and the planner import these from here; no other
 file spells a topic, a frame or a QoS profile (the list below). Importable
-without rclpy: the QoS profiles are built on first use (``latched_qos``, ``stream_qos``,
-``sensor_qos``, ``tf_qos``).
+without rclpy: the QoS profiles are plain data (``QosSpec``: LATCHED, STREAM, SENSOR, TF),
+built as rclpy profiles on first use (``latched_qos``, ``stream_qos``, ``sensor_qos``,
+``tf_qos``).
 
     drone/pose      geometry_msgs/PoseStamped   the drone, frame ``map`` (sim → all)
     drone/odom      nav_msgs/Odometry           the same, map → base_link (REP 105; sim)
@@ -31,11 +32,14 @@ late or restarted subscriber still gets the last message.
 
 from __future__ import annotations
 
+import dataclasses
+
 from drone_sim.arena import DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS
 
 __all__ = ['POSE_TOPIC', 'ODOM_TOPIC', 'HEADING_TOPIC', 'EVENT_TOPIC', 'MARKERS_TOPIC',
            'PATH_TOPIC', 'TF_TOPIC', 'FRAME', 'BASE_FRAME', 'MODES', 'DEFAULT_N_HEADINGS',
-           'SUPPORTED_N_HEADINGS', 'latched_qos', 'stream_qos', 'sensor_qos', 'tf_qos',
+           'SUPPORTED_N_HEADINGS', 'QosSpec', 'LATCHED', 'STREAM', 'SENSOR', 'TF',
+           'latched_qos', 'stream_qos', 'sensor_qos', 'tf_qos',
            'POSE_TYPE', 'MARKERS_TYPE', 'PATH_TYPE', 'absolute', 'base_frame', 'frame_problem']
 
 #: relative names: resolved under the node's namespace (module docstring)
@@ -83,35 +87,54 @@ def frame_problem(frame_id: str) -> str | None:
     return f"frame '{frame_id}', expected '{FRAME}'"
 
 
+@dataclasses.dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile as plain data (keep last ``depth``, reliable or best effort, volatile or
+    transient local): what rclpy's profile is built from (``profile``) and what a bag stores
+    as a topic's offered profile (demo_recorder.bag), without importing rclpy."""
+
+    depth: int
+    reliable: bool = True
+    transient_local: bool = False
+
+    def profile(self):
+        """The rclpy QoSProfile."""
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        return QoSProfile(depth=self.depth, history=HistoryPolicy.KEEP_LAST,
+                          durability=(DurabilityPolicy.TRANSIENT_LOCAL if self.transient_local
+                                      else DurabilityPolicy.VOLATILE),
+                          reliability=(ReliabilityPolicy.RELIABLE if self.reliable
+                                       else ReliabilityPolicy.BEST_EFFORT))
+
+
+#: reliable, transient local, depth 1: a late subscriber still gets the last message
+LATCHED = QosSpec(depth=1, transient_local=True)
+#: reliable, volatile, keep last 10: poses and commands (the sim publishes and subscribes
+#: them so; episode bags store it as the poses' offered profile)
+STREAM = QosSpec(depth=10)
+#: best effort, volatile, keep last 5 (rclpy's qos_profile_sensor_data): pose subscriptions,
+#: which then match best-effort publishers as well as reliable ones
+SENSOR = QosSpec(depth=5, reliable=False)
+#: /tf: reliable, volatile, keep last 100 (tf2_ros's TransformBroadcaster default)
+TF = QosSpec(depth=100)
+
+
 def latched_qos():
-    """Reliable, transient-local, depth 1: a late subscriber still gets the last message."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                      reliability=ReliabilityPolicy.RELIABLE)
+    """rclpy's profile of ``LATCHED``."""
+    return LATCHED.profile()
 
 
-def stream_qos(depth: int = 10):
-    """Reliable, volatile, keep last ``depth``: poses and commands (the sim publishes and
-    subscribes them with the default depth; episode bags store it as the offered profile)."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
-                      durability=DurabilityPolicy.VOLATILE,
-                      reliability=ReliabilityPolicy.RELIABLE)
+def stream_qos(depth: int = STREAM.depth):
+    """rclpy's profile of ``STREAM`` (keep last ``depth``)."""
+    return dataclasses.replace(STREAM, depth=depth).profile()
 
 
 def tf_qos():
-    """/tf: reliable, volatile, keep last 100 (tf2_ros's TransformBroadcaster default)."""
-    return stream_qos(100)
+    """rclpy's profile of ``TF``."""
+    return TF.profile()
 
 
-def sensor_qos(depth: int = 5):
-    """Best effort, volatile, keep last ``depth`` (rclpy's qos_profile_sensor_data): pose
-    subscriptions, which then match best-effort publishers as well as reliable ones."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
-                      durability=DurabilityPolicy.VOLATILE,
-                      reliability=ReliabilityPolicy.BEST_EFFORT)
+def sensor_qos(depth: int = SENSOR.depth):
+    """rclpy's profile of ``SENSOR`` (keep last ``depth``)."""
+    return dataclasses.replace(SENSOR, depth=depth).profile()

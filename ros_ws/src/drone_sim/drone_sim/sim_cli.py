@@ -3,9 +3,10 @@
     sim [--ros-args -p mode:=dynamic -r __ns:=/uav1 ...]
 
 The sim is configured by ROS parameters (``PARAMETERS``: name -> default, meaning), given
-after ``--ros-args`` (``-p name:=value``, ``--params-file config/sim.yaml``); everything from
-``--ros-args`` on goes to rclpy unchanged. Before it the sim takes no argument but ``-h``: any
-other is refused with one line and exit 2, and never starts the node.
+after ``--ros-args`` (``-p name:=value``, ``--params-file config/sim.yaml``); each
+``--ros-args … [--]`` section goes to rclpy unchanged (``drone_sim.cli.split_ros_args``).
+Outside them the sim takes no argument but ``-h``: any other is refused with one line and
+exit 2, and never starts the node.
 """
 
 from __future__ import annotations

@@ -156,17 +156,8 @@ def _guarded(fn, interrupted: str, world: World, *payload) -> int:
 
 def _in_group(fn, rank: int, size: int, init_method: str, payload) -> int:
     torch.set_num_threads(1)
-    # The group's C++ threads (gloo's transport loop and workers, the TCP store) start here;
-    # with SIGINT and SIGTERM blocked meanwhile they inherit the block, so a Ctrl-C is taken
-    # by the main thread (Python's handler) and never interrupts one of their system calls.
-    blocked = (signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-               if threading.current_thread() is threading.main_thread() else None)
-    try:
-        torch.distributed.init_process_group(BACKEND, init_method=init_method, rank=rank,
-                                             world_size=size, timeout=TIMEOUT)
-    finally:
-        if blocked is not None:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+    torch.distributed.init_process_group(BACKEND, init_method=init_method, rank=rank,
+                                         world_size=size, timeout=TIMEOUT)
     try:
         return fn(World(rank, size), *payload)
     finally:
