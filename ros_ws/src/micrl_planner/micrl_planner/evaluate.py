@@ -171,9 +171,9 @@ def load_priors(specs, n_headings: int) -> dict:
     from micrl_planner.methods import Prior, names
 
     out = {}
+    with_prior = names(uses_prior=True)
     for spec in specs:
         method, sep, path = spec.partition('=')
-        with_prior = names(uses_prior=True)
         if not sep or method not in with_prior:
             raise EvaluateError(f'--prior {spec!r}: expected METHOD=PATH with METHOD one of '
                                 f'{", ".join(with_prior)}')

@@ -321,22 +321,31 @@ class AdaptedModel:
             p = policy_at(self.solution, self.r_fn, lambda f: planned, s).double().numpy()
         return p / p.sum(axis=1, keepdims=True)
 
-    def _grid(self, m: torch.Tensor, reduce: str) -> np.ndarray:
-        m = m.detach().double().masked_fill(torch.as_tensor(self.model.lattice.blocked),
-                                            float('nan'))
-        a = m.numpy()
-        out = np.nanmax(a, axis=1) if reduce == 'max' else np.nanmean(a, axis=1)
-        return out.reshape(self.model.lattice.shape)
+    def _grids(self, net) -> dict[str, np.ndarray]:
+        """{'max', 'mean'}: ``net`` (r_fn or c_fn) over the lattice, one evaluation, reduced
+        over the actions that are not blocked, (ny, nx) each."""
+        lat = self.model.lattice
+        with torch.no_grad():
+            m = net(self.model.F).detach().double()
+        a = m.masked_fill(torch.as_tensor(lat.blocked), float('nan')).numpy()
+        return {'max': np.nanmax(a, axis=1).reshape(lat.shape),
+                'mean': np.nanmean(a, axis=1).reshape(lat.shape)}
+
+    def reward_maps(self) -> dict[str, np.ndarray]:
+        """{'max', 'mean'} over actions of r(s, ·) over the lattice, (ny, nx) each."""
+        return self._grids(self.r_fn)
+
+    def cost_maps(self) -> dict[str, np.ndarray]:
+        """{'max', 'mean'} over actions of c(s, ·) over the lattice, (ny, nx) each."""
+        return self._grids(self.c_fn)
 
     def reward_map(self, reduce: str = 'max') -> np.ndarray:
         """r(s, ·) over the lattice, max (or mean) over actions, (ny, nx)."""
-        with torch.no_grad():
-            return self._grid(self.r_fn(self.model.F), reduce)
+        return self.reward_maps()[reduce]
 
     def cost_map(self, reduce: str = 'max') -> np.ndarray:
         """c(s, ·) over the lattice, max (or mean) over actions, (ny, nx)."""
-        with torch.no_grad():
-            return self._grid(self.c_fn(self.model.F), reduce)
+        return self.cost_maps()[reduce]
 
     def map_extent(self) -> tuple[float, float, float, float]:
         lat = self.model.lattice

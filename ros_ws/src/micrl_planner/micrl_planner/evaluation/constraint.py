@@ -13,7 +13,7 @@ actions (``AdaptedModel.cost_map('mean')``).
 - ``free_forbidden``: the share of free cells whose cost is at least half the cost network's
   bound C_c (25 of 50): the free arena the learned constraint forbids.
 - ``obstacle_median``, ``free_median``: the cost's level, its median over the constrained and
-  over the free cells of the max over actions (``cost_map('max')``, what a plan through the
+  over the free cells of the max over actions (``cost_maps()['max']``, what a plan through the
   cell may pay at most).
 
 One demonstration shows where the pilot flew, not where the obstacle is; a cost that is
@@ -53,7 +53,8 @@ def constraint_scores(model, layout: Layout) -> dict:
     cost map (module docstring)."""
     lat = model.model.lattice
     inside = constrained_cells(lat.xs, lat.ys, layout)
-    cost, peak = model.cost_map('mean'), model.cost_map('max')
+    maps = model.cost_maps()               # one evaluation of the cost network for both
+    cost, peak = maps['mean'], maps['max']
     ok = np.isfinite(cost) & np.isfinite(peak)
     bound = float(model.model.cost_net.cfg.bound)
     free = cost[ok & ~inside]

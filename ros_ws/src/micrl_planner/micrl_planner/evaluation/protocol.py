@@ -195,9 +195,9 @@ class MapView:
 
     @classmethod
     def of(cls, model) -> 'MapView':
+        grids = {'cost': model.cost_maps(), 'reward': model.reward_maps()}
         return cls(model.method, bool(model.model.use_cost), tuple(model.map_extent()),
-                   {(kind, r): getattr(model, f'{kind}_map')(r)
-                    for kind in ('cost', 'reward') for r in ('max', 'mean')},
+                   {(kind, r): g[r] for kind, g in grids.items() for r in ('max', 'mean')},
                    model.solver_calls)
 
     @property
