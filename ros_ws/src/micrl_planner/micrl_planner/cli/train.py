@@ -68,6 +68,12 @@ def parse(argv):
     p.add_argument('--lower', choices=('gd', 'adam', 'msgd'), default=d.lower,
                    help='lower-level steps during meta-training (gd: eq. 3; msgd: '
                         'learned per-parameter steps from --tau, used unchanged at test time)')
+    p.add_argument('--implicit', choices=('gd', 'cg'), default=d.implicit,
+                   help='how Algorithm 3 solves problem (10): gd (its steps of --beta) or cg '
+                        '(conjugate gradients on the same system)')
+    p.add_argument('--first-order', action='store_true',
+                   help="hyper-gradients by Algorithm 3's partial gradients alone (without "
+                        "Algorithm 2's ±δ correction of the reward step)")
     p.add_argument('--lr-steps', type=float, default=d.lr_steps,
                    help='msgd: meta step size of the log step sizes')
     p.add_argument('--refine-tau', type=float,

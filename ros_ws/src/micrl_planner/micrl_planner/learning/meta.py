@@ -12,7 +12,8 @@ products. No ROS, no arena: the lattice, solver and networks live behind ``Probl
   (plain steps diverge above a small τ on this arena; docs/results.md, §14). Algorithm 3's implicit
   gradient only needs η̂ near the solution of (3), not how it was reached.
 - ``partial_gradient``: Algorithm 3 — (K−1) steps of gradient descent on problem (10),
-  x(k+1) = x(k) − β([λI + ∇²_ηη G] x(k) − ∇_η L), then
+  x(k+1) = x(k) − β([λI + ∇²_ηη G] x(k) − ∇_η L) (or, ``implicit = 'cg'``, K − 1
+  conjugate-gradient steps on the same linear system, which need no β), then
   Δ_θ = ∇_θ L − ∇²_θη G x(K) and Δ_ω = λ x(K) (eqs. 8–9).
 - ``hyper_gradient``: Algorithm 2 — first-order approximation (eqs. 6–7) of the
   hyper-gradients (4)–(5) with perturbation δ.
@@ -138,15 +139,42 @@ def partial_gradient(problem_1, problem_2, theta: torch.Tensor, omega: torch.Ten
     """
     eta = lower_level(problem_1, theta, omega, cfg.K, cfg.tau, cfg.lam, cfg.lower)
     nll, g_theta, g_eta = problem_2.grads(theta, eta)
-    x = torch.zeros_like(eta)
-    for _ in range(cfg.K - 1):
-        hx = problem_1.hvp_eta_eta(theta, eta, x) if x.abs().max() > 0 else torch.zeros_like(x)
-        x = x - cfg.beta * (cfg.lam * x + hx - g_eta)
+    if cfg.implicit == 'cg':
+        x = _conjugate_gradient(lambda v: cfg.lam * v + problem_1.hvp_eta_eta(theta, eta, v),
+                                g_eta, cfg.K - 1)
+    else:
+        x = torch.zeros_like(eta)
+        for _ in range(cfg.K - 1):
+            hx = (problem_1.hvp_eta_eta(theta, eta, x) if x.abs().max() > 0
+                  else torch.zeros_like(x))
+            x = x - cfg.beta * (cfg.lam * x + hx - g_eta)
     if cfg.K > 1 and x.abs().max() > 0:
         d_theta = g_theta - problem_1.hvp_theta_eta(theta, eta, x)
     else:
         d_theta = g_theta
     return Partial(d_theta=d_theta, d_omega=cfg.lam * x, eta=eta, nll=nll)
+
+
+def _conjugate_gradient(apply, b: torch.Tensor, steps: int) -> torch.Tensor:
+    """x ≈ A⁻¹ b by at most ``steps`` conjugate-gradient steps from x = 0 (A = ``apply``,
+    one Hessian–vector product a step); stops early at a residual of 1e-10 ‖b‖ or at a
+    direction of non-positive curvature (pᵀAp ≤ 0), keeping the iterate so far."""
+    x = torch.zeros_like(b)
+    r, p = b.clone(), b.clone()
+    rr = float(r @ r)
+    for _ in range(steps):
+        if rr <= 1e-20 * float(b @ b):
+            break
+        ap = apply(p)
+        curv = float(p @ ap)
+        if not curv > 0:
+            break
+        a = rr / curv
+        x = x + a * p
+        r = r - a * ap
+        rr, rr_old = float(r @ r), rr
+        p = r + (rr / rr_old) * p
+    return x
 
 
 def adapt_reward(problem_tr, theta: torch.Tensor, omega: torch.Tensor,

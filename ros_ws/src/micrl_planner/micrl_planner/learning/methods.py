@@ -14,7 +14,8 @@ this module does not load torch: the learners import their mathematics when they
 the names of ``micrl_planner.learning.prior`` re-exported here load it on first use. The registered
 learners (Appendix B):
 
-- 'micrl':    Algorithm 1 line 4 on the new task, by the procedure the prior was
+- 'micrl':    M-ICRL with a Meta-SGD lower level, the shipped default: Algorithm 1
+              line 4 on the new task, by the procedure the prior was
               meta-trained through. The shipped prior (lower 'msgd'): K − 1 steps on the
               cost from ω with its learned per-parameter step sizes (``meta.msgd_lower``),
               the reward kept at θ; K − 1 solver calls, no override at test time; a larger
@@ -24,6 +25,11 @@ learners (Appendix B):
               priors: η̂ = (K−1)-step lower level, φ = θ − α ∂L(θ, η̂)/∂θ (Algorithm 3),
               with the prior's config['adapt'] overrides (``adapt_config``).
               A ``budget`` b caps the steps at b (msgd) or K at b (the others).
+- 'micrl-paper': the paper's M-ICRL, Algorithm 1 with Algorithms 2–3: η̂ = K − 1 steps on
+              the lower level (3) with λ > 0 from ω (plain steps of τ, or Adam steps of τ on
+              the same gradient), φ = θ − α ∂L(θ, η̂)/∂θ (Algorithm 3's partial gradient);
+              K solver calls; a ``budget`` b caps K at b. Its prior is meta-trained by
+              Algorithm 2's hyper-gradients (``first_order_only``: Algorithm 3's alone).
 - 'icrl':     problem (1) from the networks' seeded initialisation (no prior).
 - 'icrl-pre': problem (1) from the jointly pre-trained prior (θ, ω).
 - 'meta-irl': MaxEnt IRL with a MAML reward prior (Xu et al. 2019), no cost: φ = θ − α∇_θL
@@ -120,7 +126,7 @@ def _icrl_budget(config: dict, budget: int | None) -> int | None:
 
 
 class Micrl(Method):
-    name, label = 'micrl', 'M-ICRL'
+    name, label = 'micrl', 'M-ICRL (Meta-SGD)'
     published = {'sr': (0.96, 0.02), 'cvr': (0.02, 0.02)}
     cost_weight = 3.0            # bench/cost_weight.py on validation (seed 2), docs/results.md §14
     margin = 0.3                 # evaluate --margin, closed loop, dynamic + gusts, validation
@@ -173,6 +179,45 @@ class Micrl(Method):
 
         return MetaTrainer(tasks, theta, omega, mcfg, seed=seed,
                            log_step=log_step if mcfg.lower == 'msgd' else None)
+
+
+class MicrlPaper(Method):
+    """Algorithm 1 with Algorithms 2–3 as the paper states them (module docstring)."""
+
+    name, label = 'micrl-paper', 'M-ICRL (paper)'
+    published = Micrl.published
+
+    def effective_budget(self, budget, config):
+        from micrl_planner.learning.prior import adapt_config
+
+        return None if budget is None or budget >= adapt_config(config).K else budget
+
+    def run(self, problem, prior, config, budget):
+        from micrl_planner.learning.meta import adapt_reward
+        from micrl_planner.learning.prior import adapt_config
+
+        dtype = problem.model.dtype
+        mcfg = adapt_config(config)
+        if budget is not None:
+            mcfg = dataclasses.replace(mcfg, K=max(1, min(mcfg.K, int(budget))))
+        theta, eta, _ = adapt_reward(problem, prior.theta.to(dtype), prior.omega.to(dtype),
+                                     mcfg)
+        return theta, eta
+
+    def check_train(self, mcfg, adapt_overrides):
+        if mcfg.lower == 'msgd':
+            raise ValueError('--method micrl-paper solves the lower level (3) by --lower gd '
+                             'or adam; --lower msgd is the micrl variant')
+        if not (mcfg.lam > 0 and mcfg.alpha > 0 and mcfg.K >= 2):
+            raise ValueError('--method micrl-paper needs --lam > 0, --alpha > 0 and --K ≥ 2 '
+                             '(the proximal lower level and the reward step of the paper)')
+        if adapt_overrides:
+            raise ValueError('--method micrl-paper adapts as it was meta-trained: no --adapt-*')
+
+    def trainer(self, tasks, theta, omega, mcfg, seed, log_step=None):
+        from micrl_planner.learning.meta import MetaTrainer
+
+        return MetaTrainer(tasks, theta, omega, mcfg, seed=seed)
 
 
 class Icrl(Method):
@@ -273,7 +318,7 @@ def describe(trainable: bool = False) -> str:
     return ' | '.join(f'{n} ({REGISTRY[n].label})' for n in names(trainable))
 
 
-for _m in (Micrl(), Icrl(), IcrlPre(), MetaIrl()):
+for _m in (Micrl(), MicrlPaper(), Icrl(), IcrlPre(), MetaIrl()):
     register(_m)
 
 

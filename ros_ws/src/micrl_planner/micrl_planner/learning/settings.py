@@ -35,6 +35,9 @@ class MetaConfig:
     batch: tasks per meta-iteration B.  lr_theta, lr_omega: meta step sizes (line 8).
     optimizer: 'sgd' (line 8 exactly) or 'adam' (same direction, adaptive scale).
     clip: largest norm of a task's hyper-gradient (0 = no clipping).
+    implicit: how Algorithm 3 solves problem (10) in its K − 1 steps: 'gd' (lines 3–4 as
+    written, step β) or 'cg' (conjugate gradients on the same system, no β; stops at
+    non-positive curvature).
     lower: how the lower level steps: 'gd' (eq. 3 as written), 'adam', or 'msgd' (learned
     per-parameter steps, exact unrolled hyper-gradient; module docstring): then τ is the
     initial step size, λ and α must be 0, and lr_steps is the meta step size of ℓ = log a.
@@ -54,6 +57,7 @@ class MetaConfig:
     first_order_only: bool = False
     lower: str = 'gd'
     lr_steps: float = 0.0
+    implicit: str = 'gd'
 
     def __post_init__(self):
         if self.K < 1:
@@ -64,6 +68,8 @@ class MetaConfig:
             raise ValueError(f'optimizer must be sgd or adam, got {self.optimizer!r}')
         if self.lower not in ('gd', 'adam', 'msgd'):
             raise ValueError(f'lower must be gd, adam or msgd, got {self.lower!r}')
+        if self.implicit not in ('gd', 'cg'):
+            raise ValueError(f'implicit must be gd or cg, got {self.implicit!r}')
         if self.lower == 'msgd' and (self.alpha != 0 or self.lam != 0):
             raise ValueError('lower msgd adapts the cost only, from ω: needs alpha = lam = 0')
         for name in ('alpha', 'lam', 'tau', 'beta', 'lr_theta', 'lr_omega', 'lr_steps', 'clip'):

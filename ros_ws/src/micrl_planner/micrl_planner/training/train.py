@@ -214,7 +214,8 @@ def meta_config(args) -> MetaConfig:
     return MetaConfig(alpha=args.alpha, lam=args.lam, K=args.K, tau=args.tau, beta=args.beta,
                       delta=args.delta, batch=args.batch, lr_theta=args.lr_theta,
                       lr_omega=args.lr_omega, clip=args.clip, lower=args.lower,
-                      lr_steps=args.lr_steps)
+                      lr_steps=args.lr_steps,
+                      first_order_only=args.first_order, implicit=args.implicit)
 
 
 def _setup(args, mcfg: MetaConfig, adapt: dict):
