@@ -29,10 +29,10 @@ def untrained():
 
 
 def test_the_registered_learners():
-    assert M.names() == ('micrl', 'icrl', 'icrl-pre', 'meta-irl')
-    assert M.names(trainable=True) == ('micrl', 'icrl-pre', 'meta-irl')
-    assert [M.get(n).uses_prior for n in M.names()] == [True, False, True, True]
-    assert [M.get(n).learns_cost for n in M.names()] == [True, True, True, False]
+    assert M.names() == ('micrl', 'micrl-paper', 'icrl', 'icrl-pre', 'meta-irl')
+    assert M.names(trainable=True) == ('micrl', 'micrl-paper', 'icrl-pre', 'meta-irl')
+    assert [M.get(n).uses_prior for n in M.names()] == [True, True, False, True, True]
+    assert [M.get(n).learns_cost for n in M.names()] == [True, True, True, True, False]
     with pytest.raises(ValueError, match='unknown method'):
         M.get('nope')
     with pytest.raises(ValueError, match='name and a label'):

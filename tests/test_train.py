@@ -279,3 +279,45 @@ def test_preset_shipped_is_the_recipe_of_the_shipped_prior(method):
     assert args.max_eval == shipped.config['train']['max_eval']
     assert parse(['--data', 'd', '--out', 'o.pt', '--method', method, '--preset', 'shipped',
                   '--iterations', '3']).iterations == 3
+
+
+def test_held_out_tasks_are_not_trained_on_and_logged(dataset, tmp_path, capsys):
+    """--val-tasks 1: the last training task is held out of every batch; its D_eval NLL
+    under the method's own adaptation from its D_tr is logged every --val-every iterations
+    and is exactly ``heldout_nll`` of the saved prior; a bad count is one line."""
+    from micrl_planner.learning.icrl import CallCounter
+    from micrl_planner.learning.methods import load_prior
+    from micrl_planner.training.data import load_dataset
+    from micrl_planner.training.train import heldout_nll, make_tasks
+
+    out = tmp_path / 'v.pt'
+    args = ['--data', str(dataset), '--method', 'micrl', '--iterations', '2', '--val-tasks',
+            '1', '--val-every', '2', '--K', '3', '--lower', 'msgd', '--alpha', '0', '--lam',
+            '0'] + FAST
+    assert main(args + ['--out', str(out)]) == 0
+    prior = load_prior(out)
+    curve = prior.metadata['curve']
+    assert 'val_nll' not in curve[0] and curve[1]['val_nll'] > 0
+    _, tasks = make_tasks(load_dataset(dataset), prior.config, 'micrl', CallCounter())
+    assert heldout_nll('micrl', tasks[-1:], prior.theta, prior.omega, prior.config,
+                       prior.log_step) == pytest.approx(curve[1]['val_nll'], rel=1e-9)
+    # the trainer saw one task only: batch 1 of 1, the same every iteration
+    assert prior.config['train']['val_tasks'] == 1
+    for bad in (['--val-tasks', '2'], ['--val-tasks', '-1'], ['--val-every', '0']):
+        capsys.readouterr()
+        assert main(args[:2] + bad + FAST + ['--out', str(tmp_path / 'b.pt')]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count('\n') == 0 and ('val-tasks' in err or 'val-every' in err), err
+
+
+def test_paper_method_trains(dataset, tmp_path):
+    """micrl-paper trains by Algorithm 2 (λ > 0, α > 0) and refuses Meta-SGD options."""
+    out = tmp_path / 'paper.pt'
+    base = ['--data', str(dataset), '--method', 'micrl-paper', '--iterations', '2', '--K', '3',
+            '--lower', 'adam', '--tau', '5e-3', '--implicit', 'cg', '--lam', '1',
+            '--alpha', '0.02'] + FAST
+    assert main(base + ['--out', str(out)]) == 0
+    prior = Prior.load(out)
+    assert prior.method == 'micrl-paper' and prior.config['meta']['implicit'] == 'cg'
+    assert prior.config['meta']['lam'] == 1.0 and prior.config['meta']['alpha'] == 0.02
+    assert main(base + ['--lam', '0', '--out', str(tmp_path / 'x.pt')]) == 2

@@ -95,6 +95,11 @@ def parse(argv):
     p.add_argument('--workers', type=int, default=1,
                    help='ranks on this machine (torch.distributed, gloo), each computing its '
                         'share of every batch; under torchrun leave it out')
+    p.add_argument('--val-tasks', type=int, default=0,
+                   help='the last N training tasks are held out: not trained on; their D_eval '
+                        'NLL under the adaptation from their D_tr is logged (val_nll)')
+    p.add_argument('--val-every', type=int, default=10,
+                   help='log the held-out tasks every N iterations')
     p.add_argument('--curve', help='learning-curve PNG (default: OUT with .png)')
     p.add_argument('--save-every', type=int, default=25,
                    help='write the checkpoint every N iterations')

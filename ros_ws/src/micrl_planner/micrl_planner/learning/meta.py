@@ -343,7 +343,15 @@ class MetaTrainer:
 
     def _task_terms(self, task: MetaTask, heldout: bool) -> tuple:
         """One batch task of Algorithm 1: (∇_θ (P_r,), ∇_ω (P_c,), ∇_ℓ (P_c,), Φ, held-out
-        NLL (NaN without ``heldout``)), clipped as ``cfg.clip`` says."""
+        NLL (NaN without ``heldout``)), clipped as ``cfg.clip`` says. The task's cached
+        solves are dropped afterwards (fifty tasks' caches would not fit in memory)."""
+        try:
+            return self._terms(task, heldout)
+        finally:
+            for prob in (task.tr, task.eval, task.h):
+                prob.reset()
+
+    def _terms(self, task: MetaTask, heldout: bool) -> tuple:
         cfg = self.cfg
         for prob in (task.tr, task.eval, task.h):
             prob.reset()

@@ -79,6 +79,20 @@ def make_tasks(dataset: Dataset, config: dict, method: str, counter: CallCounter
     return model, out
 
 
+def heldout_nll(method: str, val: list[MetaTask], theta, omega, config: dict,
+                log_step=None) -> float:
+    """Mean NLL per step of each held-out task's D_eval under the model ``method`` adapts
+    from that task's D_tr alone, by its own test-time procedure (``Method.run``)."""
+    prior = Prior(method, theta, omega, config, log_step=log_step)
+    out = []
+    for task in val:
+        task.tr.reset()
+        task.eval.reset()
+        th, eta = get(method).run(task.tr, prior, config, None)
+        out.append(task.eval.nll(th, eta))
+    return float(np.mean(out))
+
+
 def _dataset_name(source: str) -> str:
     """The dataset's folder name for a plot title (no machine path): DIR of DIR/manifest.json."""
     p = pathlib.PurePath(source)
@@ -87,7 +101,8 @@ def _dataset_name(source: str) -> str:
 
 def save_curve(curve: list[dict], path: pathlib.Path, title: str, method: str = '') -> None:
     """The training curve: the meta-objective and the training tasks' D_eval NLL per step
-    under the adaptation from their own D_tr, every iteration (thin) and a running mean."""
+    under the adaptation from their own D_tr, every iteration (thin) and a running mean, with
+    the held-out tasks' (``val_nll``, ``--val-tasks``) where the curve has them."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -107,6 +122,11 @@ def save_curve(curve: list[dict], path: pathlib.Path, title: str, method: str = 
         if len(y) >= k:
             a.plot(it[k - 1:], np.convolve(y, np.ones(k) / k, mode='valid'), lw=1.8,
                    color=colour, label=f'running mean of {k}')
+        if key == 'heldout_nll':
+            val = [(c['iteration'], c['val_nll']) for c in curve if 'val_nll' in c]
+            if val:
+                a.plot([v[0] for v in val], [v[1] for v in val], 'o-', ms=3, lw=1.2, color='0.2',
+                       label="held-out tasks' D_eval, adapted from their D_tr")
         a.legend(fontsize=7)
         a.set_xlabel('meta-iteration')
         a.set_ylabel(label, fontsize=8)
@@ -173,6 +193,8 @@ def _main(args) -> int:
             raise ValueError('need --iterations ≥ 0 and 0.05 ≤ --resolution ≤ 1')
         if not 0.0 < args.gamma < 1.0:                                # False for NaN too
             raise ValueError(f'--gamma must lie in (0, 1), got {args.gamma}')
+        if args.val_every < 1:
+            raise ValueError(f'--val-every must be ≥ 1, got {args.val_every}')
         if not 0 <= args.seed < 2 ** 32:
             raise ValueError(f'--seed must lie in [0, 2^32), got {args.seed}')
         IcrlConfig(lr_theta=args.icrl_lr, tau=args.icrl_lr)          # validates --icrl-lr
@@ -239,6 +261,12 @@ def _setup(args, mcfg: MetaConfig, adapt: dict):
         model, tasks = make_tasks(dataset, config, args.method, counter)
     except DataError as exc:
         return str(exc)
+    if not 0 <= args.val_tasks < len(tasks):
+        return (f'--val-tasks {args.val_tasks}: needs 0 ≤ N < the {len(tasks)} training '
+                f'tasks')
+    n_train = len(tasks) - args.val_tasks
+    tasks, val = tasks[:n_train], tasks[n_train:]
+    config['train']['val_tasks'] = args.val_tasks
     theta, omega = model.initial()
     init_steps = None
     if args.init:
@@ -262,7 +290,8 @@ def _setup(args, mcfg: MetaConfig, adapt: dict):
             return str(exc)
         if meta.get('method') != args.method or meta.get('dataset') != dataset.digest:
             return f'{args.resume}: made by another method or on another dataset'
-        if meta.get('config', {}).get('meta') != config['meta']:
+        if (meta.get('config', {}).get('meta') != config['meta']
+                or meta['config'].get('train', {}).get('val_tasks', 0) != args.val_tasks):
             return f'{args.resume}: made with another configuration'
         try:
             trainer.load_state({k[6:]: v for k, v in tensors.items() if k.startswith('state.')})
@@ -270,7 +299,7 @@ def _setup(args, mcfg: MetaConfig, adapt: dict):
             return f'{args.resume}: no resumable training state ({exc})'
         curve = list(meta.get('curve', []))
         counter.calls = int(curve[-1]['solver_calls']) if curve else 0
-    return dataset, config, counter, trainer, curve
+    return dataset, config, counter, trainer, curve, val
 
 
 def _train(world: distributed.World, args, mcfg: MetaConfig, adapt: dict,
@@ -288,7 +317,7 @@ def _train(world: distributed.World, args, mcfg: MetaConfig, adapt: dict,
             for msg in errors:
                 _fail(msg)
         return 2
-    dataset, config, counter, trainer, curve = ready
+    dataset, config, counter, trainer, curve, val = ready
     trainer.world = world
     curve_png = pathlib.Path(args.curve) if args.curve else out.with_suffix('.png')
 
@@ -308,13 +337,20 @@ def _train(world: distributed.World, args, mcfg: MetaConfig, adapt: dict,
                 raise ck.CheckpointError(f'{curve_png}: cannot write '
                                          f'({exc.strerror or exc})') from None
 
+    def validate() -> dict:
+        if not (val and world.lead and args.val_every
+                and trainer.iteration % args.val_every == 0):
+            return {}
+        return {'val_nll': heldout_nll(args.method, val, trainer.theta, trainer.omega,
+                                       config, getattr(trainer, 'log_step', None))}
+
     try:
-        return _loop(args, trainer, curve, counter, save, out, world)
+        return _loop(args, trainer, curve, counter, save, out, world, validate)
     except ck.CheckpointError as exc:        # a full disk: the last good checkpoint is kept
         return _fail(str(exc))
 
 
-def _loop(args, trainer, curve, counter, save, out, world) -> int:
+def _loop(args, trainer, curve, counter, save, out, world, validate) -> int:
     from tqdm import tqdm
 
     t0 = time.perf_counter()
@@ -328,7 +364,8 @@ def _loop(args, trainer, curve, counter, save, out, world) -> int:
             if world.size > 1:              # every rank's calls, not only this rank's
                 counter.calls = calls + trainer.last_calls
             rec = {'iteration': trainer.iteration, 'loss': out_step['nll_eval'],
-                   'heldout_nll': out_step['heldout_nll'], 'solver_calls': counter.calls}
+                   'heldout_nll': out_step['heldout_nll'], 'solver_calls': counter.calls,
+                   **validate()}
             curve.append(rec)
             bar.set_postfix(loss=f"{rec['loss']:.2f}", nll=f"{rec['heldout_nll']:.3f}")
             bar.update()
