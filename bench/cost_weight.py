@@ -2,7 +2,7 @@
 
     python bench/cost_weight.py [--seed 2] [--tasks 20] [--rollouts 10] [--budget B]
         [--methods micrl,icrl,icrl-pre] [--weights 1,2,4,8] [--protocol generalize]
-        [--cache DIR] [--out cost_weight.json]
+        [--prior METHOD=PATH ...] [--cache DIR] [--out cost_weight.json]
 
 Each method adapts once per layout (``evaluate``'s adapted-model cache: the weight does not
 change the adaptation), then flies the soft policy of r − κ·c for every κ from the same
@@ -24,7 +24,7 @@ import tempfile
 from micrl_planner.cli import evaluate as ev
 from micrl_planner.evaluation.cache import adapt_cached
 from micrl_planner.evaluation.protocol import run_protocol
-from micrl_planner.learning.methods import AdaptedModel, get, load_default_prior, names
+from micrl_planner.learning.methods import AdaptedModel, get, load_default_prior, load_prior, names
 
 KEYS = ('sr_mean', 'cvr_mean', 'spl_mean', 'greedy_sr', 'greedy_cvr', 'greedy_spl',
         'clearance_min')
@@ -42,6 +42,10 @@ def run(args) -> dict:
     cfg = ev.EvalConfig(protocol=args.protocol, tasks=args.tasks, rollouts=args.rollouts,
                         seed=args.seed, methods=tuple(args.methods), budget=args.budget)
     cache = pathlib.Path(args.cache) if args.cache else None
+    priors = {m: load_default_prior(m) for m in args.methods}
+    for spec in args.prior:                      # METHOD=PATH: a prior other than the shipped
+        m, _, path = spec.partition('=')
+        priors[m] = load_prior(path)
     with tempfile.TemporaryDirectory(prefix='cost-weight-') as tmp:
         tasks = ev.tasks_from_seed(cfg, pathlib.Path(tmp))
         adapters, adapted = {}, {}       # one adaptation per (method, layout), any κ
@@ -49,7 +53,7 @@ def run(args) -> dict:
         def adapt_once(m, ti, task):
             if (m, ti) not in adapted:
                 adapted.clear()                # rows run task by task: keep one task's
-                adapted[(m, ti)] = adapt_cached(m, task, load_default_prior(m), cfg.budget,
+                adapted[(m, ti)] = adapt_cached(m, task, priors[m], cfg.budget,
                                                 cfg.seed, cache)
             return adapted[(m, ti)]
 
@@ -82,6 +86,8 @@ def main(argv=None) -> int:
                    default=[n for n in names() if get(n).learns_cost])
     p.add_argument('--weights', type=lambda s: [float(v) for v in s.split(',')],
                    default=[1.0, 2.0, 4.0, 8.0])
+    p.add_argument('--prior', action='append', default=[], metavar='METHOD=PATH',
+                   help='fly METHOD with this prior instead of its shipped one')
     p.add_argument('--cache', default=None)
     p.add_argument('--out', default=None)
     p.add_argument('--quiet', action='store_true')

@@ -258,7 +258,7 @@ def test_the_light_parser_names_the_registry_s_trainable_methods():
         parse(['--data', 'd', '--out', 'o.pt', '--method', 'icrl'])
 
 
-@pytest.mark.parametrize('method', ['micrl', 'icrl-pre', 'meta-irl'])
+@pytest.mark.parametrize('method', ['micrl', 'micrl-paper', 'icrl-pre', 'meta-irl'])
 def test_preset_shipped_is_the_recipe_of_the_shipped_prior(method):
     """`train --preset shipped` builds the very configuration the shipped prior carries
     (networks, lattice, every constant of its training and of its adaptation) and runs as many

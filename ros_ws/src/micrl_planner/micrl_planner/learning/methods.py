@@ -186,6 +186,8 @@ class MicrlPaper(Method):
 
     name, label = 'micrl-paper', 'M-ICRL (paper)'
     published = Micrl.published
+    cost_weight = 4.0            # bench/cost_weight.py on validation (seed 2), results.md §18
+    margin = 0.0                 # not swept (results.md §18)
 
     def effective_budget(self, budget, config):
         from micrl_planner.learning.prior import adapt_config
