@@ -91,9 +91,10 @@ def report(out: dict, ref: str = 'micrl') -> str:
 
 
 #: the legend's name of each row of anytime.json (the control's key predates the label).
-ROW_LABELS = {'pooled+msgd': "pooled control (pooled prior, M-ICRL's learned steps)"}
+ROW_LABELS = {'pooled+msgd': "pooled control (pooled prior, M-ICRL (Meta-SGD)'s learned steps)",
+              'pooled-tuned': 'pooled control at its own tuning (steps of 10⁻³, κ = 8)'}
 #: drone_sim.style's colour of each row.
-ROW_STYLE = {'pooled+msgd': 'pooled'}
+ROW_STYLE = {'pooled+msgd': 'pooled', 'pooled-tuned': 'pooled-tuned'}
 
 
 def plot(out: dict, path: pathlib.Path) -> None:

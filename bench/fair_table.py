@@ -93,7 +93,7 @@ def report(out: dict) -> str:
             if r is None:
                 continue
             spl = '—' if r['spl'] is None else f"{r['spl']:.2f}"
-            calls = '—' if r['solver_calls'] is None else f"{r['solver_calls'] - 1:.0f}"
+            calls = '—' if r['solver_calls'] is None else f"{max(0, r['solver_calls'] - 1):.0f}"
             d = '—' if r['d_sr'] is None else '{:+.3f} [{:+.3f}, {:+.3f}]'.format(*r['d_sr'])
             lines.append(f"| {name} | {policy} | {calls} | {r['sr_mean']:.3f} ± "
                          f"{r['sr_std']:.2f} | {r['cvr_mean']:.3f} ± {r['cvr_std']:.2f} | "

@@ -1,6 +1,6 @@
 """`evaluate`: results.json format, the Markdown table, plots, bad input, and the CI gate.
 
-The gate (issues 5 and 9): a small `generalize` evaluation with the shipped priors, every
+The gate: a small `generalize` evaluation with the shipped priors, every
 method within the same budget of 10 solver calls, fails when M-ICRL's SR falls below ICRL's
 or the pooled prior's, or its CVR exceeds ICRL's.
 """
@@ -100,7 +100,7 @@ def test_summary_and_gate_logic():
     bad = {'methods': {'micrl': {'sr_mean': 0.8, 'cvr_mean': 0.0},
                        'icrl': {'sr_mean': 0.9, 'cvr_mean': 0.1}}}
     assert check(good) == 0 and check(bad) == 1
-    assert set(published()) == {'micrl', 'icrl', 'icrl-pre', 'meta-irl', 'expert'}
+    assert set(published()) == {'micrl-paper', 'icrl', 'icrl-pre', 'meta-irl', 'expert'}
     with pytest.raises(EvaluateError):
         EvalConfig(protocol='nope')
 
@@ -113,7 +113,7 @@ CONTROL = pathlib.Path(__file__).resolve().parents[1] / 'ros_ws' / 'src' / 'micr
 
 
 def test_ci_gate_micrl_no_worse_at_equal_budget(tmp_path):
-    """The CI gate on the shipped priors (issues 5 and 9): `generalize` (starts uniform below
+    """The CI gate on the shipped priors: `generalize` (starts uniform below
     the obstacle), every method adapted within B = 10 solver calls; fails when M-ICRL's SR
     falls below ICRL's or its CVR exceeds ICRL's (``--check``), or when its SR falls below the
     pooled prior's (ICRL(pre) within the same budget)."""

@@ -15,8 +15,9 @@ from micrl_planner.learning.methods import get
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RESULTS = ROOT / 'docs' / 'results'
-ROWS = {'M-ICRL': 'micrl', "control: pooled prior, M-ICRL's adaptation": 'pooled+msgd',
-        'ICRL': 'icrl', 'ICRL(pre)': 'icrl-pre', 'Meta-IRL': 'meta-irl', 'Expert': 'expert'}
+ROWS = {'M-ICRL (Meta-SGD)': 'micrl', 'M-ICRL (paper)': 'micrl-paper',
+        'control: pooled prior, its own steps and κ': 'pooled-tuned', 'ICRL': 'icrl',
+        'ICRL(pre)': 'icrl-pre', 'Meta-IRL (no cost)': 'meta-irl', 'Expert': 'expert'}
 
 
 def table() -> dict[str, list[str]]:
@@ -47,43 +48,58 @@ def test_the_table_has_every_row():
 
 @pytest.mark.parametrize('row', sorted(set(ROWS.values())))
 def test_each_cell_is_the_results_files(row):
+    """Both policy columns from docs/results/heldout-fair.json (bench/fair_table.py), the closed
+    loop from heldout-closed-loop-gusts.json, the paper's column from the registry."""
     cells = table()[row]
-    heldout = load('heldout-generalize.json')
-    control = load('heldout-tree2-rollouts.json')['rows']
-    summary = control[row]['summary'] if row == 'pooled+msgd' else heldout['methods'][row]
+    fair = load('heldout-fair.json')['rows'][row]
+    paper, rules = fair['paper'], fair['rules']
     # the budget column counts adaptation solves; the files, the final 0.1 m solve too
-    assert numbers(cells[0]) == [max(0, round(summary['solver_calls']) - 1)]
-    sr, cvr, spl = numbers(cells[1]), numbers(cells[2]), numbers(cells[3])
-    assert sr == [round(summary['sr_mean'], 3), round(summary['sr_std'], 2)]
-    assert cvr == [round(summary['cvr_mean'], 3), round(summary['cvr_std'], 2)]
-    assert spl == [round(summary['spl_mean'], 2)]
-    if row not in ('micrl', 'expert'):
-        ours = heldout['per_layout']['micrl']['rollout']['sr']
-        theirs = (control[row]['sr'] if row == 'pooled+msgd'
-                  else heldout['per_layout'][row]['rollout']['sr'])
-        assert numbers(cells[4]) == [round(v, 3) for v in paired(ours, theirs)]
-    loop = load('heldout-closed-loop-gusts.json')['methods'][row] if row != 'pooled+msgd' \
-        else None
+    assert numbers(cells[0]) == [max(0, round(rules['solver_calls']) - 1)]
+    assert numbers(cells[1]) == [round(paper['sr_mean'], 3), round(paper['cvr_mean'], 3)]
+    assert numbers(cells[3]) == [round(rules['sr_mean'], 3), round(rules['cvr_mean'], 3),
+                                 round(rules['spl'], 2)]
+    for cell, col in ((cells[2], paper), (cells[4], rules)):
+        assert numbers(cell) == ([] if col['d_sr'] is None or row == 'expert'
+                                 else [round(v, 3) for v in col['d_sr']])
+    loop = load('heldout-closed-loop-gusts.json')['methods'].get(row)
     if loop is not None and loop['closed_sr'] is not None:
         assert numbers(cells[5]) == [round(loop['closed_sr'], 3), round(loop['closed_cvr'], 3),
                                      round(loop['closed_spl'], 2)]
-    if row in ('micrl', 'icrl', 'icrl-pre', 'meta-irl'):
-        pub = get(row).published
+    elif loop is None:
+        assert cells[5] == '—'
+    pub = get(row).published if row not in ('pooled-tuned', 'expert') else None
+    if pub:
         assert numbers(cells[6]) == [*pub['sr'], *pub['cvr']]
+    elif row != 'expert':
+        assert cells[6] == '—'
+
+
+def test_the_fair_rows_pair_the_same_layouts():
+    """Every row of heldout-fair.json holds the 100 held-out layouts in both columns, and the
+    reference's own rows are those of the files it quotes."""
+    fair = load('heldout-fair.json')
+    assert fair['ref'] == 'micrl' and fair['tasks'] == 100
+    for by in fair['rows'].values():
+        assert set(by) == {'paper', 'rules'}
+        assert all(len(r['sr']) == len(r['cvr']) == 100 for r in by.values())
+    heldout = load('heldout-generalize.json')
+    kappa1 = load('heldout-kappa1-demos.json')['heldout']['1']
+    assert fair['rows']['micrl']['rules']['sr'] == heldout['per_layout']['micrl']['rollout']['sr']
+    assert fair['rows']['micrl']['paper']['sr'] == kappa1['sr']
 
 
 def test_the_caveats_are_the_results_files():
     """The figures the README's caveats quote, each from its file."""
     text = ' '.join((ROOT / 'README.md').read_text().split())
     anytime = load('anytime.json')['rows']
-    kappa1 = load('heldout-kappa1-demos.json')['heldout']['1']
-    heldout = load('heldout-generalize.json')['methods']
+    heldout = {n: r['rules'] for n, r in load('heldout-fair.json')['rows'].items()}
     loop = load('heldout-closed-loop-gusts.json')['per_layout']
-    quoted = [f"flies {kappa1['sr_mean']:.3f}, below ICRL's {heldout['icrl']['sr_mean']:.3f}",
-              f"the control flies {anytime['pooled+msgd']['1']['sr_mean']:.3f} at B = 1",
-              f"M-ICRL only {anytime['micrl']['1']['sr_mean']:.2f} and "
-              f"{anytime['micrl']['3']['sr_mean']:.2f} at 1 and 3 solver calls"]
-    assert max(anytime['pooled+msgd'], key=lambda b: anytime['pooled+msgd'][b]['sr_mean']) == '1'
+    quoted = [f"control flies {anytime['pooled-tuned']['3']['sr_mean']:.3f} at B = 3",
+              f"the variant only {anytime['micrl']['1']['sr_mean']:.2f} and "
+              f"{anytime['micrl']['3']['sr_mean']:.2f} at 1 and 3 solver calls",
+              f"0.999 against {heldout['micrl-paper']['sr_mean']:.3f}"]
+    best = max(anytime['pooled-tuned'], key=lambda b: anytime['pooled-tuned'][b]['sr_mean'])
+    assert best == '3'
     d, lo, hi = paired(loop['micrl']['closed-loop']['sr'], loop['icrl']['closed-loop']['sr'])
     quoted.append(f'({d:+.3f} [{lo:+.3f}, {hi:+.3f}])'.replace('-', '−'))
     for q in quoted:

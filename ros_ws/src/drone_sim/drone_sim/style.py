@@ -21,6 +21,7 @@ METHOD_RGB = {
     'icrl-pre': (204, 121, 167),    # reddish purple
     'meta-irl': (0, 158, 115),      # bluish green
     'pooled': (150, 150, 150),      # grey: the pooled control
+    'pooled-tuned': (100, 100, 100),  # dark grey: the pooled control at its own tuning
     'expert': (240, 240, 240),      # white on the dark Rerun view; EXPERT_ON_LIGHT on paper
 }
 EXPERT_ON_LIGHT = (40, 40, 40)

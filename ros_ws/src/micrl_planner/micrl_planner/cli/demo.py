@@ -83,7 +83,8 @@ def main(argv=None) -> int:
               f'{absolute(MARKERS_TOPIC)}')
         t0 = time.perf_counter()
         model = adapt('micrl', demo, load_default_prior('micrl'), seed=args.seed)
-        print(f'3. M-ICRL adapted to the one demonstration in {time.perf_counter() - t0:.2f} s '
+        print(f"3. {label('micrl')} adapted to the one demonstration in "
+              f'{time.perf_counter() - t0:.2f} s '
               f'({model.solver_calls} solver calls: {model.solver_calls - 1} adaptation steps '
               'and the final 0.1 m solve)')
         start = demo.states[0]

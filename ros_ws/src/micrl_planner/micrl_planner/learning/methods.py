@@ -127,7 +127,7 @@ def _icrl_budget(config: dict, budget: int | None) -> int | None:
 
 class Micrl(Method):
     name, label = 'micrl', 'M-ICRL (Meta-SGD)'
-    published = {'sr': (0.96, 0.02), 'cvr': (0.02, 0.02)}
+    published = None             # Table 1's M-ICRL is the paper's algorithm: micrl-paper's row
     cost_weight = 3.0            # bench/cost_weight.py on validation (seed 2), docs/results.md §14
     margin = 0.3                 # evaluate --margin, closed loop, dynamic + gusts, validation
 
@@ -185,7 +185,7 @@ class MicrlPaper(Method):
     """Algorithm 1 with Algorithms 2–3 as the paper states them (module docstring)."""
 
     name, label = 'micrl-paper', 'M-ICRL (paper)'
-    published = Micrl.published
+    published = {'sr': (0.96, 0.02), 'cvr': (0.02, 0.02)}
     cost_weight = 4.0            # bench/cost_weight.py on validation (seed 2), results.md §18
     margin = 0.0                 # not swept (results.md §18)
 
