@@ -62,7 +62,8 @@ def test_the_commands_take_a_registered_method_from_the_registry(untrained):
     args = adapt.parser().parse_args(['b', '--method', 'untrained-test'])
     assert args.method == 'untrained-test'
     assert adapt.AdaptConfig(bag='b', method='untrained-test').method == 'untrained-test'
-    with pytest.raises(adapt.AdaptError, match="unknown method 'nope'; choose one of micrl, micrl-paper, icrl"):
+    with pytest.raises(adapt.AdaptError,
+                       match="unknown method 'nope'; choose one of micrl, micrl-paper, icrl"):
         adapt.AdaptConfig(bag='b', method='nope')
     with pytest.raises(SystemExit):        # not trainable: no trainer
         train_cli.parse(['--data', 'd', '--out', 'o.pt', '--method', 'untrained-test'])

@@ -491,4 +491,5 @@ def test_replay_of_a_real_two_layout_evaluation(tmp_path):
     assert sorted(names) == tasks
     # The legend names each row by the label evaluate wrote from its method registry.
     ((ctx,),) = column(rec['/results'], 'AnnotationContext:context')
-    assert [c['class_description']['info']['label'] for c in ctx] == ['M-ICRL', 'Expert']
+    labels = [c['class_description']['info']['label'] for c in ctx]
+    assert labels == ['M-ICRL (Meta-SGD)', 'Expert']
