@@ -125,6 +125,27 @@ def _icrl_budget(config: dict, budget: int | None) -> int | None:
     return None if budget is None or budget >= cfg.iterations * (cfg.K - 1) else budget
 
 
+def _line4_budget(config: dict, budget: int | None) -> int | None:
+    """The budget of Algorithm 1 line 4 (K solver calls): None where K fits in it."""
+    from micrl_planner.learning.prior import adapt_config
+
+    return None if budget is None or budget >= adapt_config(config).K else budget
+
+
+def _line4(problem, prior, config: dict, budget: int | None):
+    """Algorithm 1 line 4 on the new task, K capped at ``budget``: η̂ = K − 1 steps on (3)
+    from ω, φ = θ − α ∂L(θ, η̂)/∂θ (``meta.adapt_reward``); returns (φ, η̂)."""
+    from micrl_planner.learning.meta import adapt_reward
+    from micrl_planner.learning.prior import adapt_config
+
+    dtype = problem.model.dtype
+    mcfg = adapt_config(config)
+    if budget is not None:
+        mcfg = dataclasses.replace(mcfg, K=max(1, min(mcfg.K, int(budget))))
+    theta, eta, _ = adapt_reward(problem, prior.theta.to(dtype), prior.omega.to(dtype), mcfg)
+    return theta, eta
+
+
 class Micrl(Method):
     name, label = 'micrl', 'M-ICRL (Meta-SGD)'
     published = None             # Table 1's M-ICRL is the paper's algorithm: micrl-paper's row
@@ -134,26 +155,23 @@ class Micrl(Method):
     def effective_budget(self, budget, config):
         from micrl_planner.learning.prior import adapt_config
 
+        mcfg = adapt_config(config)
+        if mcfg.lower != 'msgd':
+            return _line4_budget(config, budget)
         if budget is None:
             return None
-        mcfg = adapt_config(config)
-        if mcfg.lower == 'msgd':
-            return budget if config.get('refine') or budget < mcfg.K - 1 else None
-        return None if budget >= mcfg.K else budget
+        return budget if config.get('refine') or budget < mcfg.K - 1 else None
 
     def run(self, problem, prior, config, budget):
         from micrl_planner.learning.icrl import icrl
-        from micrl_planner.learning.meta import adapt_reward, lower_level, msgd_lower
+        from micrl_planner.learning.meta import lower_level, msgd_lower
         from micrl_planner.learning.prior import adapt_config
 
-        dtype = problem.model.dtype
         mcfg = adapt_config(config)
-        theta, omega = prior.theta.to(dtype), prior.omega.to(dtype)
         if mcfg.lower != 'msgd':
-            if budget is not None:
-                mcfg = dataclasses.replace(mcfg, K=max(1, min(mcfg.K, int(budget))))
-            theta, eta, _ = adapt_reward(problem, theta, omega, mcfg)
-            return theta, eta
+            return _line4(problem, prior, config, budget)
+        dtype = problem.model.dtype
+        theta, omega = prior.theta.to(dtype), prior.omega.to(dtype)
         steps = mcfg.K - 1 if budget is None else max(0, min(mcfg.K - 1, int(budget)))
         eta, _, _ = msgd_lower(problem, theta, omega, prior.log_step.to(dtype), steps)
         refine = config.get('refine')
@@ -190,21 +208,10 @@ class MicrlPaper(Method):
     margin = 0.0                 # not swept (results.md §18)
 
     def effective_budget(self, budget, config):
-        from micrl_planner.learning.prior import adapt_config
-
-        return None if budget is None or budget >= adapt_config(config).K else budget
+        return _line4_budget(config, budget)
 
     def run(self, problem, prior, config, budget):
-        from micrl_planner.learning.meta import adapt_reward
-        from micrl_planner.learning.prior import adapt_config
-
-        dtype = problem.model.dtype
-        mcfg = adapt_config(config)
-        if budget is not None:
-            mcfg = dataclasses.replace(mcfg, K=max(1, min(mcfg.K, int(budget))))
-        theta, eta, _ = adapt_reward(problem, prior.theta.to(dtype), prior.omega.to(dtype),
-                                     mcfg)
-        return theta, eta
+        return _line4(problem, prior, config, budget)
 
     def check_train(self, mcfg, adapt_overrides):
         if mcfg.lower == 'msgd':

@@ -90,6 +90,8 @@ def heldout_nll(method: str, val: list[MetaTask], theta, omega, config: dict,
         task.eval.reset()
         th, eta = get(method).run(task.tr, prior, config, None)
         out.append(task.eval.nll(th, eta))
+        task.tr.reset()
+        task.eval.reset()
     return float(np.mean(out))
 
 
@@ -266,6 +268,9 @@ def _setup(args, mcfg: MetaConfig, adapt: dict):
                 f'tasks')
     n_train = len(tasks) - args.val_tasks
     tasks, val = tasks[:n_train], tasks[n_train:]
+    held = CallCounter()             # their solves are not training's (the curve's calls)
+    for task in val:
+        task.tr.counter = task.eval.counter = held
     config['train']['val_tasks'] = args.val_tasks
     theta, omega = model.initial()
     init_steps = None
@@ -338,8 +343,7 @@ def _train(world: distributed.World, args, mcfg: MetaConfig, adapt: dict,
                                          f'({exc.strerror or exc})') from None
 
     def validate() -> dict:
-        if not (val and world.lead and args.val_every
-                and trainer.iteration % args.val_every == 0):
+        if not (val and world.lead and trainer.iteration % args.val_every == 0):
             return {}
         return {'val_nll': heldout_nll(args.method, val, trainer.theta, trainer.omega,
                                        config, getattr(trainer, 'log_step', None))}
