@@ -328,6 +328,27 @@ def test_silent_autopilot_gives_a_clear_error_and_exit_1(bag):
         adapt.kill()
 
 
+def test_a_talkative_autopilot_cannot_keep_adapt_alive(bag):
+    """A vehicle that answers every MISSION_COUNT by requesting item 0 again and again: the
+    upload ends at mavlink_exchange_s with one line and exit 1."""
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', hostile='rerequest', deadline_s=DEADLINE)
+    ap.start()
+    adapt = Proc(adapt_cmd(bag, '--once', '--start', '3.5,1.0',
+                           '--mavlink', f'udpout:127.0.0.1:{port}',
+                           '--ros-args', '-p', 'mavlink_exchange_s:=2.0'))
+    try:
+        rc = adapt.p.wait(timeout=DEADLINE)
+        assert rc == 1, adapt.output
+        assert (f'udpout:127.0.0.1:{port}: fence upload not finished within the 2 s '
+                'deadline') in adapt.output
+        assert 'Traceback' not in adapt.output and ap.counts_seen >= 1
+    finally:
+        adapt.kill()
+        ap.stop.set()
+        ap.join(timeout=5)
+
+
 def test_markerless_bag_plans_to_the_last_pose_and_streams_setpoints(vicon_bag):
     """A bag of poses only: the goal is the square past the last pose; setpoints over UDP."""
     demo = load_demonstration(vicon_bag)

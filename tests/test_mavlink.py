@@ -51,14 +51,19 @@ class Autopilot(threading.Thread):
     ardupilot: behave as ArduPilot (module docstring), else as PX4 (MISSION_REQUEST_INT,
     no home item, frames stored as sent); not_ready_s: answer NO_SPACE this long after the
     start; drop_counts: MISSION_COUNTs to ignore first (a lost packet); ack: the MISSION_ACK
-    type that ends an upload; silent: never send anything; conn: a ready connection.
+    type that ends an upload; silent: never send anything; conn: a ready connection;
+    hostile: 'rerequest' (every count and item answered by a request of item 0 again),
+    'stale-acks' (every count answered by a stream of ACCEPTED acks, as of an earlier upload),
+    'other-type' (every count answered by a stream of requests of the other mission type),
+    'wrong-seq'
+    (every read-back request answered with item 0), all without end.
     """
 
     def __init__(self, url: str | None = None, ardupilot: bool = True,
                  not_ready_s: float = 0.0, drop_counts: int = 0,
                  ack: int = mv.MAV_MISSION_ACCEPTED, silent: bool = False,
                  deadline_s: float = 20.0, conn=None, use_int: bool | None = None,
-                 restarts: int = 0):
+                 restarts: int = 0, hostile: str = ''):
         super().__init__(daemon=True)
         mavutil = _mavutil()
         self.conn = conn or mavutil.mavlink_connection(url, source_system=1,
@@ -66,7 +71,7 @@ class Autopilot(threading.Thread):
         self.ardupilot, self.not_ready_s = ardupilot, not_ready_s
         self.use_int = (not ardupilot) if use_int is None else use_int
         self.drop_counts, self.ack, self.silent = drop_counts, ack, silent
-        self.restarts = restarts
+        self.restarts, self.hostile = restarts, hostile
         self.t0 = time.monotonic()
         self.deadline = self.t0 + deadline_s
         self.items: dict[int, object] = {}          # the last upload's messages, by seq
@@ -98,6 +103,8 @@ class Autopilot(threading.Thread):
     def on(self, msg) -> None:
         kind, mav = msg.get_type(), self.conn.mav
         mtype = getattr(msg, 'mission_type', 0)
+        if self.hostile and self.on_hostile(kind, msg, mtype):
+            return
         if kind == 'MISSION_COUNT':
             self.counts_seen += 1
             if self.counts_seen <= self.drop_counts:
@@ -141,6 +148,28 @@ class Autopilot(threading.Thread):
                                           it.param4, it.x, it.y, it.z, mtype)
         elif kind == 'SET_POSITION_TARGET_LOCAL_NED':
             self.setpoints.append(msg)
+
+    def on_hostile(self, kind: str, msg, mtype: int) -> bool:
+        """The hostile answer to msg; True when it replaces the protocol's."""
+        mav, other = self.conn.mav, 1 - mtype
+        if self.hostile == 'rerequest' and kind in ('MISSION_COUNT', 'MISSION_ITEM_INT'):
+            self.request(0, mtype)
+        elif self.hostile == 'stale-acks' and kind in ('MISSION_COUNT', 'MISSION_ITEM_INT'):
+            for _ in range(20):
+                mav.mission_ack_send(255, 190, mv.MAV_MISSION_ACCEPTED, mtype)
+                time.sleep(0.02)
+        elif self.hostile == 'other-type' and kind in ('MISSION_COUNT', 'MISSION_ITEM_INT'):
+            for _ in range(20):
+                self.request(0, other)
+                time.sleep(0.02)
+        elif self.hostile == 'wrong-seq' and kind == 'MISSION_REQUEST_INT' and msg.seq > 0:
+            it = self.home
+            mav.mission_item_int_send(255, 190, 0, it.frame, it.command, 0, 1, 0, 0, 0, 0,
+                                      it.x, it.y, it.z, mtype)
+        else:
+            return False
+        self.counts_seen += kind == 'MISSION_COUNT'
+        return True
 
     def run(self) -> None:
         last_hb = 0.0
@@ -422,6 +451,33 @@ def test_silent_peer_fails_within_the_deadline():
     assert 0.8 <= took < 2.5
     assert str(err.value) == (f'udpout:127.0.0.1:{port}: no HEARTBEAT from an autopilot '
                               f'within 0.8 s')
+
+
+@pytest.mark.parametrize('hostile', ['rerequest', 'stale-acks', 'other-type'])
+def test_a_talkative_peer_cannot_extend_the_upload_past_its_deadline(hostile):
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', hostile=hostile)
+    cfg = mv.MavlinkConfig(url=f'udpout:127.0.0.1:{port}', item_timeout_s=0.2,
+                           exchange_timeout_s=1.5)
+    t0 = time.monotonic()
+    with pytest.raises(mv.MavlinkError) as err:
+        run_with(ap, lambda: ms.upload_mission(cfg, WAYPOINTS))
+    assert 1.5 <= time.monotonic() - t0 < 3.0
+    text = str(err.value)
+    assert '\n' not in text and 'fence upload not finished within the 1.5 s deadline' in text
+    assert ap.counts_seen >= 1
+
+
+def test_a_peer_sending_the_wrong_items_cannot_extend_the_download():
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', hostile='wrong-seq')
+    ap.stored[0] = ms.mission_items(WAYPOINTS, ORIGIN)
+    cfg = mv.MavlinkConfig(url=f'udpout:127.0.0.1:{port}', item_timeout_s=0.2,
+                           exchange_timeout_s=1.5)
+    t0 = time.monotonic()
+    with pytest.raises(mv.MavlinkError, match='mission download not finished within the 1.5 s'):
+        run_with(ap, lambda: ms.download(cfg))
+    assert time.monotonic() - t0 < 3.0
 
 
 @pytest.mark.parametrize('url, words', [

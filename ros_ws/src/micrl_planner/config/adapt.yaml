@@ -26,6 +26,7 @@
     mavlink: ''              # udpin:/udpout:/tcp:/tcpin:HOST:PORT or DEVICE[,BAUD]; '' = none
     mavlink_mode: mission    # mission (global frame + fence) | setpoints (LOCAL_NED stream)
     mavlink_timeout_s: 5.0   # deadline for the autopilot's first HEARTBEAT (s)
+    mavlink_exchange_s: 30.0 # deadline of each whole mission or fence upload (s)
     mavlink_rate_hz: 10.0    # setpoint rate; 10 Hz x 0.1 m steps = 1 m/s
     fence: true              # mission mode: upload the free arena as an inclusion fence
     # -- geodetic origin: the arena's lower-left floor corner on Earth (WGS-84)

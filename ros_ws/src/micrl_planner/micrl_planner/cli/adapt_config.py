@@ -33,7 +33,7 @@ class AdaptConfig:
     mavlink: '' for none; budget: solver calls allowed for adaptation, 0 for the method's
     default; margin: metres by which the plan grows the learned cost and the walls
     (``methods.plan_margin``), −1 for the method's validated one; mavlink_timeout_s /
-    mavlink_rate_hz: 0 for MavlinkConfig's defaults.
+    mavlink_exchange_s / mavlink_rate_hz: 0 for MavlinkConfig's defaults.
     """
 
     bag: str = ''
@@ -48,6 +48,7 @@ class AdaptConfig:
     origin_yaw: float = GeoOrigin.yaw
     fence: bool = True
     mavlink_timeout_s: float = 5.0
+    mavlink_exchange_s: float = 30.0
     mavlink_rate_hz: float = 10.0
     once: bool = False
     pose_timeout_s: float = 2.0
@@ -72,7 +73,7 @@ class AdaptConfig:
         if self.n_headings not in SUPPORTED_N_HEADINGS:
             raise AdaptError(f'adapt: n_headings must be one of {SUPPORTED_N_HEADINGS}')
         for name in ('pose_timeout_s', 'replan_distance', 'replan_period_s', 'linger_s',
-                     'tolerance', 'mavlink_timeout_s', 'mavlink_rate_hz'):
+                     'tolerance', 'mavlink_timeout_s', 'mavlink_exchange_s', 'mavlink_rate_hz'):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise AdaptError(f'adapt: {name} must be a finite number ≥ 0, got {v!r}')
@@ -114,6 +115,7 @@ class AdaptConfig:
         return MavlinkConfig(
             url=self.mavlink, origin=self.origin(), fence=self.fence,
             heartbeat_timeout_s=self.mavlink_timeout_s or MavlinkConfig.heartbeat_timeout_s,
+            exchange_timeout_s=self.mavlink_exchange_s or MavlinkConfig.exchange_timeout_s,
             setpoint_rate_hz=self.mavlink_rate_hz or MavlinkConfig.setpoint_rate_hz)
 
 
@@ -223,7 +225,8 @@ underscores; --no-fence is fence:=false), and so are the tunables without an opt
   pose_timeout_s ({_C.pose_timeout_s:g} s)  replan_distance ({_C.replan_distance:g} m)  \
 replan_period_s ({_C.replan_period_s:g} s)  linger_s ({_C.linger_s:g} s)
   tolerance ({_C.tolerance:g} m)  mavlink_timeout_s ({_C.mavlink_timeout_s:g} s)  \
-mavlink_rate_hz ({_C.mavlink_rate_hz:g} Hz)  n_headings ({_C.n_headings})
+mavlink_exchange_s ({_C.mavlink_exchange_s:g} s)
+  mavlink_rate_hz ({_C.mavlink_rate_hz:g} Hz)  n_headings ({_C.n_headings})
 Set them with --ros-args -p NAME:=VALUE or --params-file (the shipped
 share/micrl_planner/config/adapt.yaml lists them all); an option given on the command
 line wins over the same parameter.

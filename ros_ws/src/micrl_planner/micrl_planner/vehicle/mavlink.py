@@ -76,7 +76,9 @@ class MavlinkConfig:
     arena as an inclusion fence before the mission; heartbeat_timeout_s: deadline for the
     autopilot's first HEARTBEAT; item_timeout_s: wait for each protocol reply before
     resending; retries: resends in a row before giving up; storage_wait_s: how long
-    MAV_MISSION_NO_SPACE is retried (every storage_retry_s); acceptance_radius:
+    MAV_MISSION_NO_SPACE is retried (every storage_retry_s); exchange_timeout_s: the deadline
+    of one whole upload or download (per mission type), which no reply of the peer extends;
+    acceptance_radius:
     MAV_CMD_NAV_WAYPOINT param2 (m); setpoint_rate_hz: setpoint stream rate; source_system /
     source_component: our MAVLink ids (255 / 190 = a GCS).
     """
@@ -89,6 +91,7 @@ class MavlinkConfig:
     retries: int = 5
     storage_wait_s: float = 10.0
     storage_retry_s: float = 0.5
+    exchange_timeout_s: float = 30.0
     acceptance_radius: float = 0.1
     setpoint_rate_hz: float = 10.0
     source_system: int = 255
@@ -99,7 +102,7 @@ class MavlinkConfig:
         if not isinstance(self.origin, GeoOrigin):
             raise MavlinkError(f'{self.url}: origin must be a GeoOrigin')
         for name in ('heartbeat_timeout_s', 'item_timeout_s', 'setpoint_rate_hz',
-                     'storage_retry_s'):
+                     'storage_retry_s', 'exchange_timeout_s'):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise MavlinkError(f'{self.url}: {name} must be a positive number, got {v!r}')

@@ -14,8 +14,9 @@ arena as an inclusion fence, and the mission protocol's upload and read back (GC
   corner, param1 = the vertex count.
 
 When nothing arrives within ``item_timeout_s`` the last message is sent again, at most
-``retries`` times in a row; a non-accepting MISSION_ACK or exhausted retries raise
-MavlinkError (one line).
+``retries`` times in a row; a non-accepting MISSION_ACK, exhausted retries, or an exchange
+still open after ``exchange_timeout_s`` (a peer that keeps requesting, acknowledging or talking
+about another mission type) raise MavlinkError (one line).
 """
 
 from __future__ import annotations
@@ -166,6 +167,26 @@ class UploadResult:
         return self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA
 
 
+class _Deadline:
+    """The end of one exchange: ``wait()`` is the next reply's wait, never past the end;
+    ``check()`` raises MavlinkError once the end has passed."""
+
+    def __init__(self, link: Link, what: str):
+        self.cfg, self.what = link.config, what
+        self.end = time.monotonic() + link.config.exchange_timeout_s
+        self.replies = 0
+
+    def wait(self, timeout: float) -> float:
+        self.check()
+        return max(0.0, min(timeout, self.end - time.monotonic()))
+
+    def check(self) -> None:
+        if time.monotonic() >= self.end:
+            raise MavlinkError(f'{self.cfg.url}: {self.what} not finished within the '
+                               f'{self.cfg.exchange_timeout_s:g} s deadline ({self.replies} '
+                               f'replies from the autopilot without completing it)')
+
+
 @dataclasses.dataclass(frozen=True)
 class _Sent:
     resends: int
@@ -177,7 +198,8 @@ def send_items(link: Link, items, mission_type: int) -> _Sent:
     """Upload ``items`` of ``mission_type`` on a link past its HEARTBEAT (module docstring).
 
     MavlinkError (one line) when the autopilot rejects them, keeps answering NO_SPACE past
-    ``storage_wait_s``, or stops answering for ``retries`` resends.
+    ``storage_wait_s``, stops answering for ``retries`` resends, or has not accepted them
+    within ``exchange_timeout_s``.
     """
     cfg, url = link.config, link.config.url
     what = MISSION_TYPES[mission_type]
@@ -191,10 +213,12 @@ def send_items(link: Link, items, mission_type: int) -> _Sent:
     last()
     misses = resends = no_space = 0
     requested = False
+    deadline = _Deadline(link, f'{what} upload')
     while True:
         msg = link.recv(('MISSION_REQUEST_INT', 'MISSION_REQUEST', 'MISSION_ACK'),
-                        cfg.item_timeout_s)
+                        deadline.wait(cfg.item_timeout_s))
         if msg is None:
+            deadline.check()
             misses += 1
             if misses > cfg.retries:
                 raise MavlinkError(f'{url}: {what} upload timed out (no reply after '
@@ -203,6 +227,7 @@ def send_items(link: Link, items, mission_type: int) -> _Sent:
             log.warning('%s: no reply, resending (%d/%d)', url, misses, cfg.retries)
             last()
             continue
+        deadline.replies += 1
         if getattr(msg, 'mission_type', 0) != mission_type:
             continue
         misses = 0
@@ -221,7 +246,7 @@ def send_items(link: Link, items, mission_type: int) -> _Sent:
                                        f'with MAV_MISSION_NO_SPACE for {waited:.1f} s (storage '
                                        f'not ready or too small{said})')
                 log.info('%s: %s storage not ready (NO_SPACE), retrying', url, what)
-                time.sleep(cfg.storage_retry_s)
+                time.sleep(deadline.wait(cfg.storage_retry_s))
                 last()
                 continue
             if msg.type == MAV_MISSION_INVALID_SEQUENCE and requested:
@@ -273,19 +298,23 @@ def receive_items(link: Link, mission_type: int) -> tuple[MissionItem, ...]:
     what = MISSION_TYPES[mission_type]
     ts, tc = link.target_system, link.target_component
     mav = link.conn.mav
+    deadline = _Deadline(link, f'{what} download')
 
     def ask(send, want):
         for _ in range(cfg.retries + 1):
             send()
-            deadline = time.monotonic() + cfg.item_timeout_s
-            while (left := deadline - time.monotonic()) > 0:
+            end = time.monotonic() + deadline.wait(cfg.item_timeout_s)
+            while (left := end - time.monotonic()) > 0:
                 msg = link.recv((want, 'MISSION_ACK'), left)
+                if msg is not None:
+                    deadline.replies += 1
                 if msg is None or getattr(msg, 'mission_type', 0) != mission_type:
                     continue
                 if msg.get_type() == 'MISSION_ACK':
                     raise MavlinkError(f'{url}: autopilot refused to send its {what} '
                                        f'({link.result_name(msg.type)})')
                 return msg
+        deadline.check()
         raise MavlinkError(f'{url}: {what} download timed out ({cfg.retries} resends of '
                            f'{cfg.item_timeout_s:g} s each)')
 
