@@ -103,7 +103,8 @@ def read_mcap(bag):
     return out
 
 
-def test_record_clean_stop_keeps_everything(tmp_path, publisher):
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_record_clean_stop_keeps_everything(tmp_path, publisher, signum):
     node, pub = publisher
     out = tmp_path / 'clean'
     before_ns = time.time_ns()
@@ -112,7 +113,7 @@ def test_record_clean_stop_keeps_everything(tmp_path, publisher):
         wait_subscribed(pub, proc)
         n = publish_for(pub, 1.5)
         time.sleep(0.5)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         log, _ = proc.communicate(timeout=20)
     finally:
         if proc.poll() is None:

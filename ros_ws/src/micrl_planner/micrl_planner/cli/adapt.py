@@ -58,7 +58,7 @@ def main(argv=None) -> int:
         return 1 if node.failed else 0
 
     # a bad input (AdaptError): exit 2; a sink that cannot open (a silent autopilot): exit 1
-    return run_node('adapt', start, ros_args, errors=(), spin=spin)
+    return run_node('adapt', start, ros_args, errors=(), spin=spin, interrupt_callbacks=True)
 
 
 if __name__ == '__main__':
