@@ -1,14 +1,13 @@
 """SIGTERM (what `ros2 launch`, systemd, `timeout` and `docker stop` send) and SIGINT to the
 installed node commands, at each stage of their work: each exits within seconds, in one line.
 
-`adapt` adapting, opening a bag that blocks, spinning after its plan; `sim` and `record`
-spinning. The `--ros-args --params-file` that rcl could not use is one line too. The
+`adapt` importing, reading its bag or adapting, and spinning after its plan; `sim` spinning
+(`record`: tests/test_record.py). The `--ros-args --params-file` that rcl could not use is one line too. The
 commands' statuses are in docs/reliability.md.
 """
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import time
@@ -58,25 +57,6 @@ def test_adapt_stops_on_sigterm_while_spinning(bag):  # noqa: F811
     finally:
         proc.kill()
     assert rc == 143 and took < EXIT_S, (rc, took, proc.output)
-    assert 'Traceback' not in proc.output
-
-
-def test_adapt_blocked_on_a_fifo_stops_on_sigterm(tmp_path):
-    """A bag folder whose .mcap is a FIFO nobody writes: refused, or at least interruptible."""
-    folder = tmp_path / 'fifo_bag'
-    folder.mkdir()
-    os.mkfifo(folder / 'fifo_bag_0.mcap')
-    proc = Proc(adapt_cmd(folder, '--once'))
-    try:
-        time.sleep(3.0)
-        if proc.p.poll() is None:
-            rc, took = stop_with(proc, signal.SIGTERM)
-            assert rc == 143 and took < EXIT_S, (rc, took, proc.output)
-        else:
-            proc._t.join(timeout=5)
-            assert proc.p.returncode == 2, proc.output
-    finally:
-        proc.kill()
     assert 'Traceback' not in proc.output
 
 

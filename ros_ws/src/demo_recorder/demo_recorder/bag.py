@@ -403,8 +403,9 @@ def recover_bag(src, dst) -> int:
     must not exist). src is the bag directory or its .mcap. Returns the messages copied.
     """
     from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
     from rosbags.rosbag2.metadata import parse_qos
+
+    from demo_recorder.mcap_read import MAX_BAG_BYTES, records
 
     src = pathlib.Path(src)
     mcaps = sorted(src.glob('*.mcap')) if src.is_dir() else [src]
@@ -414,7 +415,7 @@ def recover_bag(src, dst) -> int:
     copied = 0
     with mcaps[0].open('rb') as f, BagWriter(dst, flush_period_s=None) as out:
         try:
-            for rec in StreamReader(f).records:
+            for rec in records(f, MAX_BAG_BYTES):
                 if isinstance(rec, Schema):
                     schemas[rec.id] = rec
                 elif isinstance(rec, Channel):

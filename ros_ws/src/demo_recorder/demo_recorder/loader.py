@@ -45,19 +45,24 @@ from __future__ import annotations
 
 import logging
 import pathlib
+import stat
 
 import numpy as np
 import yaml
 
 from demo_recorder.bag import MARKERS_TOPIC, MARKERS_TYPE, POSE_TOPIC, POSE_TYPE, typestore
 from demo_recorder.clean import Cleaning, check_goal_apart, prepare, resample
+from demo_recorder.mcap_read import MAX_BAG_BYTES
 from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, headings, nearest_heading
 from drone_sim.episode import Demonstration
 from drone_sim.errors import MicrlError
+from drone_sim.interfaces import frame_problem
 
 log = logging.getLogger(__name__)
 
 _MCAP_MAGIC = b'\x89MCAP0\r\n'
+#: The largest metadata.yaml read (bytes); rosbag2's are a few kB.
+MAX_METADATA_BYTES = 2**20
 _YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 
 
@@ -70,32 +75,61 @@ class BagError(MicrlError):
         super().__init__(f'{self.path}: {self.problem}')
 
 
+def _regular(path: pathlib.Path, where: pathlib.Path, what: str, limit: int) -> None:
+    """BagError unless ``path`` is a regular file (not a FIFO, device or folder: reading
+    one could block or never end) of at most ``limit`` bytes."""
+    try:
+        st = path.stat()
+    except OSError as err:
+        raise BagError(where, f'{what} {path.name}: {err.strerror}') from None
+    if not stat.S_ISREG(st.st_mode):
+        raise BagError(where, f'{what} {path.name} is not a regular file')
+    if st.st_size > limit:
+        raise BagError(where, f'{what} {path.name} holds {st.st_size} bytes, more than the '
+                              f'{limit} read')
+
+
+def _metadata_files(path: pathlib.Path, meta: pathlib.Path) -> list:
+    """The relative_file_paths of a bag's metadata.yaml, checked to be one MCAP file."""
+    _regular(meta, path, 'metadata', MAX_METADATA_BYTES)
+    try:
+        info = yaml.load(meta.read_text(), Loader=_YAML_LOADER)
+        files = info['rosbag2_bagfile_information']['relative_file_paths']
+        storage = info['rosbag2_bagfile_information']['storage_identifier']
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError,
+            RecursionError) as err:
+        raise BagError(path, f'unreadable metadata.yaml ({type(err).__name__}: '
+                             f'{err})') from None
+    if not (isinstance(files, list) and all(isinstance(f, str) for f in files)):
+        raise BagError(path, 'unreadable metadata.yaml (relative_file_paths is not a list '
+                             'of file names)')
+    if storage != 'mcap' or len(files) != 1:
+        raise BagError(path, f'not a one-file MCAP bag (storage {storage!r}, '
+                             f'{len(files)} files)')
+    return files
+
+
 def _mcap_file(path: pathlib.Path) -> pathlib.Path:
-    """The .mcap of a bag: named by the directory's metadata.yaml, its only .mcap, or path."""
+    """The .mcap of a bag: named by the directory's metadata.yaml, its only .mcap, or path;
+    a regular file of at most MAX_BAG_BYTES."""
     if not path.exists():
         raise BagError(path, 'no such file or directory')
     if path.is_dir():
         meta = path / 'metadata.yaml'
-        if meta.is_file():
-            try:
-                info = yaml.load(meta.read_text(), Loader=_YAML_LOADER)
-                files = info['rosbag2_bagfile_information']['relative_file_paths']
-                storage = info['rosbag2_bagfile_information']['storage_identifier']
-            except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as err:
-                raise BagError(path, f'unreadable metadata.yaml ({type(err).__name__}: '
-                                     f'{err})') from None
-            if storage != 'mcap' or len(files) != 1:
-                raise BagError(path, f'not a one-file MCAP bag (storage {storage!r}, '
-                                     f'{len(files)} files)')
-            mcap = path / pathlib.PurePath(str(files[0])).name
-            if not mcap.is_file():
+        if meta.exists():
+            files = _metadata_files(path, meta)
+            mcap = path / pathlib.PurePath(files[0]).name
+            if not mcap.exists():
                 raise BagError(path, f'metadata.yaml names {mcap.name}, which is missing')
+            _regular(mcap, path, 'bag file', MAX_BAG_BYTES)
             return mcap
         mcaps = sorted(path.glob('*.mcap'))
         if len(mcaps) == 1:
+            _regular(mcaps[0], path, 'bag file', MAX_BAG_BYTES)
             log.warning('%s has no metadata.yaml; reading %s directly', path, mcaps[0].name)
             return mcaps[0]
         raise BagError(path, 'not a bag (no metadata.yaml and no single .mcap file)')
+    _regular(path, path.parent, 'bag file', MAX_BAG_BYTES)
     try:
         with path.open('rb') as f:
             magic = f.read(8)
@@ -135,12 +169,13 @@ def read_poses(path, topic: str | None = None):
     ``topic``: the pose topic; None finds it (module docstring, ``pose_topic_of``).
     t_ns are the bag's log times, ascending. layout is decoded from the first message on
     the markers topic beside the pose topic (``markers_topics_of``) when the bag has it.
-    The MCAP is read with mcap's reader (its index when the file has a summary, a linear
-    scan otherwise, e.g. after a crash) and the CDR decoded by rosbags' Jazzy type store.
+    The MCAP is read in one pass with mcap's stream reader, each chunk checked before it is
+    opened (``demo_recorder.mcap_read``: at most MAX_BAG_BYTES unpacked in all), and the CDR
+    decoded by rosbags' Jazzy type store. The poses must be in frame ``map`` and their header
+    stamps must not run backwards in log-time order.
     Raises BagError on any problem.
     """
-    from mcap.reader import make_reader
-
+    from demo_recorder.mcap_read import ChunkBoundError, messages
     from drone_sim.arena import LayoutError
     from drone_sim.ros_msgs import markers_layout
 
@@ -159,7 +194,7 @@ def read_poses(path, topic: str | None = None):
     by_topic, marks, types = {}, {}, {}
     try:
         with mcap.open('rb') as f:
-            for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            for schema, channel, message in messages(f, MAX_BAG_BYTES):
                 msgtype = schema.name if schema is not None else '(no schema)'
                 types.setdefault(channel.topic, msgtype)
                 if msgtype == POSE_TYPE:
@@ -180,10 +215,17 @@ def read_poses(path, topic: str | None = None):
                                  f'expected {POSE_TYPE}')
         poses = sorted(by_topic[topic], key=lambda p: p[0])
         times = [t for t, _ in poses]
-        xyz = []
-        for _, data in poses:
-            p = ts.deserialize_cdr(data, POSE_TYPE).pose.position
+        xyz, stamps = [], []
+        for k, (_, data) in enumerate(poses):
+            msg = ts.deserialize_cdr(data, POSE_TYPE)
+            wrong_frame = frame_problem(msg.header.frame_id)
+            if wrong_frame:
+                raise BagError(path, f'pose {k} on {topic} has {wrong_frame} (the arena '
+                                     f'frame; docs/real-systems.md says how to convert)')
+            p = msg.pose.position
             xyz.append((p.x, p.y, p.z))
+            stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+        check_stamps(path, topic, stamps)
         layout = None
         where = next((t for t in markers_topics_of(topic) if t in marks), None)
         if where is not None:
@@ -193,10 +235,27 @@ def read_poses(path, topic: str | None = None):
                 raise BagError(path, f'bad layout on {where}: {err}') from None
     except BagError:
         raise
+    except ChunkBoundError as err:
+        raise BagError(path, str(err)) from None
     except Exception as err:  # mcap/CDR errors of every kind mean a damaged file
         kind = type(err).__name__
         raise BagError(path, f'truncated or corrupt MCAP ({kind}: {err})') from None
     return np.asarray(times, dtype=np.int64), np.asarray(xyz, dtype=float).reshape(-1, 3), layout
+
+
+def check_stamps(path, topic: str, stamps) -> None:
+    """Raise BagError when the header stamps (ns, in log-time order) run backwards: the
+    bag's log times and its poses' own times disagree on the order of the flight. A stream
+    with no stamps (all zero) is taken in log-time order."""
+    st = np.asarray(stamps, dtype=np.int64)
+    if len(st) < 2 or not st.any():
+        return
+    back = np.diff(st) < 0
+    if back.any():
+        k = int(np.argmax(back)) + 1
+        raise BagError(path, f'pose {k} on {topic} is stamped {(st[k - 1] - st[k]) / 1e9:.3f} s '
+                             'before the pose logged ahead of it: its header stamps and the '
+                             "bag's log times disagree on the order of the flight")
 
 
 def check_poses(path, xyz: np.ndarray) -> None:
@@ -273,8 +332,10 @@ def load_demonstration(path, n_headings: int = DEFAULT_N_HEADINGS,
     gap is logged as a warning (one line: ``Cleaning.summary``), the rest at info level.
 
     Raises BagError (one line naming the file and the problem) for a missing path, a
-    non-bag, a truncated or corrupt MCAP, a missing pose topic or one of the wrong type,
-    fewer than two poses, NaN poses, poses outside the arena, and a demonstration that cannot
+    non-bag, a FIFO or other non-regular file, a file or chunks past MAX_BAG_BYTES, a
+    truncated or corrupt MCAP, a missing pose topic or one of the wrong type, poses in a
+    frame other than ``map`` or stamped backwards, fewer than two poses, NaN poses, poses
+    outside the arena, and a demonstration that cannot
     be used (module docstring: a gap over 1 m, a hull in a wall or the known obstacle, a
     flight without a layout that ends where it started).
     """

@@ -48,6 +48,7 @@ import numpy as np
 
 from demo_recorder.bag import POSE_TOPIC, typestore
 from demo_recorder.loader import (
+    MAX_BAG_BYTES,
     BagError,
     _mcap_file,
     check_poses,
@@ -111,7 +112,7 @@ def read_plans(path, topic: str | None = None) -> list[tuple[int, np.ndarray]]:
     /planner/path (``topic``: the pose topic, None finds it as read_poses does). Raises
     BagError on a damaged file or message.
     """
-    from mcap.reader import make_reader
+    from demo_recorder.mcap_read import messages
 
     path = pathlib.Path(path)
     ts = typestore()
@@ -119,7 +120,7 @@ def read_plans(path, topic: str | None = None) -> list[tuple[int, np.ndarray]]:
     types: dict[str, str] = {}
     try:
         with _mcap_file(path).open('rb') as f:
-            for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            for schema, channel, message in messages(f, MAX_BAG_BYTES):
                 types.setdefault(channel.topic, schema.name if schema is not None else '')
                 if schema is not None and schema.name == PLAN_TYPE:
                     found.setdefault(channel.topic, []).append((message.log_time, message.data))
