@@ -2,8 +2,8 @@
 installed node commands, at each stage of their work: each exits within seconds, in one line.
 
 `adapt` importing, reading its bag or adapting, and spinning after its plan; `sim` spinning
-(`record`: tests/test_record.py). The `--ros-args --params-file` that rcl could not use is one line too. The
-commands' statuses are in docs/reliability.md.
+(`record`: tests/test_record.py). A `--ros-args --params-file` that rcl could not use is
+one line too. The commands' statuses are in docs/reliability.md.
 """
 
 from __future__ import annotations
