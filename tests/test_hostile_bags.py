@@ -53,20 +53,20 @@ def refused(path, words: str) -> str:
 def test_a_fifo_is_refused_where_a_bag_file_goes(tmp_path):
     bare = tmp_path / 'bare.mcap'
     os.mkfifo(bare)
-    refused(bare, 'is not a regular file')
+    refused(bare, 'not a regular file')
     folder = tmp_path / 'folder'
     folder.mkdir()
     os.mkfifo(folder / 'folder_0.mcap')
-    refused(folder, 'is not a regular file')
+    refused(folder, 'not a regular file')
     named = good_bag(tmp_path / 'named')
     mcap = next(named.glob('*.mcap'))
     mcap.unlink()
     os.mkfifo(mcap)
-    refused(named, 'is not a regular file')
+    refused(named, 'not a regular file')
     meta = good_bag(tmp_path / 'meta') / 'metadata.yaml'
     meta.unlink()
     os.mkfifo(meta)
-    refused(meta.parent, 'metadata metadata.yaml is not a regular file')
+    refused(meta.parent, 'metadata metadata.yaml: not a regular file')
 
 
 def test_adapt_refuses_a_fifo_bag_in_one_line(tmp_path):
@@ -74,7 +74,7 @@ def test_adapt_refuses_a_fifo_bag_in_one_line(tmp_path):
     out = subprocess.run([str(executable('micrl_planner', 'adapt')), str(tmp_path / 'f.mcap'),
                           '--once'], capture_output=True, text=True, timeout=60, env=ros_env())
     assert out.returncode == 2 and out.stderr.count('\n') == 1, out.stderr
-    assert 'is not a regular file' in out.stderr
+    assert 'not a regular file' in out.stderr
 
 
 @pytest.mark.parametrize('value', ['null', '7', '{a: 1}', '[7]'])

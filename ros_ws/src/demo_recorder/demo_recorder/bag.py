@@ -384,12 +384,22 @@ def bag_files(path) -> list[pathlib.Path]:
 def bag_sha256(path) -> str:
     """SHA-256 (hex) of a bag directory: over each file, sorted by name, as name NUL bytes NUL.
 
-    This is the checksum stored per bag in a dataset manifest.
+    This is the checksum stored per bag in a dataset manifest. Files are read 1 MiB at a
+    time; one over MAX_BAG_BYTES is a ValueError (InputFileError) before it is read.
     """
+    from demo_recorder.mcap_read import MAX_BAG_BYTES
+    from drone_sim.files import InputFileError, check_regular
+
     h = hashlib.sha256()
     for f in bag_files(path):
+        try:
+            check_regular(f, MAX_BAG_BYTES)
+        except InputFileError as err:
+            raise InputFileError(f'{f.name}: {err}') from None
         h.update(f.name.encode() + b'\0')
-        h.update(f.read_bytes())
+        with f.open('rb') as src:
+            while block := src.read(2**20):
+                h.update(block)
         h.update(b'\0')
     return h.hexdigest()
 
@@ -406,11 +416,16 @@ def recover_bag(src, dst) -> int:
     from rosbags.rosbag2.metadata import parse_qos
 
     from demo_recorder.mcap_read import MAX_BAG_BYTES, records
+    from drone_sim.files import InputFileError, check_regular
 
     src = pathlib.Path(src)
     mcaps = sorted(src.glob('*.mcap')) if src.is_dir() else [src]
     if len(mcaps) != 1 or not mcaps[0].is_file():
         raise FileNotFoundError(f'{src}: no single .mcap file to recover')
+    try:
+        check_regular(mcaps[0], MAX_BAG_BYTES)
+    except InputFileError as err:
+        raise FileNotFoundError(f'{mcaps[0]}: {err}') from None
     schemas, channels, conns = {}, {}, {}
     copied = 0
     with mcaps[0].open('rb') as f, BagWriter(dst, flush_period_s=None) as out:

@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import logging
 import pathlib
-import stat
 
 import numpy as np
 import yaml
@@ -56,6 +55,7 @@ from demo_recorder.mcap_read import MAX_BAG_BYTES
 from drone_sim.arena import ARENA, DEFAULT_N_HEADINGS, headings, nearest_heading
 from drone_sim.episode import Demonstration
 from drone_sim.errors import MicrlError
+from drone_sim.files import InputFileError, check_regular, read_regular
 from drone_sim.interfaces import frame_problem
 
 log = logging.getLogger(__name__)
@@ -79,24 +79,19 @@ def _regular(path: pathlib.Path, where: pathlib.Path, what: str, limit: int) -> 
     """BagError unless ``path`` is a regular file (not a FIFO, device or folder: reading
     one could block or never end) of at most ``limit`` bytes."""
     try:
-        st = path.stat()
-    except OSError as err:
-        raise BagError(where, f'{what} {path.name}: {err.strerror}') from None
-    if not stat.S_ISREG(st.st_mode):
-        raise BagError(where, f'{what} {path.name} is not a regular file')
-    if st.st_size > limit:
-        raise BagError(where, f'{what} {path.name} holds {st.st_size} bytes, more than the '
-                              f'{limit} read')
+        check_regular(path, limit)
+    except InputFileError as err:
+        raise BagError(where, f'{what} {path.name}: {err}') from None
 
 
 def _metadata_files(path: pathlib.Path, meta: pathlib.Path) -> list:
     """The relative_file_paths of a bag's metadata.yaml, checked to be one MCAP file."""
     _regular(meta, path, 'metadata', MAX_METADATA_BYTES)
     try:
-        info = yaml.load(meta.read_text(), Loader=_YAML_LOADER)
+        info = yaml.load(read_regular(meta, MAX_METADATA_BYTES).decode(), Loader=_YAML_LOADER)
         files = info['rosbag2_bagfile_information']['relative_file_paths']
         storage = info['rosbag2_bagfile_information']['storage_identifier']
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError,
+    except (InputFileError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError,
             RecursionError) as err:
         raise BagError(path, f'unreadable metadata.yaml ({type(err).__name__}: '
                              f'{err})') from None
@@ -129,7 +124,7 @@ def _mcap_file(path: pathlib.Path) -> pathlib.Path:
             log.warning('%s has no metadata.yaml; reading %s directly', path, mcaps[0].name)
             return mcaps[0]
         raise BagError(path, 'not a bag (no metadata.yaml and no single .mcap file)')
-    _regular(path, path.parent, 'bag file', MAX_BAG_BYTES)
+    _regular(path, path, 'bag file', MAX_BAG_BYTES)
     try:
         with path.open('rb') as f:
             magic = f.read(8)

@@ -42,6 +42,7 @@ from demo_recorder.bag import STEP_PERIOD_NS
 from demo_recorder.loader import BagError
 from drone_sim import style
 from drone_sim.arena import ARENA, Layout, scene
+from drone_sim.files import read_regular
 
 #: method → RGB, FALLBACK, colour names, contacts: drone_sim.style (one palette for every figure
 #: and view). Labels come from the results file ("labels", written by `evaluate` from its
@@ -60,12 +61,18 @@ _CMAPS = {
 _LEGEND_X = ARENA.x_max + 0.8           # the in-view legend's column, right of the arena (m)
 
 
+#: The largest results.json read (bytes).
+MAX_RESULTS_BYTES = 256 * 2**20
+
+
 def read_results(path) -> dict:
     """An `evaluate` results.json (micrl_planner.cli.evaluate's format): needs episodes[] with
     path and layout."""
     path = pathlib.Path(path)
     try:
-        data = json.loads(path.read_text())
+        if not path.exists():
+            raise FileNotFoundError(path)
+        data = json.loads(read_regular(path, MAX_RESULTS_BYTES))
         episodes = data['episodes']
         for e in episodes:
             Layout(goal=tuple(e['layout']['goal']), obstacle=tuple(e['layout']['obstacle']))
@@ -74,7 +81,7 @@ def read_results(path) -> dict:
                 raise ValueError(f'episode path of shape {p.shape}, expected (T, 3)')
     except FileNotFoundError:
         raise BagError(path, 'no such file') from None
-    except (OSError, ValueError, KeyError, TypeError) as err:
+    except (OSError, ValueError, KeyError, TypeError, RecursionError) as err:
         raise BagError(path, f'not a usable results file ({type(err).__name__}: {err})') \
             from None
     return data

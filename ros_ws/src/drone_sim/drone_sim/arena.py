@@ -162,7 +162,19 @@ class Layout:
 
     @classmethod
     def from_dict(cls, d: dict) -> 'Layout':
+        """The layout of ``to_dict``'s form; LayoutError unless goal and obstacle are each a
+        list of two numbers."""
+        for key in ('goal', 'obstacle'):
+            v = d.get(key) if isinstance(d, dict) else None
+            if not (isinstance(v, list | tuple) and len(v) == 2
+                    and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)):
+                raise LayoutError(f'{key} must be a list of two numbers [x, y], got {v!r}')
         return cls(goal=tuple(d['goal']), obstacle=tuple(d['obstacle']))
+
+    def same_as(self, other: 'Layout', atol: float = 1e-6) -> bool:
+        """Whether ``other`` has this goal and obstacle within ``atol`` metres."""
+        return bool(np.allclose(self.goal + self.obstacle, other.goal + other.obstacle,
+                                rtol=0.0, atol=atol))
 
 
 def goal_box_around(x: float, y: float) -> tuple[float, float, float, float]:

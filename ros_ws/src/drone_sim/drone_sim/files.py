@@ -1,12 +1,18 @@
-"""Writing an output whole or not at all, without following what someone planted beside it.
+"""Writing an output whole or not at all, without following what someone planted beside it;
+reading an input only when it is a regular file of bounded size.
 
     replace_atomically(path, data)   bytes or str → ``path``, via a new temporary file
+    check_regular(path, limit)       InputFileError unless a regular file of ≤ limit bytes
+    read_regular(path, limit)        its bytes, after check_regular
 
 The temporary file gets an unpredictable name in ``path``'s folder and is created with
 O_CREAT | O_EXCL | O_NOFOLLOW (``tempfile.mkstemp``), so a file or symbolic link planted at a
 predictable name (``path.tmp``) is never opened, followed or overwritten; it is renamed over
 ``path`` once complete (``os.replace``: atomic on one file system), and removed when writing
-fails, leaving the previous ``path`` as it was. No ROS, no numpy.
+fails, leaving the previous ``path`` as it was.
+
+An input that is a FIFO, a device (/dev/zero), a folder, or larger than its bound is refused
+before it is opened: opening a FIFO blocks, and reading a device never ends. No ROS, no numpy.
 """
 
 from __future__ import annotations
@@ -14,6 +20,40 @@ from __future__ import annotations
 import os
 import pathlib
 import tempfile
+
+
+class InputFileError(ValueError):
+    """An input file refused before it is read; str() is one line without the path."""
+
+
+def check_regular(path, limit: int) -> int:
+    """The size of ``path`` (symbolic links followed); InputFileError unless it is a regular
+    file of at most ``limit`` bytes."""
+    import stat
+
+    try:
+        st = os.stat(path)
+    except OSError as err:
+        raise InputFileError(err.strerror or type(err).__name__) from None
+    if not stat.S_ISREG(st.st_mode):
+        raise InputFileError('not a regular file')
+    if st.st_size > limit:
+        raise InputFileError(f'{st.st_size} bytes, more than the {limit} read')
+    return st.st_size
+
+
+def read_regular(path, limit: int) -> bytes:
+    """The bytes of ``path`` after :func:`check_regular`; never more than ``limit``."""
+    check_regular(path, limit)
+    try:
+        with open(path, 'rb') as f:
+            data = f.read(limit + 1)
+    except OSError as err:
+        raise InputFileError(err.strerror or type(err).__name__) from None
+    if len(data) > limit:
+        raise InputFileError(f'more than the {limit} bytes read')
+    return data
+
 
 #: the temporary files' names: ``.<name>.<random>.tmp`` in the destination's folder
 TMP_SUFFIX = '.tmp'

@@ -47,7 +47,7 @@ def tasks_from_manifest(manifest_path: str, n: int, n_headings: int,
     """The first ``n`` test bags of a manifest; only the bags of the indices in ``only`` are
     read (the others' tasks carry their layout and ``demo=None``)."""
     from demo_recorder.loader import load_demonstration
-    from demo_recorder.manifest import read_manifest
+    from demo_recorder.manifest import check_layout, read_manifest
 
     manifest = read_manifest(manifest_path, verify=True)   # every bag against its SHA-256
     root = pathlib.Path(manifest['root'])
@@ -57,10 +57,11 @@ def tasks_from_manifest(manifest_path: str, n: int, n_headings: int,
         if bag['role'] != 'test':
             continue
         i = len(out)
-        demo = (load_demonstration(root / bag['path'], n_headings=n_headings)
-                if _wanted(only, i) else None)
-        entry = layouts[bag['layout']]
-        layout = Layout(goal=tuple(entry['goal']), obstacle=tuple(entry['obstacle']))
+        layout = Layout.from_dict(layouts[bag['layout']])
+        demo = None
+        if _wanted(only, i):
+            demo = load_demonstration(root / bag['path'], n_headings=n_headings)
+            check_layout(manifest_path, bag['path'], layout, demo.layout)
         out.append(TestTask(str(bag['layout']), layout, demo))
         if len(out) == n:
             break

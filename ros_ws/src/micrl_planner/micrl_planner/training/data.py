@@ -85,7 +85,7 @@ def load_dataset(manifest, max_eval: int | None = None,
     Raises DataError (one line naming the file) for a missing, malformed or tampered dataset.
     """
     from demo_recorder.loader import BagError, load_demonstration
-    from demo_recorder.manifest import ManifestError, read_manifest
+    from demo_recorder.manifest import ManifestError, check_layout, read_manifest
 
     path = pathlib.Path(manifest)
     try:
@@ -98,10 +98,12 @@ def load_dataset(manifest, max_eval: int | None = None,
         bags.setdefault(b['layout'], {}).setdefault(b['role'], []).append(b['path'])
     train, test = [], []
 
-    def load(rel):
+    def load(rel, layout):
         try:
-            return load_demonstration(root / rel, n_headings=n_headings)
-        except BagError as exc:      # its message names the bag already
+            demo = load_demonstration(root / rel, n_headings=n_headings)
+            check_layout(path, rel, layout, demo.layout)
+            return demo
+        except (BagError, ManifestError) as exc:      # its message names the bag already
             raise DataError(str(exc).splitlines()[0]) from None
         except (OSError, ValueError) as exc:
             raise DataError(f'{root / rel}: {" ".join(str(exc).split())}') from None
@@ -115,10 +117,12 @@ def load_dataset(manifest, max_eval: int | None = None,
             ev = sorted(roles.get('eval', []))
             if max_eval is not None:
                 ev = ev[:max_eval]
-            train.append(TaskData(lay['id'], layout, [load(p) for p in roles.get('tr', [])],
-                                  [load(p) for p in ev]))
+            train.append(TaskData(lay['id'], layout,
+                                  [load(p, layout) for p in roles.get('tr', [])],
+                                  [load(p, layout) for p in ev]))
         else:
-            test.append(TaskData(lay['id'], layout, [load(p) for p in roles.get('test', [])]))
+            test.append(TaskData(lay['id'], layout,
+                                 [load(p, layout) for p in roles.get('test', [])]))
     if not train and not test:
         raise DataError(f'{path}: manifest lists no tasks')
     return Dataset(train_tasks=train, test_tasks=test, digest=demos_digest(train + test),
