@@ -104,15 +104,21 @@ def load_checkpoint(path, n_headings: int | None = None) -> tuple[dict, dict]:
     try:
         meta = json.loads(payload['metadata'])
         tensors = dict(payload['tensors'])
-    except (KeyError, TypeError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f'{path}: damaged metadata ({exc})') from None
-    if not all(isinstance(v, torch.Tensor) for v in tensors.values()):
-        raise CheckpointError(f'{path}: tensor table holds non-tensors')
+    except (KeyError, TypeError, ValueError, RecursionError) as exc:
+        first = (str(exc).splitlines() or [type(exc).__name__])[0][:160]
+        raise CheckpointError(f'{path}: damaged metadata ({type(exc).__name__}: {first})') \
+            from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f'{path}: damaged metadata (a JSON {type(meta).__name__}, not '
+                              'an object)')
+    if not all(isinstance(v, torch.Tensor) and v.layout == torch.strided
+               for v in tensors.values()):
+        raise CheckpointError(f'{path}: tensor table holds non-tensors or sparse tensors')
     here = arena_metadata(meta['n_headings'] if meta.get('n_headings') in SUPPORTED_N_HEADINGS
                           else DEFAULT_N_HEADINGS)
     if meta.get('arena') != here['arena']:
-        diff = sorted(k for k in here['arena']
-                      if meta.get('arena', {}).get(k) != here['arena'][k])
+        arena = meta['arena'] if isinstance(meta.get('arena'), dict) else {}
+        diff = sorted(k for k in here['arena'] if arena.get(k) != here['arena'][k])
         raise CheckpointError(f'{path}: made for another arena (differs in {", ".join(diff)})')
     if meta.get('headings') != here['headings']:
         raise CheckpointError(f'{path}: heading set does not match its n_headings')

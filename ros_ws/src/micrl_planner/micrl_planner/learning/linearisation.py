@@ -15,6 +15,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import torch
 
+from drone_sim.errors import MicrlError
+
 log = logging.getLogger(__name__)
 
 
@@ -174,7 +176,20 @@ class _Factor:
 _STALE_SOLVES = 2
 
 
+class SolverError(MicrlError):
+    """The soft Bellman system cannot be solved (its matrix is singular or not finite): a
+    reward or cost so large that the policy's exponentials overflow."""
+
+
 def _splu(M: sp.csc_matrix):
-    """SuperLU of a strictly diagonally dominant M: symmetric ordering, diagonal pivots."""
-    return spla.splu(M, permc_spec='MMD_AT_PLUS_A', diag_pivot_thresh=0.0,
-                     options=dict(SymmetricMode=True))
+    """SuperLU of a strictly diagonally dominant M: symmetric ordering, diagonal pivots;
+    SolverError (one line) when M is not finite or is singular."""
+    if not np.isfinite(M.data).all():
+        raise SolverError('the soft Bellman system is not finite (the reward or cost '
+                          'overflowed)')
+    try:
+        return spla.splu(M, permc_spec='MMD_AT_PLUS_A', diag_pivot_thresh=0.0,
+                         options=dict(SymmetricMode=True))
+    except RuntimeError as err:
+        raise SolverError(f'the soft Bellman system is singular ({err}): the reward or cost '
+                          'overflowed') from None

@@ -37,6 +37,13 @@ __all__ = ['NetConfig', 'RewardNet', 'CostNet', 'encode', 'params', 'flatten', '
 N_INPUTS = 6
 
 
+#: Bounds on a network a configuration may ask for (checked when it is built): hidden layers,
+#: units per layer, the output bound C and |init_bias| (the shipped nets: 2 × 64, C ≤ 50).
+MAX_DEPTH = 8
+MAX_WIDTH = 1024
+MAX_BOUND = 1e3
+
+
 @dataclasses.dataclass(frozen=True)
 class NetConfig:
     """Architecture and output bound of one network.
@@ -55,13 +62,17 @@ class NetConfig:
     fourier: int = 0
 
     def __post_init__(self):
-        if not (self.bound > self.floor >= 0.0):
-            raise ValueError(f'need bound > floor >= 0, got bound={self.bound}, '
-                             f'floor={self.floor}')
+        if not (MAX_BOUND >= self.bound > self.floor >= 0.0):       # False for NaN too
+            raise ValueError(f'need {MAX_BOUND:g} >= bound > floor >= 0, got '
+                             f'bound={self.bound}, floor={self.floor}')
+        if not abs(self.init_bias) <= MAX_BOUND:
+            raise ValueError(f'init_bias must lie in ±{MAX_BOUND:g}, got {self.init_bias}')
         if not 0 <= int(self.fourier) <= 8:
             raise ValueError(f'fourier octaves must lie in [0, 8], got {self.fourier}')
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
-            raise ValueError(f'hidden widths must be positive, got {self.hidden}')
+        if not 1 <= len(self.hidden) <= MAX_DEPTH \
+                or any(not 1 <= int(h) <= MAX_WIDTH for h in self.hidden):
+            raise ValueError(f'hidden must be 1 to {MAX_DEPTH} widths in [1, {MAX_WIDTH}], got '
+                             f'{tuple(self.hidden)[:10]}{" ..." if len(self.hidden) > 10 else ""}')
         object.__setattr__(self, 'hidden', tuple(int(h) for h in self.hidden))
 
     @property

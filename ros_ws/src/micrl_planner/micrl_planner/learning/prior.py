@@ -101,6 +101,9 @@ class Prior:
     def load(cls, path, n_headings: int | None = None) -> 'Prior':
         """The prior in ``path``, checked before use (``check``); CheckpointError otherwise."""
         tensors, meta = ck.load_checkpoint(path, n_headings)
+        if not (isinstance(meta.get('method'), str) and isinstance(meta.get('config'), dict)):
+            raise ck.CheckpointError(f'{path}: damaged metadata (method must be a name and '
+                                     'config an object)')
         try:
             prior = cls(method=meta['method'], theta=tensors['theta'], omega=tensors['omega'],
                         config=meta['config'], metadata=meta, log_step=tensors.get('log_step'))

@@ -7,7 +7,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
-__all__ = ['MetaConfig', 'IcrlConfig', 'MAX_BUDGET', 'MAX_MARGIN']
+__all__ = ['MetaConfig', 'IcrlConfig', 'MAX_BUDGET', 'MAX_MARGIN', 'MAX_K', 'MAX_ITERATIONS',
+           'MAX_STEP', 'MAX_LAM']
 
 #: The most solver calls ``adapt --budget`` and ``evaluate --budget`` accept (ICRL's default
 #: adaptation is 101 calls; a larger number is refused in one line rather than overflowing).
@@ -15,12 +16,31 @@ MAX_BUDGET = 100_000
 #: The widest planning margin (m) by which the learned cost and the walls may be grown before
 #: planning (``adapt --margin``, ``evaluate --margin``, a prior's config['plan']['margin']).
 MAX_MARGIN = 1.0
+#: Bounds on what a configuration (a prior's, or train's options) may ask for, checked when it
+#: is built, before any work: K (lower-level steps + 1), ICRL's upper iterations and their
+#: solves in all (≤ MAX_BUDGET), every step size, the proximal weight λ, the batch.
+MAX_K = 1001
+MAX_ITERATIONS = 1000
+MAX_STEP = 1.0
+MAX_LAM = 1e3
+MAX_BATCH = 10_000
+
+
+def _int_in(value, low: int, high: int) -> bool:
+    """Whether ``value`` is an integer (not a bool) in [low, high]."""
+    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
 
 
 def _finite_at_least(value, low: float) -> bool:
     """Whether ``value`` is a finite real number ≥ ``low`` (False for NaN, ∞, bools, text)."""
     return (isinstance(value, int | float) and not isinstance(value, bool)
             and math.isfinite(value) and value >= low)
+
+
+def _check_steps(config, names) -> None:
+    for name in names:
+        if getattr(config, name) > MAX_STEP:
+            raise ValueError(f'{name} must be at most {MAX_STEP:g}, got {getattr(config, name)}')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,10 +80,10 @@ class MetaConfig:
     implicit: str = 'gd'
 
     def __post_init__(self):
-        if self.K < 1:
-            raise ValueError(f'K must be ≥ 1, got {self.K}')
-        if self.batch < 1:
-            raise ValueError(f'batch must be ≥ 1, got {self.batch}')
+        if not _int_in(self.K, 1, MAX_K):
+            raise ValueError(f'K must be an integer in [1, {MAX_K}], got {self.K!r}')
+        if not _int_in(self.batch, 1, MAX_BATCH):
+            raise ValueError(f'batch must be an integer in [1, {MAX_BATCH}], got {self.batch!r}')
         if self.optimizer not in ('sgd', 'adam'):
             raise ValueError(f'optimizer must be sgd or adam, got {self.optimizer!r}')
         if self.lower not in ('gd', 'adam', 'msgd'):
@@ -75,6 +95,9 @@ class MetaConfig:
         for name in ('alpha', 'lam', 'tau', 'beta', 'lr_theta', 'lr_omega', 'lr_steps', 'clip'):
             if not _finite_at_least(getattr(self, name), 0.0):        # NaN and ∞ too
                 raise ValueError(f'{name} must be a finite number ≥ 0, got {getattr(self, name)}')
+        _check_steps(self, ('alpha', 'tau', 'beta', 'lr_theta', 'lr_omega', 'lr_steps', 'delta'))
+        if self.lam > MAX_LAM:
+            raise ValueError(f'lam must be at most {MAX_LAM:g}, got {self.lam}')
         if not (_finite_at_least(self.delta, 0.0) and self.delta > 0):
             raise ValueError(f'delta must be a finite number > 0, got {self.delta}')
 
@@ -97,10 +120,20 @@ class IcrlConfig:
     lower: str = 'adam'
 
     def __post_init__(self):
-        if self.K < 2:
-            raise ValueError('ICRL needs K ≥ 2 (at least one lower-level step)')
+        if not _int_in(self.K, 2, MAX_K):
+            raise ValueError(f'ICRL needs K an integer in [2, {MAX_K}] (at least one lower-level '
+                             f'step), got {self.K!r}')
+        if not _int_in(self.iterations, 0, MAX_ITERATIONS):
+            raise ValueError(f'iterations must be an integer in [0, {MAX_ITERATIONS}], got '
+                             f'{self.iterations!r}')
+        if self.iterations * (self.K - 1) > MAX_BUDGET:
+            raise ValueError(f'iterations × (K − 1) = {self.iterations * (self.K - 1)} solves, '
+                             f'more than {MAX_BUDGET}')
         for name in ('lr_theta', 'tau', 'lam'):
             if not _finite_at_least(getattr(self, name), 0.0):
                 raise ValueError(f'{name} must be a finite number ≥ 0, got {getattr(self, name)}')
+        _check_steps(self, ('lr_theta', 'tau'))
+        if self.lam > MAX_LAM:
+            raise ValueError(f'lam must be at most {MAX_LAM:g}, got {self.lam}')
         if self.lower not in ('adam', 'gd'):
             raise ValueError(f"lower must be 'adam' or 'gd', got {self.lower!r}")
