@@ -121,3 +121,43 @@ def test_a_singular_or_non_finite_bellman_system_is_one_line():
         _splu(sp.csc_matrix(np.zeros((3, 3))))
     with pytest.raises(SolverError, match='not finite'):
         _splu(sp.csc_matrix(np.diag([1.0, np.nan, 1.0])))
+
+
+def _damaged_entries():
+    def put(path, tensors=None, meta=None):
+        t, m = ck.load_checkpoint(path)
+        t.update(tensors or {})
+        m.update(meta or {})
+        payload = torch.load(path, weights_only=True)
+        payload['metadata'] = json.dumps(m)
+        payload['tensors'] = t
+        torch.save(payload, path)
+    return {
+        'no config': lambda p: put(p, meta={'config': None}),
+        'config a list': lambda p: put(p, meta={'config': [1]}),
+        'solver calls text': lambda p: put(p, meta={'solver_calls': 'x'}),
+        'theta short': lambda p: put(p, tensors={'theta': ck.load_checkpoint(p)[0]['theta'][:3]}),
+        'theta NaN': lambda p: put(p, tensors={
+            'theta': torch.full_like(ck.load_checkpoint(p)[0]['theta'], float('nan'))}),
+        'goal box': lambda p: put(p, meta={'goal_box': [1, 2]}),
+        'adapt_s NaN': lambda p: put(p, meta={'adapt_s': float('nan')}),
+        'garbage': lambda p: p.write_bytes(b'garbage'),
+    }
+
+
+@pytest.mark.parametrize('damage', list(_damaged_entries()))
+def test_a_damaged_cache_entry_is_adapted_again(tmp_path, tiny_dataset, damage, caplog):
+    from micrl_planner.evaluation.cache import adapt_cached
+    from micrl_planner.evaluation.tasks import tasks_from_manifest
+    from micrl_planner.learning.methods import load_default_prior
+
+    task = tasks_from_manifest(str(tiny_dataset), 1, 8)[0]
+    prior = load_default_prior('meta-irl')
+    first, _ = adapt_cached('meta-irl', task, prior, None, 0, tmp_path)
+    (entry,) = tmp_path.glob('meta-irl-*.pt')
+    _damaged_entries()[damage](entry)
+    again, _ = adapt_cached('meta-irl', task, prior, None, 0, tmp_path)
+    assert torch.equal(again.theta, first.theta) and torch.equal(again.eta, first.eta)
+    assert 'damaged cache entry' in caplog.text or 'refused' in caplog.text, caplog.text
+    third, _ = adapt_cached('meta-irl', task, prior, None, 0, tmp_path)   # overwritten: whole
+    assert torch.equal(third.theta, first.theta)

@@ -49,6 +49,36 @@ def cache_key(method: str, task: TestTask, prior, budget, seed: int) -> str:
     return _digest(method, budget, seed, *demo_parts, *prior_parts)
 
 
+def _stored(path: pathlib.Path, key: str, plan: dict, build):
+    """(model, seconds) of the cache entry at ``path`` when it is whole and of ``key``, else
+    None: a missing, unreadable or damaged entry (wrong fields, shapes or types, values that
+    are not finite) is logged and adapted again, then overwritten."""
+    import torch
+
+    from drone_sim.errors import MicrlError
+    from micrl_planner.learning import checkpoint as ck
+
+    if not path.is_file():
+        return None
+    try:
+        tensors, meta = ck.load_checkpoint(path)
+        if meta.get('key') != key:
+            return None
+        if not all(torch.isfinite(tensors[k]).all() for k in ('theta', 'eta')):
+            raise ValueError('theta or eta is not finite')
+        config = {k: v for k, v in meta['config'].items() if k != 'plan'}
+        if plan:
+            config['plan'] = plan
+        seconds = float(meta['adapt_s'])
+        if not (np.isfinite(seconds) and seconds >= 0):
+            raise ValueError(f'adapt_s {seconds}')
+        return build(config, tensors, meta), seconds
+    except (MicrlError, KeyError, TypeError, ValueError, AttributeError, RuntimeError) as exc:
+        log.warning('%s: damaged cache entry, adapting again (%s: %s)', path,
+                    type(exc).__name__, ' '.join(str(exc).split())[:160])
+        return None
+
+
 def adapt_cached(method: str, task: TestTask, prior, budget, seed: int,
                  cache: pathlib.Path | None):
     """``methods.adapt`` on the task's demonstrations, or its stored result from ``cache``.
@@ -63,18 +93,10 @@ def adapt_cached(method: str, task: TestTask, prior, budget, seed: int,
         plan = {} if prior is None else prior.config.get('plan', {})
         key = cache_key(method, task, prior, budget, seed)
         path = cache / f'{method}-{task.task_id}-{key[:16]}.pt'
-        try:
-            tensors, meta = ck.load_checkpoint(path) if path.is_file() else ({}, {})
-        except ck.CheckpointError as exc:     # unreadable: adapt again and overwrite it
-            log.warning('%s', exc)
-            meta = {}
-        if meta.get('key') == key:
-            config = {k: v for k, v in meta['config'].items() if k != 'plan'}
-            if plan:
-                config['plan'] = plan
-            model = rebuild(method, config, tensors['theta'], tensors['eta'],
-                            meta['goal_box'], meta['solver_calls'] - 1)
-            return model, float(meta['adapt_s'])
+        stored = _stored(path, key, plan, lambda c, t, m: rebuild(
+            method, c, t['theta'], t['eta'], m['goal_box'], m['solver_calls'] - 1))
+        if stored is not None:
+            return stored
     t0 = time.perf_counter()
     model = adapt(method, task.demos, prior, budget=budget, seed=seed)
     secs = time.perf_counter() - t0
