@@ -171,6 +171,10 @@ def test_bad_bag_exits_2_with_one_line(bags, case, words):
     (['--start', '0.9,4.3'], ['--start', "into the bag's obstacle"]),   # hull, not centre
     (['--budget', '99999999999999999999999'], ['budget must lie in [0, 100000]']),
     (['--method', 'bc'], ['invalid choice']),
+    (['--seed', '-1'], ['seed must lie in [0, 4294967295]']),
+    (['--seed', str(2**63)], ['seed must lie in [0, 4294967295]']),
+    (['--ros-args', '-p', f'seed:={2**40}'], ['seed must lie in [0, 4294967295]']),
+    (['--mavlink', '/etc/passwd'], ['/etc/passwd', 'not a serial device']),
     (['--margin', '1.5'], ['margin must lie in [0, 1] m']),
     (['--ros-args', '-p', 'margin:=-0.5'], ["margin must be -1 (the method's)"]),
     (['--mavlink', 'udpout:127.0.0.1'], ['MAVLink URL must be']),

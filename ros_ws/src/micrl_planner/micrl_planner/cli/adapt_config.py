@@ -77,6 +77,8 @@ class AdaptConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise AdaptError(f'adapt: {name} must be a finite number ≥ 0, got {v!r}')
+        if not 0 <= self.seed <= MAX_SEED:
+            raise AdaptError(f'adapt: seed must lie in [0, {MAX_SEED}], got {self.seed}')
         if not 0 <= self.budget <= MAX_BUDGET:
             raise AdaptError(f'adapt: budget must lie in [0, {MAX_BUDGET}] solver calls, '
                              f'got {self.budget}')
@@ -190,7 +192,8 @@ def _in_range(name: str, cast, noun: str, hi, unit: str):
         except ValueError:
             raise argparse.ArgumentTypeError(f'{name} must be {noun}, got {text!r}') from None
         if not 0 <= value <= hi:                       # False for NaN too
-            raise argparse.ArgumentTypeError(f'{name} must lie in [0, {hi:g}]{unit}, '
+            top = f'{hi:g}' if cast is float else f'{hi}'
+            raise argparse.ArgumentTypeError(f'{name} must lie in [0, {top}]{unit}, '
                                              f'got {text}')
         return value
     return parse
@@ -198,6 +201,9 @@ def _in_range(name: str, cast, noun: str, hi, unit: str):
 
 _margin = _in_range('margin', float, 'metres', MAX_MARGIN, ' m')
 _budget = _in_range('budget', int, 'a whole number', MAX_BUDGET, ' solver calls')
+#: Seeds are 32-bit, as train's and fly's.
+MAX_SEED = 2**32 - 1
+_seed = _in_range('seed', int, 'a whole number', MAX_SEED, '')
 
 
 def _origin_value(name: str):
@@ -278,7 +284,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--once', action='store_true',
                    help='publish one plan, keep it latched linger_s, exit (default: keep '
                         f're-planning from {absolute(POSE_TOPIC)})')
-    p.add_argument('--seed', type=int, metavar='N',
+    p.add_argument('--seed', type=_seed, metavar='N',
                    help=f'seed of the adaptation (default: {c.seed})')
     p.add_argument('--budget', type=_budget, metavar='N',
                    help="adaptation solver calls (default: the method's own; M-ICRL: the "

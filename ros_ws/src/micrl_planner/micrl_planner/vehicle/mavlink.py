@@ -24,6 +24,7 @@ import dataclasses
 import logging
 import math
 import os
+import stat
 import time
 
 import numpy as np
@@ -149,6 +150,9 @@ def parse_url(url: str) -> LinkUrl:
         device, _, baud = text.partition(',')
         if baud and (not baud.isdigit() or int(baud) <= 0):
             raise MavlinkError(f'{url}: bad baud rate {baud!r}')
+        if os.path.exists(device) and not stat.S_ISCHR(os.stat(device).st_mode):
+            raise MavlinkError(f'{url}: {device} is not a serial device (a character device '
+                               'such as /dev/ttyACM0)')
         return LinkUrl('serial', device=device, baud=int(baud) if baud else 115200)
     raise MavlinkError(f'{url}: {usage}')
 
