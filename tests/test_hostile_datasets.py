@@ -98,6 +98,10 @@ def test_manifest_files_that_block_never_end_or_nest(ds, make, phrase):
     (lambda m: m['bags'][0].update(layout=['x']), 'must be strings'),
     (lambda m: m['bags'][0].update(path=7), 'must be strings'),
     (lambda m: m.update(layouts=m['layouts'] * 5000), 'at most 10000'),
+    (lambda m: m.update(n_headings='x'), "field 'n_headings' is not int"),
+    (lambda m: m.update(n_headings=7), 'n_headings 7, this reader knows 8, 16'),
+    (lambda m: m.update(mode={'a': 1}), "field 'mode' is not str"),
+    (lambda m: m.update(train_tasks={}), "field 'train_tasks' is not int"),
 ])
 def test_fields_of_the_wrong_type_or_count(ds, change, phrase):
     edit(ds, change)

@@ -28,7 +28,7 @@ import json
 import pathlib
 
 from demo_recorder.bag import bag_sha256
-from drone_sim.arena import Layout, LayoutError
+from drone_sim.arena import DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS, Layout, LayoutError
 from drone_sim.errors import MicrlError
 from drone_sim.files import InputFileError, read_regular
 
@@ -110,6 +110,13 @@ def read_manifest(path, allow_incomplete: bool = False, verify: bool = False) ->
     for key, kind in (('seed', int), ('layouts', list), ('bags', list), ('complete', bool)):
         if not isinstance(data.get(key), kind):
             _fail(path, f'field {key!r} missing or not {kind.__name__}')
+    for key, kind in (('mode', str), ('eval_starts', str), ('n_headings', int),
+                      ('train_tasks', int), ('eval_demos', int), ('test_tasks', int)):
+        if key in data and (not isinstance(data[key], kind) or isinstance(data[key], bool)):
+            _fail(path, f'field {key!r} is not {kind.__name__}')
+    if data.get('n_headings', DEFAULT_N_HEADINGS) not in SUPPORTED_N_HEADINGS:
+        _fail(path, f'n_headings {data["n_headings"]}, this reader knows '
+                    f'{", ".join(map(str, SUPPORTED_N_HEADINGS))}')
     if not allow_incomplete and not data['complete']:
         _fail(path, 'dataset is incomplete (generate was interrupted); rerun generate')
     if len(data['layouts']) > MAX_LAYOUTS or len(data['bags']) > MAX_BAGS:

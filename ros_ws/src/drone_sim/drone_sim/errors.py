@@ -53,11 +53,34 @@ def check_output(path, what: str = '--out', directory: bool = False):
     return p
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread by the handler ``exit_130_on_interrupt`` and
+    ``drone_sim.nodes.run_node`` install."""
+
+
+def raise_terminated(signum, frame):
+    """A SIGTERM handler: raise Terminated."""
+    raise Terminated
+
+
 def exit_130_on_interrupt(run, message: str) -> int:
     """``run()``'s exit status; Ctrl-C (KeyboardInterrupt) instead prints ``message`` (one
-    line) on stderr and gives 130, the shell's status for SIGINT."""
+    line) on stderr and gives 130, the shell's status for SIGINT; SIGTERM (what ``timeout``,
+    systemd and ``docker stop`` send) alike, with 143. ``run`` may install handlers of its
+    own for a while (train's loop saves first)."""
+    import signal
+    import threading
+
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, raise_terminated) if main else None
     try:
         return run()
     except KeyboardInterrupt:
         print(message, file=sys.stderr)
         return 130
+    except Terminated:
+        print(message, file=sys.stderr)
+        return 143
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, old)

@@ -23,12 +23,7 @@ from __future__ import annotations
 
 import signal
 
-from drone_sim.errors import MicrlError, report
-
-
-class Terminated(BaseException):
-    """SIGTERM, raised in the main thread by :func:`run_node`'s handler."""
-
+from drone_sim.errors import MicrlError, Terminated, report
 
 #: The largest --params-file read (bytes); the shipped ones are under 4 kB.
 MAX_PARAMS_FILE = 1 << 20

@@ -41,6 +41,7 @@ ranks. Each rank runs ``--threads`` torch threads (default 2 alone, 1 with sever
 from __future__ import annotations
 
 import dataclasses
+import io
 import logging
 import pathlib
 import signal
@@ -52,6 +53,7 @@ import numpy as np
 import torch
 
 from drone_sim.errors import OutputError, check_output, exit_130_on_interrupt
+from drone_sim.files import replace_atomically
 from micrl_planner.learning import checkpoint as ck
 from micrl_planner.learning import distributed
 from micrl_planner.learning.icrl import CallCounter, IcrlConfig, Problem
@@ -135,8 +137,12 @@ def save_curve(curve: list[dict], path: pathlib.Path, title: str, method: str = 
         a.grid(alpha=0.3)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=100, format='png')
     plt.close(fig)
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)     # as the checkpoint's folder is made
+    replace_atomically(path, buf.getvalue())
 
 
 class _StopOnInterrupt:
