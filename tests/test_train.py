@@ -321,3 +321,11 @@ def test_paper_method_trains(dataset, tmp_path):
     assert prior.method == 'micrl-paper' and prior.config['meta']['implicit'] == 'cg'
     assert prior.config['meta']['lam'] == 1.0 and prior.config['meta']['alpha'] == 0.02
     assert main(base + ['--lam', '0', '--out', str(tmp_path / 'x.pt')]) == 2
+
+
+def test_a_curve_in_a_new_folder_is_written_with_the_checkpoint(dataset, tmp_path):
+    curve = tmp_path / 'new' / 'deeper' / 'c.png'
+    args = ['--data', str(dataset), '--method', 'meta-irl', '--iterations', '1'] + FAST
+    assert main(args + ['--out', str(tmp_path / 'p.pt'), '--curve', str(curve)]) == 0
+    assert curve.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    assert not [p for p in curve.parent.iterdir() if p.name != 'c.png']   # no temporary left
