@@ -1,6 +1,7 @@
 """Bags built to hurt the reader: FIFOs, decompression bombs, oversized files, odd metadata,
 poses in another frame or stamped backwards. Each is one BagError line, at once, in bounded
-memory (the bombs are read in a child process whose peak RSS is measured)."""
+memory (the bombs are read in a child process under an address-space cap, its peak RSS
+measured)."""
 
 from __future__ import annotations
 
@@ -188,6 +189,16 @@ READ = textwrap.dedent('''
 ''')
 
 
+#: The reader's address-space cap (bytes): less than one bomb unpacked.
+MEMORY_CAP = 2 * MAX_BAG_BYTES
+
+
+def _cap_memory():
+    import resource
+
+    resource.setrlimit(resource.RLIMIT_AS, (MEMORY_CAP, MEMORY_CAP))
+
+
 @pytest.mark.parametrize('kind', ['zstd', 'lz4', 'declared'])
 def test_decompression_bombs_are_refused_in_bounded_memory(tmp_path, kind):
     path = tmp_path / f'{kind}.mcap'
@@ -195,7 +206,8 @@ def test_decompression_bombs_are_refused_in_bounded_memory(tmp_path, kind):
                    timeout=120)
     assert path.stat().st_size < 4 * 2**20
     proc = subprocess.Popen([sys.executable, '-c', READ, str(path)], stdout=subprocess.PIPE,
-                            text=True, env=ros_env())
+                            text=True, env={**ros_env(), 'OPENBLAS_NUM_THREADS': '1'},
+                            preexec_fn=_cap_memory)
     _, status, usage = os.wait4(proc.pid, 0)
     out = proc.stdout.read()
     assert os.waitstatus_to_exitcode(status) == 0 and 'past the' in out, out
