@@ -38,6 +38,12 @@ at ``train_000/train_000_tr``, say: anything but the bag's ``metadata.yaml`` and
 Only listed bags (checksum mismatch: redone) and ``.partial`` folders of this dataset are
 ever removed. A failed write (a full disk) is one line naming the file.
 
+One run at a time: a run holds an exclusive lock (``flock``) on ``DIR/.generate.lock`` from
+before it reads the manifest until it ends, and a second run on the same ``DIR`` is refused at
+once (one line, exit 2) instead of sharing its ``.partial`` folders. The lock file is created
+once ``DIR`` is accepted and never removed; it is not part of the dataset (readers ignore it,
+and a rerun accepts a ``DIR`` holding it).
+
 The manifest (``DIR/manifest.json``): demo_recorder.manifest.
 """
 
@@ -73,7 +79,7 @@ from drone_sim.arena import (
 )
 from drone_sim.cli import Parser
 from drone_sim.errors import report
-from drone_sim.files import is_temporary, replace_atomically
+from drone_sim.files import is_temporary, replace_atomically, try_lock
 from drone_sim.interfaces import MODES
 from drone_sim.seeds import dataset_layout_rng, episode_rng, flight_seeds
 
@@ -84,6 +90,8 @@ MIN_LAYOUT_SEPARATION = 0.05
 #: Flights tried per demonstration before giving up.
 MAX_ATTEMPTS = 10
 EVAL_STARTS = ('demo', 'generalize')
+#: the lock file a run holds in DIR (module docstring)
+LOCK = '.generate.lock'
 _MANIFEST_PERIOD_S = 5.0
 
 
@@ -227,14 +235,41 @@ def _write_json(path: pathlib.Path, data: dict) -> None:
         raise write_error(path, err) from err
 
 
-def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
-    """Build (or complete) the dataset in cfg.out; returns the manifest dict."""
-    from tqdm import tqdm
+def _check_ours(root: pathlib.Path) -> None:
+    """ManifestError unless root holds a manifest, or nothing but its temporary files and
+    the lock file."""
+    if (root / MANIFEST).exists():
+        return
+    if any(not is_temporary(p.name, MANIFEST) and p.name != LOCK for p in root.iterdir()):
+        raise ManifestError(root, f'is not empty and holds no {MANIFEST} of generate; not '
+                                  'touching it: choose a new or empty --out')
 
+
+def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
+    """Build (or complete) the dataset in cfg.out, holding its lock throughout; returns the
+    manifest dict. ManifestError (one line) when another run holds the lock."""
     root = pathlib.Path(cfg.out)
     if root.exists() and not root.is_dir():
         raise ManifestError(root, 'exists and is not a directory')
     root.mkdir(parents=True, exist_ok=True)
+    _check_ours(root)           # before the lock file is created in it
+    lock = root / LOCK
+    try:
+        fd = try_lock(lock)
+    except OSError as err:
+        raise ManifestError(lock, f'cannot open the lock file ({err.strerror})') from None
+    if fd is None:
+        raise ManifestError(root, f'another generate is writing this dataset (lock {lock})')
+    try:
+        return _generate(cfg, root, progress)
+    finally:
+        os.close(fd)
+
+
+def _generate(cfg: GenerateConfig, root: pathlib.Path, progress: bool) -> dict:
+    from tqdm import tqdm
+
+    _check_ours(root)
     mpath = root / MANIFEST
     known = {}
     if mpath.exists():
@@ -248,9 +283,6 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
                                        'choose another --out')
         known = {b['path']: b for b in old['bags']}
         known.update(read_journal(root / JOURNAL))
-    elif any(not is_temporary(p.name, MANIFEST) for p in root.iterdir()):
-        raise ManifestError(root, f'is not empty and holds no {MANIFEST} of generate; not '
-                                  'touching it: choose a new or empty --out')
     layouts = plan_layouts(cfg)
     jobs = plan_bags(cfg, layouts)
     done, todo, redo = {}, [], []

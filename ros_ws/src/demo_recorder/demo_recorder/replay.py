@@ -30,8 +30,12 @@ FORCE_RERUN_ANALYTICS removed. rerun-sdk 0.41 has no variable that turns analyti
 documented permanent opt-out is ``rerun analytics disable`` (the user's own setting, which
 replay leaves alone). Without --save, --spawn or --serve the recording goes to replay.rrd.
 
-Bad input (a BagError, an unreadable results or maps file) or a viewer that does not start →
-one line on stderr, exit code 2. --spawn needs a display (not exercised by the tests).
+Bad input (a BagError, an unreadable results or maps file, a --port outside [0, 65535], a
+--bind that names no address, a --save file that cannot be written or whose folder does not
+exist: checked before any sink starts) or a viewer or server that does not start (rerun's
+error as a sink starts) → one line on stderr, exit code 2. --bind is resolved
+(``socket.getaddrinfo``) and the viewer or server listens on the address it names. --spawn
+needs a display (not exercised by the tests).
 """
 
 from __future__ import annotations
@@ -67,7 +71,7 @@ from demo_recorder.replay_results import (
 from drone_sim import interfaces
 from drone_sim.arena import ARENA, Layout, scene
 from drone_sim.cli import Parser
-from drone_sim.errors import MicrlError
+from drone_sim.errors import MicrlError, check_output
 
 __all__ = ['arena_boxes', 'log_bag', 'read_plans', 'read_results', 'replay', 'main']
 
@@ -245,27 +249,53 @@ def spawn_viewer(bind: str, port: int, timeout_s: float = 30.0) -> str:
     return url
 
 
+def resolve_bind(bind: str, port: int) -> str:
+    """The numeric address that ``bind`` (a host name or an address) names; ReplayError
+    (one line) when it names none."""
+    try:
+        return socket.getaddrinfo(bind, port, type=socket.SOCK_STREAM)[0][4][0]
+    except (OSError, UnicodeError) as err:
+        raise ReplayError(f'--bind {bind}: {getattr(err, "strerror", None) or err}') from None
+
+
+def check_save(save) -> pathlib.Path:
+    """``save`` as a path if the recording can be written there, else OutputError or
+    ReplayError (one line); a folder that does not exist is refused, not created."""
+    path = check_output(save, '--save')
+    if not path.absolute().parent.is_dir():
+        raise ReplayError(f'--save {path}: folder {path.absolute().parent} does not exist')
+    return path
+
+
 def replay(bags, results=None, save=None, spawn=False, topic: str | None = None,
            maps=None, map_scale: str = 'log', serve=False, bind: str = '127.0.0.1',
            port: int = 9876, on_ready=None) -> dict:
     """Build the recording; returns counts {'bags', 'poses', 'episodes', 'maps', 'url'}.
     With ``serve``, calls ``on_ready(counts)`` and serves until Ctrl-C. Raises BagError or
-    ReplayError."""
+    ReplayError (or OutputError: ``save`` not writable)."""
     import rerun as rr
 
+    if save:
+        check_save(save)
+    if spawn or serve:
+        bind = resolve_bind(bind, port)
     data = read_results(results) if results else None
     maps = maps or (default_maps(results) if results else None)
     grids, demos = read_maps(maps) if maps and data else ({}, {})
     rec = rr.RecordingStream(APP_ID)
     sinks = []
-    if save:
-        sinks.append(rr.FileSink(str(save)))
-    if spawn:
-        sinks.append(rr.GrpcSink(spawn_viewer(bind, port)))
-    if serve:
-        server = rr.GrpcServerSink(bind_ip=bind, port=port)
-        sinks.append(server)
-    rec.set_sinks(*sinks)
+    try:
+        if save:
+            sinks.append(rr.FileSink(str(save)))
+        if spawn:
+            sinks.append(rr.GrpcSink(spawn_viewer(bind, port)))
+        if serve:
+            server = rr.GrpcServerSink(bind_ip=bind, port=port)
+            sinks.append(server)
+        rec.set_sinks(*sinks)
+    except (RuntimeError, OverflowError) as err:    # rerun's, when a sink cannot start
+        first = (str(err).splitlines() or [type(err).__name__])[0]
+        raise ReplayError(f"cannot start the recording's sink: {first}") from None
     poses = sum(log_bag(rec, b, topic) for b in bags)
     episodes, tasks, info = log_results(rec, data, grids, demos, map_scale) if data \
         else (0, [], {})
@@ -305,13 +335,15 @@ def parse_args(argv):
                       help='host a gRPC server for viewers until Ctrl-C')
     p.add_argument('--bind', default='127.0.0.1',
                    help='address the viewer or server listens on')
-    p.add_argument('--port', type=int, default=9876, help='its port')
+    p.add_argument('--port', type=int, default=9876, help='its port, in [0, 65535]')
     p.add_argument('--topic', default=None, help='pose topic (default: found in the bag)')
     ns = p.parse_args(argv)
     if not ns.bags and not ns.results:
         p.error('give at least one BAG or --results')
     if ns.maps and not ns.results:
         p.error('--maps needs --results')
+    if not 0 <= ns.port <= 65535:
+        p.error(f'--port must lie in [0, 65535], got {ns.port}')
     if not ns.save and not ns.spawn and not ns.serve:
         ns.save = 'replay.rrd'
     return ns

@@ -4,6 +4,7 @@ reading an input only when it is a regular file of bounded size.
     replace_atomically(path, data)   bytes or str → ``path``, via a new temporary file
     check_regular(path, limit)       InputFileError unless a regular file of ≤ limit bytes
     read_regular(path, limit)        its bytes, after check_regular
+    try_lock(path)                   an exclusive lock on ``path``, or None if another holds it
 
 The temporary file gets an unpredictable name in ``path``'s folder and is created with
 O_CREAT | O_EXCL | O_NOFOLLOW (``tempfile.mkstemp``), so a file or symbolic link planted at a
@@ -90,3 +91,22 @@ def replace_atomically(path, data: bytes | str) -> pathlib.Path:
             pass
         raise
     return path
+
+
+def try_lock(path) -> int | None:
+    """An open descriptor of ``path`` that holds an exclusive ``flock`` on it (released when
+    the descriptor is closed or the process ends), or None, at once, when another open file
+    holds the lock. The file is created if absent (O_CREAT | O_NOFOLLOW: a symbolic link
+    planted there is never followed) and never removed; OSError when it cannot be opened."""
+    import fcntl
+
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd

@@ -5,7 +5,8 @@
 
 Prints the layout, the number of steps, the terminal event and the path length. Exit
 status 0 when the flight reached the goal, 1 when it did not, 2 on bad arguments (one line on
-stderr; arguments are checked before PyBullet is loaded, so no banner precedes it).
+stderr; arguments are checked before PyBullet is loaded, so no banner precedes it). ``--seed``
+lies in [0, 2^32), as ``train --seed``.
 """
 
 from __future__ import annotations
@@ -44,8 +45,11 @@ def parser() -> Parser:
 
 
 def main(argv=None) -> int:
+    p = parser()
     try:
-        args = parser().parse_args(argv)
+        args = p.parse_args(argv)
+        if not 0 <= args.seed < 2 ** 32:
+            p.error(f'--seed must lie in [0, 2^32), got {args.seed}')
     except SystemExit as e:  # argparse already printed the usage and the problem
         return int(e.code or 0)
     try:
