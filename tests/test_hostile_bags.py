@@ -1,7 +1,7 @@
 """Bags built to hurt the reader: FIFOs, decompression bombs, oversized files, odd metadata,
 poses in another frame or stamped backwards. Each is one BagError line, at once, in bounded
-memory (the bombs are read in a child process under an address-space cap, its peak RSS
-measured)."""
+memory (the bombs are read in a child process under an address-space cap, its peak resident
+memory measured)."""
 
 from __future__ import annotations
 
@@ -186,6 +186,9 @@ READ = textwrap.dedent('''
         load_demonstration(sys.argv[1])
     except BagError as err:
         print(err)
+    # this process's own peak (rusage's would count the forked test runner's)
+    hwm = [ln for ln in open('/proc/self/status') if ln.startswith('VmHWM:')][0]
+    print('peak', int(hwm.split()[1]) * 1024)
 ''')
 
 
@@ -208,7 +211,7 @@ def test_decompression_bombs_are_refused_in_bounded_memory(tmp_path, kind):
     proc = subprocess.Popen([sys.executable, '-c', READ, str(path)], stdout=subprocess.PIPE,
                             text=True, env={**ros_env(), 'OPENBLAS_NUM_THREADS': '1'},
                             preexec_fn=_cap_memory)
-    _, status, usage = os.wait4(proc.pid, 0)
-    out = proc.stdout.read()
-    assert os.waitstatus_to_exitcode(status) == 0 and 'past the' in out, out
-    assert usage.ru_maxrss * 1024 < MAX_BAG_BYTES // 2, usage.ru_maxrss    # kB on Linux
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0 and 'past the' in out, out
+    peak = int(out.split('peak ')[-1])
+    assert peak < MAX_BAG_BYTES // 2, peak

@@ -28,6 +28,7 @@ ROSDEP_KEYS = {
     'python3-numpy': 'python3-numpy', 'python3-scipy': 'python3-scipy',
     'python3-matplotlib': 'python3-matplotlib', 'python3-yaml': 'python3-yaml',
     'python3-tqdm': 'python3-tqdm', 'python3-pytest': 'python3-pytest',
+    'python3-lz4': 'python3-lz4', 'python3-zstandard': 'python3-zstandard',
     'python3-serial': 'python3-serial', 'python3-torch': 'python3-torch',
     'python3-pybullet-pip': 'pip: pybullet', 'python3-pymavlink-pip': 'pip: pymavlink',
     'python3-rosbags-pip': 'pip: rosbags', 'mcap-ros2-support': 'pip: mcap-ros2-support',
@@ -40,6 +41,7 @@ IMPORT_KEY = {
     'torch': 'python3-torch', 'pybullet': 'python3-pybullet-pip',
     'pymavlink': 'python3-pymavlink-pip', 'rosbags': 'python3-rosbags-pip',
     'mcap': 'mcap-ros2-support',      # no key of its own; the mcap-ros2-support wheel needs it
+    'lz4': 'python3-lz4', 'zstandard': 'python3-zstandard',
     **{p: p for p in JAZZY_PACKAGES},
 }
 #: imports no rosdep key provides: pip installs them (requirement name)

@@ -24,6 +24,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- the chunk bounds of mcap_read.py unpack zstd and lz4 themselves -->
+  <exec_depend>python3-lz4</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>
   <!-- pip key: rosdep installs the rosbags wheel -->
   <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- pip key; its wheel depends on mcap (the reader and writer bag.py and loader.py use) -->

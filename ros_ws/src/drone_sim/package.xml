@@ -26,6 +26,7 @@
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <!-- pip key: rosdep installs the pybullet wheel (no Debian/Ubuntu package) -->
   <exec_depend>python3-pybullet-pip</exec_depend>
 
