@@ -299,11 +299,15 @@ def test_once_with_mavlink_uploads_the_published_waypoints(bag):
         assert ap.acked
         mission = ap.stored[mv.MAV_MISSION_TYPE_MISSION]
         assert mission[0].frame == mv.MAV_FRAME_GLOBAL_INT     # home first, for ArduPilot
-        assert all(it.frame == mv.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT for it in mission[1:])
-        got = ms.item_positions(mission[1:], origin)
+        assert [it.command for it in mission[1:3]] == [mv.MAV_CMD_NAV_TAKEOFF,
+                                                       mv.MAV_CMD_DO_CHANGE_SPEED]
+        assert mission[-1].command == mv.MAV_CMD_NAV_LAND
+        got = ms.item_positions(ms.waypoint_items(mission), origin)
         assert got.shape == pts.shape and np.abs(got - pts).max() < 0.05
         fence = ms.item_positions(ap.stored[mv.MAV_MISSION_TYPE_FENCE], origin)
-        assert np.abs(fence[:, :2] - ms.fence_polygon()).max() < 0.05
+        zone = ms.obstacle_polygon(load_demonstration(bag).layout)     # the bag's obstacle
+        assert np.abs(fence[:, :2] - np.concatenate([ms.fence_polygon(), zone])).max() < 0.05
+        assert (mv.MAV_CMD_DO_FENCE_ENABLE, 1.0, 0.0) in ap.commands
         adapt.wait_for('accepted by system 1', 10.0)
     finally:
         listener.close()

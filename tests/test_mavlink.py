@@ -56,14 +56,17 @@ class Autopilot(threading.Thread):
     'stale-acks' (every count answered by a stream of ACCEPTED acks, as of an earlier upload),
     'other-type' (every count answered by a stream of requests of the other mission type),
     'wrong-seq'
-    (every read-back request answered with item 0), all without end.
+    (every read-back request answered with item 0), all without end; refuse_arm: arming
+    requests answered MAV_RESULT_TEMPORARILY_REJECTED first; ``commands``: the COMMAND_LONGs
+    received, as (command, param1, param2), each answered ACCEPTED; ``mode``: the custom mode
+    set last.
     """
 
     def __init__(self, url: str | None = None, ardupilot: bool = True,
                  not_ready_s: float = 0.0, drop_counts: int = 0,
                  ack: int = mv.MAV_MISSION_ACCEPTED, silent: bool = False,
                  deadline_s: float = 20.0, conn=None, use_int: bool | None = None,
-                 restarts: int = 0, hostile: str = ''):
+                 restarts: int = 0, hostile: str = '', refuse_arm: int = 0):
         super().__init__(daemon=True)
         mavutil = _mavutil()
         self.conn = conn or mavutil.mavlink_connection(url, source_system=1,
@@ -71,7 +74,9 @@ class Autopilot(threading.Thread):
         self.ardupilot, self.not_ready_s = ardupilot, not_ready_s
         self.use_int = (not ardupilot) if use_int is None else use_int
         self.drop_counts, self.ack, self.silent = drop_counts, ack, silent
-        self.restarts, self.hostile = restarts, hostile
+        self.restarts, self.hostile, self.refuse_arm = restarts, hostile, refuse_arm
+        self.commands: list[tuple[int, float, float]] = []
+        self.mode = 0
         self.t0 = time.monotonic()
         self.deadline = self.t0 + deadline_s
         self.items: dict[int, object] = {}          # the last upload's messages, by seq
@@ -148,6 +153,16 @@ class Autopilot(threading.Thread):
                                           it.param4, it.x, it.y, it.z, mtype)
         elif kind == 'SET_POSITION_TARGET_LOCAL_NED':
             self.setpoints.append(msg)
+        elif kind == 'COMMAND_LONG':
+            result = mv.MAV_RESULT_ACCEPTED
+            if msg.command == mv.MAV_CMD_COMPONENT_ARM_DISARM and self.refuse_arm > 0:
+                self.refuse_arm -= 1
+                result = 1                                  # MAV_RESULT_TEMPORARILY_REJECTED
+            else:
+                self.commands.append((msg.command, msg.param1, msg.param2))
+                if msg.command == mv.MAV_CMD_DO_SET_MODE:
+                    self.mode = int(msg.param2)
+            mav.command_ack_send(msg.command, result)
 
     def on_hostile(self, kind: str, msg, mtype: int) -> bool:
         """The hostile answer to msg; True when it replaces the protocol's."""
@@ -207,8 +222,8 @@ def positions(items, origin=ORIGIN) -> np.ndarray:
 
 def received_positions(autopilot: Autopilot, origin=ORIGIN) -> np.ndarray:
     """The uploaded waypoints in map (home left out for an ArduPilot vehicle)."""
-    msgs = [autopilot.items[k] for k in sorted(autopilot.items)]
-    return positions(msgs[1:] if autopilot.ardupilot else msgs, origin)
+    msgs = [ms.MissionItem.of(autopilot.items[k]) for k in sorted(autopilot.items)]
+    return positions(ms.waypoint_items(msgs), origin)
 
 
 # ----------------------------------------------------------------------------- geodesy
@@ -277,19 +292,31 @@ def test_fence_is_the_free_arena():
 
 
 # ----------------------------------------------------------------------------- ArduPilot
-def check_upload(ap: Autopilot, res: ms.UploadResult) -> None:
-    """What the vehicle stored is the plan (within 0.05 m) and the free arena fence."""
+#: What a default mission holds after home: take-off, speed, the waypoints, land.
+MISSION_COMMANDS = [mv.MAV_CMD_NAV_TAKEOFF, mv.MAV_CMD_DO_CHANGE_SPEED,
+                    *[mv.MAV_CMD_NAV_WAYPOINT] * len(WAYPOINTS), mv.MAV_CMD_NAV_LAND]
+
+
+def check_upload(ap: Autopilot, res: ms.UploadResult, fenced: bool = True) -> None:
+    """What the vehicle stored is the default mission of the plan (take-off, 1 m/s, the
+    waypoints within 0.05 m, land at the last) and the free arena fence, enabled."""
     assert ap.acked and res.target_system == 1
     mission = ap.stored[mv.MAV_MISSION_TYPE_MISSION]
     if ap.ardupilot:
         assert res.home_first and mission[0].frame == mv.MAV_FRAME_GLOBAL_INT
         mission = mission[1:]
-    assert all(it.frame == mv.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-               and it.command == mv.MAV_CMD_NAV_WAYPOINT for it in mission)
-    assert np.abs(positions(mission) - WAYPOINTS).max() < 0.05
+    assert [it.command for it in mission] == MISSION_COMMANDS
+    takeoff, speed, land = mission[0], mission[1], mission[-1]
+    assert np.abs(positions([takeoff]) - WAYPOINTS[:1]).max() < 0.05
+    assert (speed.param1, speed.param2) == (1.0, 1.0)
+    assert np.abs(positions([land])[0, :2] - WAYPOINTS[-1, :2]).max() < 0.05 and land.z == 0
+    assert np.abs(positions(ms.waypoint_items(mission)) - WAYPOINTS).max() < 0.05
     fence = ap.stored[mv.MAV_MISSION_TYPE_FENCE]
-    assert [it.command for it in fence] == [mv.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION] * 4
-    assert np.abs(positions(fence)[:, :2] - ms.fence_polygon()).max() < 0.05
+    if fenced:
+        assert [it.command for it in fence][:4] == \
+            [mv.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION] * 4
+        assert np.abs(positions(fence[:4])[:, :2] - ms.fence_polygon()).max() < 0.05
+        assert (mv.MAV_CMD_DO_FENCE_ENABLE, 1.0, 0.0) in ap.commands
 
 
 def test_ardupilot_over_udp_no_space_then_legacy_requests_then_read_back():
@@ -306,8 +333,9 @@ def test_ardupilot_over_udp_no_space_then_legacy_requests_then_read_back():
     assert res.no_space >= 2 and ap.no_space_sent == res.no_space and not ap.use_int
     # read back as ArduPilot does: home (frame GLOBAL) first, then frame 3, fence frame 0
     assert mission[0].frame == mv.MAV_FRAME_GLOBAL
-    assert all(it.frame == mv.MAV_FRAME_GLOBAL_RELATIVE_ALT for it in mission[1:])
-    assert np.abs(ms.item_positions(mission[1:]) - WAYPOINTS).max() < 0.05
+    wps = ms.waypoint_items(mission)
+    assert all(it.frame == mv.MAV_FRAME_GLOBAL_RELATIVE_ALT for it in wps)
+    assert np.abs(ms.item_positions(wps) - WAYPOINTS).max() < 0.05
     assert np.abs(ms.item_positions(mission[:1]) - [0.0, 0.0, 0.0]).max() < 0.05
     assert all(it.frame == mv.MAV_FRAME_GLOBAL for it in fence)
     assert np.abs(ms.item_positions(fence)[:, :2] - ms.fence_polygon()).max() < 0.05
@@ -368,8 +396,8 @@ def test_px4_manner_requests_int_and_gets_no_home_item():
     cfg = mv.MavlinkConfig(url=f'udpout:127.0.0.1:{port}')
     res = run_with(ap, lambda: ms.upload_mission(cfg, WAYPOINTS))
     check_upload(ap, res)
-    assert not res.home_first and len(res.items) == len(WAYPOINTS) and res.no_space == 0
-    assert [it.current for it in res.items] == [1, 0, 0, 0]
+    assert not res.home_first and len(res.items) == len(MISSION_COMMANDS) and res.no_space == 0
+    assert [it.current for it in res.items] == [1] + [0] * (len(MISSION_COMMANDS) - 1)
 
 
 def test_no_fence_uploads_the_mission_only():
@@ -379,6 +407,68 @@ def test_no_fence_uploads_the_mission_only():
     res = run_with(ap, lambda: ms.upload_mission(cfg, WAYPOINTS))
     assert res.fence == () and ap.stored[mv.MAV_MISSION_TYPE_FENCE] == []
     assert np.abs(received_positions(ap) - WAYPOINTS).max() < 0.05
+
+
+@pytest.mark.parametrize('end, last', [('rtl', mv.MAV_CMD_NAV_RETURN_TO_LAUNCH),
+                                       ('loiter', mv.MAV_CMD_NAV_LOITER_UNLIM),
+                                       ('none', mv.MAV_CMD_NAV_WAYPOINT)])
+def test_the_mission_s_end_action_and_take_off_are_chosen(end, last):
+    items = ms.mission_items(WAYPOINTS, ORIGIN, home=True, takeoff=False, end=end)
+    assert [it.command for it in items[1:-1]] == [mv.MAV_CMD_NAV_WAYPOINT] * (
+        len(WAYPOINTS) - (end == 'none'))
+    assert items[-1].command == last and [it.seq for it in items] == list(range(len(items)))
+    if end == 'loiter':
+        assert np.abs(positions(items[-1:]) - WAYPOINTS[-1:]).max() < 0.05
+    with pytest.raises(mv.MavlinkError, match='mission_end must be one of land, rtl'):
+        mv.MavlinkConfig(url='udpout:127.0.0.1:1', mission_end='crash')
+
+
+def test_the_known_obstacle_is_an_exclusion_zone():
+    from drone_sim.arena import Layout
+
+    layout = Layout(goal=(2.0, 10.5), obstacle=(3.2, 4.3))
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}')
+    cfg = mv.MavlinkConfig(url=f'udpout:127.0.0.1:{port}')
+    res = run_with(ap, lambda: ms.upload_mission(cfg, WAYPOINTS, layout))
+    check_upload(ap, res)
+    fence = ap.stored[mv.MAV_MISSION_TYPE_FENCE]
+    assert [it.command for it in fence[4:]] == [mv.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION] * 4
+    assert all(it.param1 == 4 for it in fence)
+    x0, x1, y0, y1 = layout.obstacle_box()
+    h = ARENA.half_hull
+    want = [[x0 - h, y0 - h], [x1 + h, y0 - h], [x1 + h, y1 + h], [x0 - h, y1 + h]]
+    assert np.abs(positions(fence[4:])[:, :2] - want).max() < 0.02
+
+
+@pytest.mark.parametrize('ardupilot', [True, False])
+def test_start_arms_and_flies_the_mission(ardupilot):
+    """ArduPilot: GUIDED, arm (asked again while refused), AUTO, MISSION_START; PX4: arm,
+    MISSION_START."""
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', ardupilot=ardupilot, refuse_arm=2)
+    cfg = mv.MavlinkConfig(url=f'udpout:127.0.0.1:{port}', start=True, item_timeout_s=0.3)
+    res = run_with(ap, lambda: ms.upload_mission(cfg, WAYPOINTS))
+    check_upload(ap, res)
+    arm, start = (mv.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0), (mv.MAV_CMD_MISSION_START, 0, 0)
+    mode = mv.MAV_CMD_DO_SET_MODE
+    flown = [c for c in ap.commands if c[0] != mv.MAV_CMD_DO_FENCE_ENABLE]
+    if ardupilot:
+        assert flown == [(mode, 1.0, 4.0), arm, (mode, 1.0, 3.0), start] and ap.mode == 3
+    else:
+        assert flown == [arm, start]
+    assert ap.refuse_arm == 0
+
+
+def test_a_vehicle_that_never_arms_is_one_line_within_the_deadline():
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', refuse_arm=10**6)
+    cfg = mv.MavlinkConfig(url=f'udpout:127.0.0.1:{port}', start=True, item_timeout_s=0.2,
+                           arm_timeout_s=1.0)
+    t0 = time.monotonic()
+    with pytest.raises(mv.MavlinkError, match=r'would not arm within 1 s \(MAV_RESULT_TEMP'):
+        run_with(ap, lambda: ms.upload_mission(cfg, WAYPOINTS))
+    assert time.monotonic() - t0 < 4.0
 
 
 def test_udpin_side_receives_the_autopilot():

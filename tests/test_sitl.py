@@ -89,7 +89,21 @@ def wait_port(port: int, proc: subprocess.Popen, timeout: float) -> None:
 
 @pytest.fixture(scope='module')
 def sitl(tmp_path_factory):
-    """A running ArduCopter SITL: yields (serial0 port, serial1 port)."""
+    """A running ArduCopter SITL, home at the arena corner: yields (serial0, serial1 port)."""
+    yield from run_sitl(tmp_path_factory, (ORIGIN.lat, ORIGIN.lon))
+
+
+@pytest.fixture(scope='module')
+def sitl_in_arena(tmp_path_factory):
+    """A running ArduCopter SITL whose home (where it arms) is START, inside the free arena
+    and its fence: yields (serial0 port, serial1 port)."""
+    lat, lon, _ = geo.map_to_global([[*START, 0.0]], ORIGIN)
+    yield from run_sitl(tmp_path_factory, (float(lat[0]), float(lon[0])))
+
+
+def run_sitl(tmp_path_factory, home):
+    """Start SITL with its home at (lat, lon) and the arena floor's altitude; yield its two
+    ports; stop it."""
     if not SITL.is_file() or not os.access(SITL, os.X_OK):
         pytest.skip(f'no ArduCopter SITL binary at {SITL} (set MICRL_SITL, or build one with '
                     f'tools/build-sitl.sh)')
@@ -104,7 +118,7 @@ def sitl(tmp_path_factory):
     STARTED.append(time.monotonic())
     proc = subprocess.Popen(
         [str(SITL), '--model', '+', '--speedup', str(SPEEDUP), '--wipe', '--defaults',
-         str(parm), '--home', f'{ORIGIN.lat},{ORIGIN.lon},{ORIGIN.alt},0',
+         str(parm), '--home', f'{home[0]:.9f},{home[1]:.9f},{ORIGIN.alt},0',
          '-I', str(instance)], cwd=work, stdout=log, stderr=subprocess.STDOUT)
     try:
         wait_port(p0, proc, 30.0)
@@ -137,18 +151,25 @@ def read_back(port: int):
     return (ms.download(cfg(port)), ms.download(cfg(port), mv.MAV_MISSION_TYPE_FENCE))
 
 
-def check_read_back(port: int, waypoints: np.ndarray, what: str) -> None:
+def check_read_back(port: int, waypoints: np.ndarray, what: str, layout=None) -> None:
     mission, fence = read_back(port)
     # item 0 is SITL's home as its AHRS has it (0, 0 until its GPS fix), whatever was sent
-    assert mission[0].frame == mv.MAV_FRAME_GLOBAL and len(mission) == len(waypoints) + 1
+    assert mission[0].frame == mv.MAV_FRAME_GLOBAL and len(mission) == len(waypoints) + 4
     FIGURES[f'{what} home read back'] = f'{mission[0].x / 1e7:.7f}, {mission[0].y / 1e7:.7f}'
-    assert all(it.frame == mv.MAV_FRAME_GLOBAL_RELATIVE_ALT for it in mission[1:])
-    got = ms.item_positions(mission[1:], ORIGIN)
+    assert [it.command for it in mission[1:3]] == [mv.MAV_CMD_NAV_TAKEOFF,
+                                                   mv.MAV_CMD_DO_CHANGE_SPEED]
+    assert mission[-1].command == mv.MAV_CMD_NAV_LAND
+    wps = ms.waypoint_items(mission)
+    assert all(it.frame == mv.MAV_FRAME_GLOBAL_RELATIVE_ALT for it in wps)
+    got = ms.item_positions(wps, ORIGIN)
     assert got.shape == waypoints.shape
     err = float(np.abs(got - waypoints).max())
     assert err < 0.05
-    assert [it.command for it in fence] == [mv.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION] * 4
-    ferr = float(np.abs(ms.item_positions(fence, ORIGIN)[:, :2] - ms.fence_polygon()).max())
+    polygons = [ms.fence_polygon()] + ([ms.obstacle_polygon(layout)] if layout else [])
+    assert [it.command for it in fence] == [mv.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION] * 4 \
+        + [mv.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION] * 4 * (layout is not None)
+    ferr = float(np.abs(ms.item_positions(fence, ORIGIN)[:, :2]
+                        - np.concatenate(polygons)).max())
     assert ferr < 0.05
     FIGURES[f'{what} read-back error'] = (f'mission {err * 100:.2f} cm over {len(got)} '
                                           f'waypoints, fence {ferr * 100:.2f} cm')
@@ -163,7 +184,7 @@ def test_mission_and_fence_accepted_at_once_after_boot(sitl):
         f'{time.monotonic() - t0:.2f} s in all, {res.no_space} NO_SPACE answers waited out, '
         f'fence {res.fence_s:.2f} s, mission {res.mission_s:.2f} s (speedup {SPEEDUP})')
     assert res.home_first and res.autopilot == mv.MAV_AUTOPILOT_ARDUPILOTMEGA
-    assert len(res.items) == len(wps) + 1 and len(res.fence) == 4
+    assert len(res.items) == len(wps) + 4 and len(res.fence) == 4
     check_read_back(port, wps, 'direct upload')
 
 
@@ -183,12 +204,13 @@ def test_adapt_mission_mode_is_accepted_and_reads_back_equal(sitl, bag):
         line = next(ln for ln in adapt.output.splitlines() if 'accepted by system 1' in ln)
         FIGURES['adapt --mavlink-mode mission'] = (
             f'exit 0 in {time.monotonic() - t0:.1f} s; ' + line.split('tcp:')[-1])
-        assert 'fence of 4 vertices' in line and '(home first)' in line
+        assert 'fence of 8 vertices with the obstacle excluded' in line and 'enabled' in line
+        assert '(home first)' in line
     finally:
         listener.close()
         if adapt is not None:
             adapt.kill()
-    check_read_back(port, pts, 'adapt mission')
+    check_read_back(port, pts, 'adapt mission', LAYOUT)
 
 
 class Monitor:
@@ -333,3 +355,70 @@ def test_setpoint_stream_is_followed_in_guided(sitl, bag):
         mon.command(400, 0, 21196, timeout=1.0)   # disarm
         mon.close()
     assert math.isfinite(steady)
+
+
+def test_mission_flown_in_auto_from_take_off_to_landing(sitl_in_arena, bag):
+    """`adapt --once --mavlink … -p mavlink_start:=true`: the fence (the free arena, the
+    obstacle excluded) enabled, the mission (take-off, 1 m/s, the waypoints, land) flown in
+    AUTO by ArduCopter; its track stays within 0.5 m of the plan, inside the fence and out of
+    the obstacle's zone, and it lands at the last waypoint."""
+    port, monitor_port = sitl_in_arena
+    mon = Monitor(monitor_port)
+    listener = Listener()
+    adapt = None
+    try:
+        mon.command(511, 32, 50_000)                  # LOCAL_POSITION_NED at 20 Hz
+        mon.param('WPNAV_RADIUS', 10)                 # cm: pass each waypoint, cut no corner
+        t0 = time.monotonic()
+        adapt = Proc([executable('micrl_planner', 'adapt'), bag, '--once', '--start',
+                      f'{START[0]},{START[1]}', '--mavlink', f'tcp:127.0.0.1:{port}',
+                      '--ros-args', '-p', 'linger_s:=3.0', '-p', 'mavlink_timeout_s:=30.0',
+                      '-p', 'mavlink_start:=true'])
+        listener.spin_until(lambda: listener.paths, DEADLINE, '/planner/path', [adapt])
+        wps = path_points(listener.paths[0])
+        assert adapt.p.wait(timeout=DEADLINE) == 0, adapt.output
+        started_s = time.monotonic() - t0
+        assert 'flying it' in adapt.output and 'with the obstacle excluded' in adapt.output
+        # fly until it has landed: airborne, then back on the floor
+        deadline = time.monotonic() + DEADLINE
+        flown = False
+        while time.monotonic() < deadline:
+            p = mon.position()
+            flown = flown or (p is not None and -p[2] > 0.8 * ARENA.altitude)
+            if flown and p is not None and -p[2] < 0.05 and len(mon.ned) > 10:
+                break
+            time.sleep(0.1)
+        else:
+            pytest.fail(f'not landed within {DEADLINE} s; SITL said {mon.texts[-8:]}')
+    finally:
+        listener.close()
+        if adapt is not None:
+            adapt.kill()
+    # LOCAL_POSITION_NED is about the EKF origin, home = START: back to map
+    enu = np.array([[START[0] + p[1], START[1] + p[0], -p[2]] for _, p in mon.ned])
+    air = enu[enu[:, 2] > 0.8 * ARENA.altitude]
+    near_start = np.linalg.norm(air[:, :2] - wps[0, :2], axis=1) < 0.3
+    track = air[int(np.argmax(near_start)):]                # from the plan's start on
+    seg_a, seg_b = wps[:-1, :2], wps[1:, :2]
+    ab = seg_b - seg_a
+
+    def cross(q):
+        u = np.clip(((q - seg_a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0, 1)
+        return float(np.min(np.linalg.norm(seg_a + u[:, None] * ab - q, axis=1)))
+
+    xte = max(cross(q[:2]) for q in track)
+    x0, x1, y0, y1 = ARENA.free_bounds()
+    inside = bool(((enu[:, 0] >= x0) & (enu[:, 0] <= x1) & (enu[:, 1] >= y0)
+                   & (enu[:, 1] <= y1)).all())
+    zone = ms.obstacle_polygon(LAYOUT)
+    in_zone = bool(((enu[:, 0] > zone[0, 0]) & (enu[:, 0] < zone[1, 0])
+                    & (enu[:, 1] > zone[0, 1]) & (enu[:, 1] < zone[2, 1])).any())
+    end_err = float(np.linalg.norm(enu[-1, :2] - wps[-1, :2]))
+    FIGURES['mission in AUTO'] = (
+        f'adapt exited 0 {started_s:.1f} s after it started (armed, AUTO, MISSION_START); '
+        f'{len(enu)} positions, {len(track)} airborne from the plan start: max cross-track '
+        f'{xte:.2f} m, inside the fence {inside}, in the obstacle zone {in_zone}, landed '
+        f'{end_err:.2f} m from the last waypoint')
+    mon.close()
+    assert xte < 0.5 and inside and not in_zone and end_err < 0.5
+

@@ -27,6 +27,10 @@
     mavlink_mode: mission    # mission (global frame + fence) | setpoints (LOCAL_NED stream)
     mavlink_timeout_s: 5.0   # deadline for the autopilot's first HEARTBEAT (s)
     mavlink_exchange_s: 30.0 # deadline of each whole mission or fence upload (s)
+    mavlink_takeoff: true    # mission mode: a take-off to the first waypoint's height first
+    mavlink_speed: 1.0       # mission mode: ground speed asked of the autopilot (m/s; 0 = its own)
+    mavlink_end: land        # mission mode: land | rtl | loiter | none after the last waypoint
+    mavlink_start: false     # mission mode: arm and fly the mission once uploaded (AUTO)
     mavlink_rate_hz: 10.0    # setpoint rate; 10 Hz x 0.1 m steps = 1 m/s
     fence: true              # mission mode: upload the free arena as an inclusion fence
     # -- geodetic origin: the arena's lower-left floor corner on Earth (WGS-84)

@@ -33,7 +33,9 @@ class AdaptConfig:
     mavlink: '' for none; budget: solver calls allowed for adaptation, 0 for the method's
     default; margin: metres by which the plan grows the learned cost and the walls
     (``methods.plan_margin``), −1 for the method's validated one; mavlink_timeout_s /
-    mavlink_exchange_s / mavlink_rate_hz: 0 for MavlinkConfig's defaults.
+    mavlink_exchange_s / mavlink_rate_hz: 0 for MavlinkConfig's defaults; mavlink_takeoff,
+    mavlink_speed, mavlink_end, mavlink_start: MavlinkConfig's takeoff, mission_speed,
+    mission_end and start.
     """
 
     bag: str = ''
@@ -49,6 +51,10 @@ class AdaptConfig:
     fence: bool = True
     mavlink_timeout_s: float = 5.0
     mavlink_exchange_s: float = 30.0
+    mavlink_takeoff: bool = True
+    mavlink_speed: float = 1.0
+    mavlink_end: str = 'land'
+    mavlink_start: bool = False
     mavlink_rate_hz: float = 10.0
     once: bool = False
     pose_timeout_s: float = 2.0
@@ -118,6 +124,8 @@ class AdaptConfig:
             url=self.mavlink, origin=self.origin(), fence=self.fence,
             heartbeat_timeout_s=self.mavlink_timeout_s or MavlinkConfig.heartbeat_timeout_s,
             exchange_timeout_s=self.mavlink_exchange_s or MavlinkConfig.exchange_timeout_s,
+            takeoff=self.mavlink_takeoff, mission_speed=self.mavlink_speed,
+            mission_end=self.mavlink_end, start=self.mavlink_start,
             setpoint_rate_hz=self.mavlink_rate_hz or MavlinkConfig.setpoint_rate_hz)
 
 
@@ -232,6 +240,8 @@ underscores; --no-fence is fence:=false), and so are the tunables without an opt
 replan_period_s ({_C.replan_period_s:g} s)  linger_s ({_C.linger_s:g} s)
   tolerance ({_C.tolerance:g} m)  mavlink_timeout_s ({_C.mavlink_timeout_s:g} s)  \
 mavlink_exchange_s ({_C.mavlink_exchange_s:g} s)
+  mavlink_takeoff (true)  mavlink_speed ({_C.mavlink_speed:g} m/s)  mavlink_end \
+({_C.mavlink_end}: land, rtl, loiter or none)  mavlink_start (false)
   mavlink_rate_hz ({_C.mavlink_rate_hz:g} Hz)  n_headings ({_C.n_headings})
 Set them with --ros-args -p NAME:=VALUE or --params-file (the shipped
 share/micrl_planner/config/adapt.yaml lists them all); an option given on the command

@@ -101,12 +101,13 @@ def goal_region(demo) -> GoalRegion | object:
 class Plan:
     """One greedy plan: path (T + 1, 3) of 0.1 m steps, waypoints (K, 3), reached: goal
     entered; contact: the first (x, y) where the hull would touch the known obstacle (such a
-    plan is never sent), or None."""
+    plan is never sent), or None; layout: the known layout it was checked against, or None."""
 
     path: np.ndarray
     waypoints: np.ndarray
     reached: bool
     contact: tuple[float, float] | None = None
+    layout: object = None
 
     @property
     def flyable(self) -> bool:
@@ -122,7 +123,7 @@ def make_plan(policy, start_xyz, goal, n_headings: int, tolerance: float,
     g = greedy_path(policy, np.asarray(start_xyz, dtype=float), goal, n_headings)
     path = settle_in_goal(g.path, goal.goal_box(), n_headings) if g.reached else g.path
     return Plan(path=path, waypoints=thin(path, tolerance), reached=bool(g.reached),
-                contact=first_contact(layout, path))
+                contact=first_contact(layout, path), layout=layout)
 
 
 def settle_in_goal(path: np.ndarray, box, n_headings: int, inset: float = ARENA.step,

@@ -40,8 +40,22 @@ MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
 MAV_FRAME_GLOBAL_INT = 5
 MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+MAV_FRAME_MISSION = 2
 MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_LOITER_UNLIM = 17
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_DO_FENCE_ENABLE = 207
+MAV_CMD_MISSION_START = 300
+MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
+MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_IN_PROGRESS = 5
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_MISSION_ACCEPTED = 0
 MAV_MISSION_NO_SPACE = 4
 MAV_MISSION_INVALID_SEQUENCE = 13
@@ -60,6 +74,10 @@ RELATIVE_FRAMES = (MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_
 ABSOLUTE_FRAMES = (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT)
 MISSION_TYPES = {MAV_MISSION_TYPE_MISSION: 'mission', MAV_MISSION_TYPE_FENCE: 'fence'}
 NET_SCHEMES = ('udpin', 'udpout', 'tcp', 'tcpin')
+#: What a mission may end with (MavlinkConfig.mission_end).
+MISSION_ENDS = ('land', 'rtl', 'loiter', 'none')
+#: The fastest mission ground speed (m/s) asked of the autopilot in a 7 x 12 m arena.
+MAX_MISSION_SPEED = 5.0
 _HEARTBEAT_PERIOD_S = 0.5
 
 
@@ -79,7 +97,12 @@ class MavlinkConfig:
     resending; retries: resends in a row before giving up; storage_wait_s: how long
     MAV_MISSION_NO_SPACE is retried (every storage_retry_s); exchange_timeout_s: the deadline
     of one whole upload or download (per mission type), which no reply of the peer extends;
-    acceptance_radius:
+    takeoff: a MAV_CMD_NAV_TAKEOFF to the first waypoint's height opens the mission;
+    mission_speed: a MAV_CMD_DO_CHANGE_SPEED to this ground speed (m/s; 0: the autopilot's
+    own) follows; mission_end: what the mission ends with, one of MISSION_ENDS (land at the
+    last waypoint, return to launch, loiter there, or nothing); start: after the upload, arm
+    and fly it (micrl_planner.vehicle.commands.start_mission), waiting up to arm_timeout_s
+    for the autopilot to accept the arming; acceptance_radius:
     MAV_CMD_NAV_WAYPOINT param2 (m); setpoint_rate_hz: setpoint stream rate; source_system /
     source_component: our MAVLink ids (255 / 190 = a GCS).
     """
@@ -93,6 +116,11 @@ class MavlinkConfig:
     storage_wait_s: float = 10.0
     storage_retry_s: float = 0.5
     exchange_timeout_s: float = 30.0
+    takeoff: bool = True
+    mission_speed: float = 1.0
+    mission_end: str = 'land'
+    start: bool = False
+    arm_timeout_s: float = 60.0
     acceptance_radius: float = 0.1
     setpoint_rate_hz: float = 10.0
     source_system: int = 255
@@ -103,13 +131,20 @@ class MavlinkConfig:
         if not isinstance(self.origin, GeoOrigin):
             raise MavlinkError(f'{self.url}: origin must be a GeoOrigin')
         for name in ('heartbeat_timeout_s', 'item_timeout_s', 'setpoint_rate_hz',
-                     'storage_retry_s', 'exchange_timeout_s'):
+                     'storage_retry_s', 'exchange_timeout_s', 'arm_timeout_s'):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise MavlinkError(f'{self.url}: {name} must be a positive number, got {v!r}')
         if not (isinstance(self.storage_wait_s, int | float) and self.storage_wait_s >= 0):
             raise MavlinkError(f'{self.url}: storage_wait_s must be ≥ 0, got '
                                f'{self.storage_wait_s!r}')
+        if self.mission_end not in MISSION_ENDS:
+            raise MavlinkError(f'{self.url}: mission_end must be one of '
+                               f'{", ".join(MISSION_ENDS)}, got {self.mission_end!r}')
+        if not (isinstance(self.mission_speed, int | float)
+                and 0 <= self.mission_speed <= MAX_MISSION_SPEED):
+            raise MavlinkError(f'{self.url}: mission_speed must lie in [0, '
+                               f'{MAX_MISSION_SPEED:g}] m/s, got {self.mission_speed!r}')
         if isinstance(self.retries, bool) or not isinstance(self.retries, int) \
                 or self.retries < 0:
             raise MavlinkError(f'{self.url}: retries must be an integer ≥ 0, got '

@@ -1,9 +1,12 @@
 """Missions to a MAVLink autopilot: waypoints as MISSION_ITEM_INTs in a global frame, the free
-arena as an inclusion fence, and the mission protocol's upload and read back (GCS side).
+arena as an inclusion fence and the known obstacle as an exclusion zone, and the mission
+protocol's upload and read back (GCS side).
 
 - Mission items: MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x = round(1e7 · lat), y = round(1e7 ·
   lon), z = height above the origin (m): the vehicle's home altitude is taken to be the
-  arena floor. 1e-7° is ≤ 1.1 cm.
+  arena floor. 1e-7° is ≤ 1.1 cm. The mission a pilot would fly (``MavlinkConfig``): a
+  take-off to the first waypoint's height, a ground speed, the waypoints, an end action
+  (land at the last waypoint, return to launch, loiter, or none).
 - Upload (mavlink.io "Mission Protocol"), for the FENCE and then the MISSION type:
   MISSION_COUNT → for each MISSION_REQUEST_INT or MISSION_REQUEST the item as
   MISSION_ITEM_INT → MISSION_ACK. NO_SPACE is waited out, ArduPilot's home item 0 is
@@ -11,7 +14,9 @@ arena as an inclusion fence, and the mission protocol's upload and read back (GC
   ("MAVLink missions") says why each rule is there.
 - The fence is the free arena (drone_sim.arena.ARENA.free_bounds()) as one
   MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION polygon, counter-clockwise from the lower-left
-  corner, param1 = the vertex count.
+  corner, param1 = the vertex count; where the layout is known, the obstacle grown by the
+  hull's half size follows as a MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION polygon (both are
+  limits on the drone's centre). Once uploaded the fence is enabled (MAV_CMD_DO_FENCE_ENABLE).
 
 When nothing arrives within ``item_timeout_s`` the last message is sent again, at most
 ``retries`` times in a row; a non-accepting MISSION_ACK, exhausted retries, or an exchange
@@ -33,15 +38,23 @@ from micrl_planner.vehicle.mavlink import (
     ABSOLUTE_FRAMES,
     DEG_E7,
     MAV_AUTOPILOT_ARDUPILOTMEGA,
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
     MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL_INT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_MISSION,
     MAV_MISSION_ACCEPTED,
     MAV_MISSION_INVALID_SEQUENCE,
     MAV_MISSION_NO_SPACE,
     MAV_MISSION_TYPE_FENCE,
     MAV_MISSION_TYPE_MISSION,
+    MISSION_ENDS,
     MISSION_TYPES,
     RELATIVE_FRAMES,
     Link,
@@ -87,48 +100,93 @@ def _e7(deg) -> list[int]:
     return [int(round(float(v) * DEG_E7)) for v in np.atleast_1d(deg)]
 
 
-def mission_items(waypoints, origin: GeoOrigin = _ORIGIN, acceptance_radius: float = 0.1,
-                  home: bool = False) -> list[MissionItem]:
-    """MAV_CMD_NAV_WAYPOINT items, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, for waypoints (K, 3).
+def _global_item(seq, command, frame, x, y, z, p1=0.0, p2=0.0, p3=0.0, p4=0.0,
+                 current=0, mission_type=MAV_MISSION_TYPE_MISSION) -> MissionItem:
+    return MissionItem(seq=seq, frame=frame, command=command, current=current, autocontinue=1,
+                       param1=float(p1), param2=float(p2), param3=float(p3), param4=float(p4),
+                       x=int(x), y=int(y), z=float(z), mission_type=mission_type)
 
-    param1 hold 0 s, param2 acceptance radius (m), param3 pass-through 0, param4 yaw NaN
-    (keep heading). ``home``: item 0 is the origin (MAV_FRAME_GLOBAL_INT, z AMSL), as
-    ArduPilot expects; the waypoints follow. Raises MavlinkError on NaN/inf or none.
+
+def mission_items(waypoints, origin: GeoOrigin = _ORIGIN, acceptance_radius: float = 0.1,
+                  home: bool = False, takeoff: bool = False, speed: float = 0.0,
+                  end: str = 'none') -> list[MissionItem]:
+    """The mission of waypoints (K, 3): MAV_CMD_NAV_WAYPOINT items in
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, param1 hold 0 s, param2 acceptance radius (m), param3
+    pass-through 0, param4 yaw NaN (keep heading).
+
+    ``home``: item 0 is the origin (MAV_FRAME_GLOBAL_INT, z AMSL), as ArduPilot expects.
+    ``takeoff``: a MAV_CMD_NAV_TAKEOFF above the first waypoint to its height comes first;
+    ``speed`` > 0: then a MAV_CMD_DO_CHANGE_SPEED (ground speed, m/s); ``end``: after the
+    waypoints, 'land' (MAV_CMD_NAV_LAND at the last one), 'rtl'
+    (MAV_CMD_NAV_RETURN_TO_LAUNCH), 'loiter' (MAV_CMD_NAV_LOITER_UNLIM there) or 'none'.
+    Raises MavlinkError on NaN/inf or no waypoints.
     """
     p = np.asarray(waypoints, dtype=float).reshape(-1, 3)
     if len(p) == 0 or not np.isfinite(p).all():
         raise MavlinkError('waypoints must be a non-empty finite (K, 3) array')
+    if end not in MISSION_ENDS:
+        raise MavlinkError(f'mission end must be one of {", ".join(MISSION_ENDS)}')
     lat, lon, rel = map_to_global(p, origin)
     xs, ys = _e7(lat), _e7(lon)
-    items = []
+    rel_frame, items = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, []
+
+    def add(command, frame, x, y, z, *params):
+        items.append(_global_item(len(items), command, frame, x, y, z, *params,
+                                  current=int(len(items) == int(home))))
+
     if home:
-        items.append(MissionItem(
-            seq=0, frame=MAV_FRAME_GLOBAL_INT, command=MAV_CMD_NAV_WAYPOINT, current=0,
-            autocontinue=1, param1=0.0, param2=0.0, param3=0.0, param4=0.0,
-            x=_e7(origin.lat)[0], y=_e7(origin.lon)[0], z=float(origin.alt)))
+        add(MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_INT, _e7(origin.lat)[0],
+            _e7(origin.lon)[0], origin.alt)
+    if takeoff:
+        add(MAV_CMD_NAV_TAKEOFF, rel_frame, xs[0], ys[0], rel[0], 0.0, 0.0, 0.0, float('nan'))
+    if speed > 0:
+        add(MAV_CMD_DO_CHANGE_SPEED, MAV_FRAME_MISSION, 0, 0, 0.0, 1.0, speed, -1.0)
     for k in range(len(p)):
-        items.append(MissionItem(
-            seq=len(items), frame=MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-            command=MAV_CMD_NAV_WAYPOINT, current=int(k == 0), autocontinue=1, param1=0.0,
-            param2=float(acceptance_radius), param3=0.0, param4=float('nan'),
-            x=xs[k], y=ys[k], z=float(rel[k])))
+        add(MAV_CMD_NAV_WAYPOINT, rel_frame, xs[k], ys[k], rel[k], 0.0, acceptance_radius,
+            0.0, float('nan'))
+    if end == 'land':
+        add(MAV_CMD_NAV_LAND, rel_frame, xs[-1], ys[-1], 0.0, 0.0, 0.0, 0.0, float('nan'))
+    elif end == 'rtl':
+        add(MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_FRAME_MISSION, 0, 0, 0.0)
+    elif end == 'loiter':
+        add(MAV_CMD_NAV_LOITER_UNLIM, rel_frame, xs[-1], ys[-1], rel[-1], 0.0, 0.0, 0.0,
+            float('nan'))
     return items
 
 
-def fence_items(polygon=None, origin: GeoOrigin = _ORIGIN) -> list[MissionItem]:
-    """One inclusion polygon (V, 2) in map (default: :func:`fence_polygon`) as FENCE items:
-    MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, MAV_FRAME_GLOBAL_INT, param1 = V."""
-    xy = fence_polygon() if polygon is None else np.asarray(polygon, dtype=float).reshape(-1, 2)
-    if len(xy) < 3 or not np.isfinite(xy).all():
-        raise MavlinkError('a fence polygon needs at least 3 finite vertices')
-    lat, lon, _ = map_to_global(np.column_stack([xy, np.zeros(len(xy))]), origin)
-    xs, ys = _e7(lat), _e7(lon)
-    return [MissionItem(seq=k, frame=MAV_FRAME_GLOBAL_INT,
-                        command=MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, current=0,
-                        autocontinue=0, param1=float(len(xy)), param2=0.0, param3=0.0,
-                        param4=0.0, x=xs[k], y=ys[k], z=0.0,
-                        mission_type=MAV_MISSION_TYPE_FENCE)
-            for k in range(len(xy))]
+def waypoint_items(items) -> list[MissionItem]:
+    """The MAV_CMD_NAV_WAYPOINT items of a mission in a relative frame (``mission_items``'
+    waypoints, as sent or read back: no home, take-off or end item)."""
+    return [it for it in items if it.command == MAV_CMD_NAV_WAYPOINT
+            and it.frame in RELATIVE_FRAMES]
+
+
+def obstacle_polygon(layout) -> np.ndarray:
+    """Where the drone's centre may not go near the layout's obstacle: the obstacle grown by
+    the hull's half size, counter-clockwise, (4, 2) in map."""
+    x0, x1, y0, y1 = layout.obstacle_box()
+    h = ARENA.half_hull
+    return np.array([[x0 - h, y0 - h], [x1 + h, y0 - h], [x1 + h, y1 + h], [x0 - h, y1 + h]])
+
+
+def fence_items(polygon=None, origin: GeoOrigin = _ORIGIN, exclusions=()) -> list[MissionItem]:
+    """One inclusion polygon (V, 2) in map (default: :func:`fence_polygon`), then each of
+    ``exclusions`` (polygons (V, 2)), as FENCE items: MAV_CMD_NAV_FENCE_POLYGON_VERTEX_
+    INCLUSION / _EXCLUSION, MAV_FRAME_GLOBAL_INT, param1 = the polygon's vertex count."""
+    polygons = [(fence_polygon() if polygon is None else polygon,
+                 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION)]
+    polygons += [(e, MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION) for e in exclusions]
+    items = []
+    for poly, command in polygons:
+        xy = np.asarray(poly, dtype=float).reshape(-1, 2)
+        if len(xy) < 3 or not np.isfinite(xy).all():
+            raise MavlinkError('a fence polygon needs at least 3 finite vertices')
+        lat, lon, _ = map_to_global(np.column_stack([xy, np.zeros(len(xy))]), origin)
+        for x, y in zip(_e7(lat), _e7(lon), strict=True):
+            items.append(dataclasses.replace(
+                _global_item(len(items), command, MAV_FRAME_GLOBAL_INT, x, y, 0.0, len(xy),
+                             mission_type=MAV_MISSION_TYPE_FENCE), autocontinue=0))
+    return items
 
 
 def item_position(item: MissionItem, origin: GeoOrigin = _ORIGIN) -> np.ndarray:
@@ -271,20 +329,36 @@ def send_items(link: Link, items, mission_type: int) -> _Sent:
         last()
 
 
-def upload_mission(config: MavlinkConfig, waypoints) -> UploadResult:
-    """Upload the fence (``config.fence``) and then waypoints (K, 3) in map as the mission.
+def upload_mission(config: MavlinkConfig, waypoints, layout=None) -> UploadResult:
+    """Upload the fence (``config.fence``: the free arena, and ``layout``'s obstacle as an
+    exclusion zone when one is known), enable it, then waypoints (K, 3) in map as the mission
+    ``config`` describes (take-off, speed, end action); with ``config.start``, fly it.
 
     Returns UploadResult; raises MavlinkError (one line) when the autopilot is silent,
-    rejects either, or stops answering for ``retries`` resends.
+    rejects any of it, or stops answering for ``retries`` resends.
     """
+    from micrl_planner.vehicle.commands import enable_fence, start_mission
+
     mission_items(waypoints, config.origin)  # refuse bad waypoints before any link
+    exclusions = [obstacle_polygon(layout)] if layout is not None else []
     with Link(config) as link:
         link.wait_heartbeat()
-        fence = tuple(fence_items(origin=config.origin)) if config.fence else ()
+        fence = tuple(fence_items(origin=config.origin, exclusions=exclusions)) \
+            if config.fence else ()
         home = link.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA
-        items = tuple(mission_items(waypoints, config.origin, config.acceptance_radius, home))
-        f = send_items(link, fence, MAV_MISSION_TYPE_FENCE) if fence else _Sent(0, 0, 0.0)
+        items = tuple(mission_items(waypoints, config.origin, config.acceptance_radius, home,
+                                    config.takeoff, config.mission_speed, config.mission_end))
+        f = _Sent(0, 0, 0.0)
+        if fence:
+            try:
+                f = send_items(link, fence, MAV_MISSION_TYPE_FENCE)
+            except MavlinkError as err:
+                raise MavlinkError(f'{err} (fence=false, --no-fence, sends the mission '
+                                   'without one)') from None
+            enable_fence(link)
         m = send_items(link, items, MAV_MISSION_TYPE_MISSION)
+        if config.start:
+            start_mission(link)
         return UploadResult(link.target_system, link.target_component, link.autopilot,
                             items, fence, f.resends + m.resends, f.no_space + m.no_space,
                             m.seconds, f.seconds)

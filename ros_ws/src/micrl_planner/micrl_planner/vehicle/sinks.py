@@ -16,9 +16,11 @@ Kinds:
   relative: /uav1/planner/path under ``-r __ns:=/uav1``), frame ``map``, latched
   (TRANSIENT_LOCAL, depth 1); ``wait`` waits 1 s for the matched readers' acknowledgements.
 - MissionSink (``--mavlink``, mode 'mission'): each plan's waypoints uploaded as a
-  global-frame mission from the configured geodetic origin, after the free arena as an
-  inclusion fence (micrl_planner.vehicle.mission.upload_mission); ``open`` probes for the
-  autopilot's HEARTBEAT.
+  global-frame mission from the configured geodetic origin (take-off, speed, the waypoints,
+  the end action), after the free arena as an inclusion fence with the known obstacle as an
+  exclusion zone, enabled (micrl_planner.vehicle.mission.upload_mission); with
+  ``mavlink_start`` the autopilot is armed and flies it; ``open`` probes for the autopilot's
+  HEARTBEAT.
 - SetpointSink (``--mavlink``, mode 'setpoints'): the 0.1 m path streamed as setpoints at
   ``mavlink_rate_hz`` in a thread (micrl_planner.vehicle.mavlink.stream_setpoints); a new plan
   replaces the running stream; ``wait`` lets the stream end, ``close`` stops it.
@@ -131,16 +133,18 @@ class MissionSink(MavlinkSink):
 
     def send(self, plan: Plan) -> None:
         try:
-            res = ms.upload_mission(self.mavlink, plan.waypoints)
+            res = ms.upload_mission(self.mavlink, plan.waypoints, plan.layout)
         except mv.MavlinkError as err:
             self.fail(err)
             return
-        fence = (f'fence of {len(res.fence)} vertices ({res.fence_s:.2f} s) and '
-                 if res.fence else '')
+        zones = ' with the obstacle excluded' if plan.layout is not None and res.fence else ''
+        fence = (f'fence of {len(res.fence)} vertices{zones} ({res.fence_s:.2f} s), enabled, '
+                 'and ' if res.fence else '')
         home = ' (home first)' if res.home_first else ''
         self.log.info(f'{self.mavlink.url}: {fence}mission of {len(res.items)} items{home} '
                       f'({res.mission_s:.2f} s, {res.no_space} NO_SPACE waited out) accepted '
-                      f'by system {res.target_system}')
+                      f'by system {res.target_system}'
+                      f'{"; flying it" if self.mavlink.start else ""}')
 
 
 class SetpointSink(MavlinkSink):
