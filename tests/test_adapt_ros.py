@@ -376,7 +376,9 @@ def test_markerless_bag_plans_to_the_last_pose_and_streams_setpoints(vicon_bag):
         adapt.wait_for('streamed', 10.0)
         sp = geo.ned_to_map(np.array([[m.x, m.y, m.z] for m in ap.setpoints]))
         steps = np.linalg.norm(np.diff(sp[:, :2], axis=0), axis=1)
-        assert len(sp) > len(pts) and np.allclose(steps, 0.1, atol=1e-5)
+        end = int(np.argmax(steps < 1e-9))              # the path, then its last point held
+        assert end > len(pts) and np.allclose(steps[:end], 0.1, atol=1e-5)
+        assert np.allclose(steps[end:], 0.0) and len(steps) > end
         assert np.allclose(sp[0], pts[0], atol=1e-5) and np.allclose(sp[-1], pts[-1], atol=1e-5)
         assert all(np.min(np.linalg.norm(sp - w, axis=1)) < 1e-5 for w in pts)
     finally:

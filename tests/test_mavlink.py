@@ -83,6 +83,7 @@ class Autopilot(threading.Thread):
         self.stored: dict[int, list] = {0: [], 1: []}   # accepted items by mission type
         self.receiving: dict[int, tuple[int, dict]] = {}
         self.setpoints: list = []
+        self.setpoint_times: list[float] = []
         self.counts_seen = 0
         self.no_space_sent = 0
         self.acked = False
@@ -153,6 +154,7 @@ class Autopilot(threading.Thread):
                                           it.param4, it.x, it.y, it.z, mtype)
         elif kind == 'SET_POSITION_TARGET_LOCAL_NED':
             self.setpoints.append(msg)
+            self.setpoint_times.append(time.monotonic())
         elif kind == 'COMMAND_LONG':
             result = mv.MAV_RESULT_ACCEPTED
             if msg.command == mv.MAV_CMD_COMPONENT_ARM_DISARM and self.refuse_arm > 0:

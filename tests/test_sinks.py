@@ -163,32 +163,42 @@ def wait_until(pred, what: str, timeout: float = DEADLINE) -> None:
         time.sleep(0.02)
 
 
-def test_setpoint_sink_streams_the_path_and_close_stops_a_stream(ros):
+def test_setpoint_sink_streams_holds_and_replans_without_a_gap(ros):
+    """One link from open to close: the path, then its last point held; three re-plans take
+    over with no gap over 0.3 s between setpoints; close stops the stream at once."""
     port = free_port()
     ap = Autopilot(f'udpin:127.0.0.1:{port}', deadline_s=DEADLINE)
-    plan = plan_along(WAYPOINTS)
-    n = len(plan.path)
+    first = plan_along(WAYPOINTS)
+    others = [plan_along(WAYPOINTS[::-1]), plan_along(WAYPOINTS), plan_along(WAYPOINTS[::-1])]
+    n = len(first.path)
 
     def run():
-        fast = SetpointSink(mavlink_config(port, mavlink_mode='setpoints',
-                                           mavlink_rate_hz=200.0), ros.node)
-        fast.send(plan)  # returns at once: the stream runs in its own thread
-        fast.wait()
-        wait_until(lambda: len(ap.setpoints) >= n, 'the whole stream')
-        slow = SetpointSink(mavlink_config(port, mavlink_mode='setpoints',
-                                           mavlink_rate_hz=5.0), ros.node)
-        slow.send(plan)  # 5 Hz: 21 s for the whole path
-        wait_until(lambda: len(ap.setpoints) >= n + 2, 'the slow stream')
+        sink = SetpointSink(mavlink_config(port, mavlink_mode='setpoints',
+                                           mavlink_rate_hz=100.0), ros.node)
+        sink.open()
+        sink.send(first)                 # returns at once: the stream runs in its own thread
+        sink.wait()
+        wait_until(lambda: len(ap.setpoints) >= n + 20, 'the held last point')
+        held = len(ap.setpoints)
+        for plan in others:             # re-plans while the last point is held
+            sink.send(plan)
+            time.sleep(0.15)
         t0 = time.monotonic()
-        slow.close()
-        assert time.monotonic() - t0 < 1.0
-        time.sleep(0.5)
-        return len(ap.setpoints) - n, fast.failed or slow.failed
+        sink.close()
+        closing = time.monotonic() - t0
+        after = len(ap.setpoints)
+        time.sleep(0.3)
+        return held, closing, after, sink.failed
 
-    cut, failed = run_with(ap, run)
-    assert 2 <= cut < n // 2 and not failed
-    sp = geo.ned_to_map(np.array([[m.x, m.y, m.z] for m in ap.setpoints[:n]]))
-    assert np.allclose(sp, plan.path, atol=1e-5)
+    held, closing, after, failed = run_with(ap, run)
+    sp = geo.ned_to_map(np.array([[m.x, m.y, m.z] for m in ap.setpoints]))
+    assert np.allclose(sp[:n], first.path, atol=1e-5)
+    assert np.allclose(sp[n:held], first.path[-1], atol=1e-5)            # held
+    gaps = np.diff(ap.setpoint_times)
+    assert gaps.max() < 0.3, gaps.max()
+    starts = [k for k in range(held, len(sp)) if np.allclose(sp[k], others[0].path[0])]
+    assert starts and np.allclose(sp[starts[0]:starts[0] + 5], others[0].path[:5], atol=1e-5)
+    assert closing < 1.0 and len(ap.setpoints) - after <= 1 and not failed
 
 
 class Recorder(PlanSink):

@@ -357,6 +357,51 @@ def test_setpoint_stream_is_followed_in_guided(sitl, bag):
     assert math.isfinite(steady)
 
 
+def test_setpoints_across_three_replans_leave_no_gap(sitl, bag):
+    """GUIDED, airborne: one SetpointStream follows the plan, is given three new paths while it
+    flies (the way back, the plan again, the way back), never pauses over 0.3 s, and the
+    vehicle ends at the last path's end."""
+    from micrl_planner.vehicle.stream import SetpointStream
+
+    port, monitor_port = sitl
+    mon = Monitor(monitor_port)
+    stream = SetpointStream(cfg(port, setpoint_rate_hz=10.0))
+    try:
+        mon.command(511, 32, 50_000)                  # LOCAL_POSITION_NED at 20 Hz
+        t_boot = time.monotonic()
+        assert mon.command(176, 1, 4) == 0            # GUIDED
+        while mon.command(400, 1) != 0:               # arm (once its EKF has a position)
+            if time.monotonic() - t_boot > DEADLINE:
+                pytest.fail(f'SITL would not arm: {mon.texts[-5:]}')
+            time.sleep(0.5)
+        if mon.position() is None or -mon.position()[2] < 0.5:
+            assert mon.command(22, 0, 0, 0, 0, 0, 0, ARENA.altitude) == 0
+            mon.wait_near(np.array([0.0, 0.0, -ARENA.altitude]), 0.3, 60.0, 'the take-off')
+        mon.param('SIM_SPEEDUP', 1)
+        leg = np.column_stack([np.full(31, 1.5), np.linspace(2.0, 5.0, 31),
+                               np.full(31, ARENA.altitude)])
+        stream.start()
+        stream.follow(leg)
+        paths = [leg[::-1], leg, leg[::-1]]
+        for path in paths:                            # re-plans while the vehicle flies
+            time.sleep(1.5)
+            stream.follow(path)
+        assert stream.wait_path(30.0) and stream.error is None
+        end = geo.map_to_ned(paths[-1][-1:], ORIGIN.yaw)[0]
+        settle = mon.wait_near(end, 0.3, 20.0, "the last path's end")
+        gaps = np.diff(np.array(stream.times))
+        FIGURES['GUIDED re-plans'] = (
+            f'{stream.sent} setpoints on one link across 3 re-plans: largest gap '
+            f'{gaps.max():.3f} s, median {np.median(gaps):.3f} s; at the last end '
+            f'{settle:.1f} s after its last point was sent')
+        assert gaps.max() < 0.3
+    finally:
+        stream.close()
+        mon.command(400, 0, 21196, timeout=1.0)       # disarm
+        mon.param('SIM_SPEEDUP', SPEEDUP)
+        mon.close()
+
+
 def test_mission_flown_in_auto_from_take_off_to_landing(sitl_in_arena, bag):
     """`adapt --once --mavlink … -p mavlink_start:=true`: the fence (the free arena, the
     obstacle excluded) enabled, the mission (take-off, 1 m/s, the waypoints, land) flown in

@@ -22,13 +22,12 @@ Kinds:
   ``mavlink_start`` the autopilot is armed and flies it; ``open`` probes for the autopilot's
   HEARTBEAT.
 - SetpointSink (``--mavlink``, mode 'setpoints'): the 0.1 m path streamed as setpoints at
-  ``mavlink_rate_hz`` in a thread (micrl_planner.vehicle.mavlink.stream_setpoints); a new plan
-  replaces the running stream; ``wait`` lets the stream end, ``close`` stops it.
+  ``mavlink_rate_hz`` on one link kept open from ``open`` to ``close``
+  (micrl_planner.vehicle.stream.SetpointStream): a new plan takes over at the next tick, the
+  last point is held after the path ends; ``wait`` lets the current path reach its end.
 """
 
 from __future__ import annotations
-
-import threading
 
 from nav_msgs.msg import Path
 from rclpy.duration import Duration
@@ -39,6 +38,7 @@ from drone_sim.ros_msgs import pose_msg
 from micrl_planner.planning.plan import Plan
 from micrl_planner.vehicle import mavlink as mv
 from micrl_planner.vehicle import mission as ms
+from micrl_planner.vehicle.stream import SetpointStream
 
 LATCHED = latched_qos()
 
@@ -148,39 +148,49 @@ class MissionSink(MavlinkSink):
 
 
 class SetpointSink(MavlinkSink):
-    """Each plan's 0.1 m path (T + 1, 3) streamed as setpoints in a thread of its own."""
+    """Each plan's 0.1 m path (T + 1, 3) streamed as setpoints on one persistent link, its
+    last point held until the next plan takes over (micrl_planner.vehicle.stream)."""
 
     mode = 'setpoints'
 
     def __init__(self, config, node):
         super().__init__(config, node)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._stream: SetpointStream | None = None
+
+    def open(self) -> None:
+        self._stream = SetpointStream(self.mavlink)
+        try:
+            self._stream.start()
+        except mv.MavlinkError as err:
+            self._stream = None
+            raise SinkError(str(err)) from None
+        system, component = self._stream.target
+        self.log.info(f'{self.mavlink.url}: autopilot {system}/{component} is up; streaming '
+                      'setpoints')
 
     def send(self, plan: Plan) -> None:
-        self.close()
-        self._stop = stop = threading.Event()
-
-        def stream():
-            try:
-                n = mv.stream_setpoints(self.mavlink, plan.path, stop=stop)
-            except mv.MavlinkError as err:
-                self.fail(err)
-                return
-            self.log.info(f'{self.mavlink.url}: streamed {n} setpoints')
-
-        self._thread = threading.Thread(target=stream, daemon=True)
-        self._thread.start()
+        if self._stream is None:
+            self.open()
+        self._stream.follow(plan.path)
+        if self._stream.error is not None:
+            self.fail(self._stream.error)
 
     def wait(self) -> None:
-        if self._thread is not None:  # the stream ends by itself: its path is finite
-            self._thread.join()
+        """Until the current path has been streamed to its end (then it is held)."""
+        if self._stream is None:
+            return
+        n = self._stream.path_length
+        self._stream.wait_path(n / self.mavlink.setpoint_rate_hz + 5.0)
+        if self._stream.error is not None:
+            self.fail(self._stream.error)
+        else:
+            self.log.info(f'{self.mavlink.url}: streamed the {n} setpoints of the plan; '
+                          'holding the last')
 
     def close(self) -> None:
-        if self._thread is not None:
-            self._stop.set()
-            self._thread.join(timeout=5.0)
-            self._thread = None
+        if self._stream is not None:
+            self._stream.close()
+            self._stream = None
 
 
 #: The sink kinds, in the order each plan reaches them; make_sinks keeps the wanted ones.
