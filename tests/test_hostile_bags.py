@@ -215,3 +215,56 @@ def test_decompression_bombs_are_refused_in_bounded_memory(tmp_path, kind):
     assert proc.returncode == 0 and 'past the' in out, out
     peak = int(out.split('peak ')[-1])
     assert peak < MAX_BAG_BYTES // 2, peak
+
+
+def _odometry_bag(path, topic='/mocap/odom', extra_pose_topic=None):
+    """A bag of nav_msgs/Odometry poses (a motion-capture driver's), frame map, optionally
+    beside a PoseStamped topic."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from demo_recorder.bag import BagWriter
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    T = ts.types
+    with BagWriter(path, flush_period_s=None) as bag:
+        c = bag.add_topic(topic, 'nav_msgs/msg/Odometry', [])
+        for k in range(20):
+            t = k * 10**8
+            msg = T['nav_msgs/msg/Odometry'](
+                header=T['std_msgs/msg/Header'](
+                    stamp=T['builtin_interfaces/msg/Time'](sec=t // 10**9, nanosec=t % 10**9),
+                    frame_id='map'),
+                child_frame_id='base_link',
+                pose=T['geometry_msgs/msg/PoseWithCovariance'](
+                    pose=T['geometry_msgs/msg/Pose'](
+                        position=T['geometry_msgs/msg/Point'](x=3.5, y=1.0 + 0.1 * k, z=1.0),
+                        orientation=T['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0,
+                                                                      w=1.0)),
+                    covariance=np.zeros(36)),
+                twist=T['geometry_msgs/msg/TwistWithCovariance'](
+                    twist=T['geometry_msgs/msg/Twist'](
+                        linear=T['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0),
+                        angular=T['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)),
+                    covariance=np.zeros(36)))
+            bag.write(c, t + 1, bytes(ts.serialize_cdr(msg, 'nav_msgs/msg/Odometry')))
+        if extra_pose_topic:
+            p = bag.add_topic(extra_pose_topic, POSE_TYPE, [])
+            P = T[POSE_TYPE]
+            for k in range(20):
+                msg = P(header=T['std_msgs/msg/Header'](
+                            stamp=T['builtin_interfaces/msg/Time'](sec=0, nanosec=k),
+                            frame_id='map'),
+                        pose=T['geometry_msgs/msg/Pose'](
+                            position=T['geometry_msgs/msg/Point'](x=2.0, y=1.0 + 0.1 * k, z=1.0),
+                            orientation=T['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0,
+                                                                          w=1.0)))
+                bag.write(p, k + 1, bytes(ts.serialize_cdr(msg, POSE_TYPE)))
+    return bag.path
+
+
+def test_an_odometry_bag_loads_as_its_positions(tmp_path):
+    demo = load_demonstration(_odometry_bag(tmp_path / 'odom'))
+    assert len(demo) == 19 and np.allclose(demo.states[0, :2], [3.5, 1.0])
+    both = _odometry_bag(tmp_path / 'both', extra_pose_topic='/mavros/local_position/pose')
+    assert np.allclose(load_demonstration(both).states[0, :2], [2.0, 1.0])   # PoseStamped first
+    assert np.allclose(load_demonstration(both, topic='/mocap/odom').states[0, :2], [3.5, 1.0])

@@ -36,7 +36,8 @@ flight (kinematic mode, or dynamic without gusts) is unchanged by all of this
 Which topic holds the poses (``pose_topic_of``), unless the caller names one: /drone/pose;
 else the one topic ending in /drone/pose (a recording under a namespace: /uav1/drone/pose);
 else the one geometry_msgs/PoseStamped topic (a real drone's bag, e.g. MAVROS's
-/mavros/local_position/pose). Several candidates at the first step that has any are an
+/mavros/local_position/pose); else the one nav_msgs/Odometry topic (a motion-capture
+driver's, MAVROS's local_position/odom). Several candidates at the first step that has any are an
 error naming them. The layout comes from the /arena/markers beside the pose topic
 (/uav1/arena/markers for /uav1/drone/pose), else from /arena/markers.
 """
@@ -64,6 +65,10 @@ _MCAP_MAGIC = b'\x89MCAP0\r\n'
 #: The largest metadata.yaml read (bytes); rosbag2's are a few kB.
 MAX_METADATA_BYTES = 2**20
 _YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+#: A pose stream may be PoseStamped (the sim, MAVROS's local_position/pose) or Odometry
+#: (MAVROS's local_position/odom, most motion-capture drivers); its pose is the position.
+ODOMETRY_TYPE = 'nav_msgs/msg/Odometry'
+POSE_TYPES = (POSE_TYPE, ODOMETRY_TYPE)
 
 
 class BagError(MicrlError):
@@ -141,7 +146,8 @@ def pose_topic_of(types: dict[str, str]) -> str | None:
     if POSE_TOPIC in types:
         return POSE_TOPIC
     rules = (lambda t: t.endswith(POSE_TOPIC),      # '/uav1/drone/pose'
-             lambda t: types[t] == POSE_TYPE)
+             lambda t: types[t] == POSE_TYPE,
+             lambda t: types[t] == ODOMETRY_TYPE)
     for rule in rules:
         found = sorted(t for t in types if rule(t))
         if len(found) > 1:
@@ -192,7 +198,7 @@ def read_poses(path, topic: str | None = None):
             for schema, channel, message in messages(f, MAX_BAG_BYTES):
                 msgtype = schema.name if schema is not None else '(no schema)'
                 types.setdefault(channel.topic, msgtype)
-                if msgtype == POSE_TYPE:
+                if msgtype in POSE_TYPES:
                     by_topic.setdefault(channel.topic, []).append((message.log_time,
                                                                    message.data))
                 elif msgtype == MARKERS_TYPE:
@@ -205,19 +211,19 @@ def read_poses(path, topic: str | None = None):
         if topic not in types:
             found = ', '.join(sorted(types)) or 'none'
             raise BagError(path, f'no pose topic {topic} (topics with messages: {found})')
-        if types[topic] != POSE_TYPE:
+        if types[topic] not in POSE_TYPES:
             raise BagError(path, f'pose topic {topic} has type {types[topic]}, '
-                                 f'expected {POSE_TYPE}')
+                                 f'expected {" or ".join(POSE_TYPES)}')
         poses = sorted(by_topic[topic], key=lambda p: p[0])
         times = [t for t, _ in poses]
         xyz, stamps = [], []
         for k, (_, data) in enumerate(poses):
-            msg = ts.deserialize_cdr(data, POSE_TYPE)
+            msg = ts.deserialize_cdr(data, types[topic])
             wrong_frame = frame_problem(msg.header.frame_id)
             if wrong_frame:
                 raise BagError(path, f'pose {k} on {topic} has {wrong_frame} (the arena '
                                      f'frame; docs/real-systems.md says how to convert)')
-            p = msg.pose.position
+            p = msg.pose.pose.position if types[topic] == ODOMETRY_TYPE else msg.pose.position
             xyz.append((p.x, p.y, p.z))
             stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
         check_stamps(path, topic, stamps)

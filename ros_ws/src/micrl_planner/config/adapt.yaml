@@ -10,6 +10,7 @@
     # -- adaptation
     method: micrl            # a registered method (adapt --help lists them)
     prior: ''                # checkpoint path; '' = the method's shipped prior
+    bag_topic: ''            # the bag's pose topic (PoseStamped or Odometry); '' = find it
     budget: 0                # adaptation solver calls; 0 = the method's default
     seed: 0                  # seed of the adaptation
     n_headings: 8            # heading set of the lattice: 8 or 16

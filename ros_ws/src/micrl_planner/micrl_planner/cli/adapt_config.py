@@ -29,7 +29,9 @@ MAVLINK_MODES = ('mission', 'setpoints')
 class AdaptConfig:
     """The node's parameters as plain data (module docstring); the defaults are here.
 
-    bag: '' is refused; start: (x, y) or None; prior: '' for the method's shipped prior;
+    bag: '' is refused; bag_topic: the bag's pose topic ('' finds it:
+    demo_recorder.loader.pose_topic_of); start: (x, y) or None; prior: '' for the method's
+    shipped prior;
     mavlink: '' for none; budget: solver calls allowed for adaptation, 0 for the method's
     default; margin: metres by which the plan grows the learned cost and the walls
     (``methods.plan_margin``), −1 for the method's validated one; mavlink_timeout_s /
@@ -39,6 +41,7 @@ class AdaptConfig:
     """
 
     bag: str = ''
+    bag_topic: str = ''
     prior: str = ''
     method: str = 'micrl'
     start: tuple[float, float] | None = None
@@ -264,6 +267,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('bag', help='rosbag2 directory or .mcap file of one demonstration')
     p.add_argument('--prior', metavar='PATH',
                    help="prior checkpoint (default: the method's shipped prior)")
+    p.add_argument('--bag-topic', metavar='TOPIC',
+                   help="the bag's pose topic (PoseStamped or Odometry) where several qualify "
+                        '(default: /drone/pose, else the one that qualifies)')
     p.add_argument('--method', choices=methods.names(),
                    help=f'adaptation method: {methods.describe()} (default: {c.method})')
     p.add_argument('--start', metavar='X,Y',

@@ -55,7 +55,8 @@ def load_demo(cfg: AdaptConfig):
     from demo_recorder.loader import BagError, load_demonstration
 
     try:
-        return load_demonstration(cfg.bag, n_headings=cfg.n_headings)
+        return load_demonstration(cfg.bag, n_headings=cfg.n_headings,
+                                  topic=cfg.bag_topic or None)
     except BagError as err:
         raise AdaptError(f'adapt: {err}') from None
     except ValueError as err:  # Demonstration's own NaN / shape checks
