@@ -462,3 +462,53 @@ def test_params_file_takes_effect_and_an_option_wins_over_it(bag, tmp_path):
         listener.close()
         for p in procs:
             p.kill()
+
+
+def test_parameters_are_described_read_only_or_applied_live(bag):
+    """A running adapt: every parameter has a description; one read once (seed) refuses a
+    change; a live one (replan_distance) refuses a value that is not a number and takes a
+    good one; a value given on the command line is what the parameter shows."""
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
+
+    listener = Listener()
+    adapt = Proc(adapt_cmd(bag, '--start', '3.5,1.0', '--seed', '3'))
+    node = listener.node
+
+    def call(kind, name, request):
+        cli = node.create_client(kind, f'/adapt/{name}')
+        assert cli.wait_for_service(timeout_sec=DEADLINE), name
+        future = cli.call_async(request)
+        listener.spin_until(future.done, 30.0, name, [adapt])
+        return future.result()
+
+    def value(**kw):
+        return ParameterValue(**kw)
+
+    try:
+        listener.spin_until(lambda: listener.paths, DEADLINE, '/planner/path', [adapt])
+        names = ['seed', 'replan_distance', 'mavlink_exchange_s']
+        desc = call(DescribeParameters, 'describe_parameters',
+                    DescribeParameters.Request(names=names)).descriptors
+        assert [d.read_only for d in desc] == [True, False, True]
+        assert all(d.description for d in desc) and 'seed of the adaptation' in desc[0].description
+        got = call(GetParameters, 'get_parameters', GetParameters.Request(names=['seed']))
+        assert got.values[0].integer_value == 3                    # the command line's
+        results = []
+        for name, v in (('seed', value(type=ParameterType.PARAMETER_INTEGER, integer_value=5)),
+                        ('replan_distance', value(type=ParameterType.PARAMETER_STRING,
+                                                  string_value='not a number')),
+                        ('replan_distance', value(type=ParameterType.PARAMETER_DOUBLE,
+                                                  double_value=0.8))):
+            res = call(SetParameters, 'set_parameters',
+                       SetParameters.Request(parameters=[ParameterMsg(name=name, value=v)]))
+            results.append(res.results[0])
+        assert [r.successful for r in results] == [False, False, True], results
+        assert 'read' in results[0].reason and 'must be float' in results[1].reason
+        got = call(GetParameters, 'get_parameters',
+                   GetParameters.Request(names=['replan_distance']))
+        assert got.values[0].double_value == 0.8
+    finally:
+        listener.close()
+        adapt.kill()

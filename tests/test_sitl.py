@@ -175,8 +175,18 @@ def check_read_back(port: int, waypoints: np.ndarray, what: str, layout=None) ->
                                           f'waypoints, fence {ferr * 100:.2f} cm')
 
 
+def disable_fence(monitor_port: int) -> None:
+    """The uploads enable the fence; the GUIDED tests take off at home, the arena corner,
+    outside it."""
+    mon = Monitor(monitor_port)
+    try:
+        assert mon.command(207, 0) == 0                # MAV_CMD_DO_FENCE_ENABLE 0
+    finally:
+        mon.close()
+
+
 def test_mission_and_fence_accepted_at_once_after_boot(sitl):
-    port, _ = sitl
+    port, monitor_port = sitl
     wps = np.array([[3.5, 1.0, 1.0], [3.5, 5.0, 1.0], [1.5, 10.5, 1.0]])
     t0 = time.monotonic()
     res = ms.upload_mission(cfg(port, storage_wait_s=30.0), wps)
@@ -186,10 +196,11 @@ def test_mission_and_fence_accepted_at_once_after_boot(sitl):
     assert res.home_first and res.autopilot == mv.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert len(res.items) == len(wps) + 4 and len(res.fence) == 4
     check_read_back(port, wps, 'direct upload')
+    disable_fence(monitor_port)
 
 
 def test_adapt_mission_mode_is_accepted_and_reads_back_equal(sitl, bag):
-    port, _ = sitl
+    port, monitor_port = sitl
     listener = Listener()
     adapt = None
     try:
@@ -211,6 +222,7 @@ def test_adapt_mission_mode_is_accepted_and_reads_back_equal(sitl, bag):
         if adapt is not None:
             adapt.kill()
     check_read_back(port, pts, 'adapt mission', LAYOUT)
+    disable_fence(monitor_port)
 
 
 class Monitor:
@@ -374,9 +386,12 @@ def test_setpoints_across_three_replans_leave_no_gap(sitl, bag):
             if time.monotonic() - t_boot > DEADLINE:
                 pytest.fail(f'SITL would not arm: {mon.texts[-5:]}')
             time.sleep(0.5)
-        if mon.position() is None or -mon.position()[2] < 0.5:
-            assert mon.command(22, 0, 0, 0, 0, 0, 0, ARENA.altitude) == 0
-            mon.wait_near(np.array([0.0, 0.0, -ARENA.altitude]), 0.3, 60.0, 'the take-off')
+        assert mon.command(22, 0, 0, 0, 0, 0, 0, ARENA.altitude) == 0    # take off where it is
+        deadline = time.monotonic() + 60.0
+        while mon.position() is None or -mon.position()[2] < 0.8 * ARENA.altitude:
+            if time.monotonic() > deadline:
+                pytest.fail(f'no take-off: at {mon.position()}; SITL said {mon.texts[-5:]}')
+            time.sleep(0.05)
         mon.param('SIM_SPEEDUP', 1)
         leg = np.column_stack([np.full(31, 1.5), np.linspace(2.0, 5.0, 31),
                                np.full(31, ARENA.altitude)])
@@ -424,17 +439,17 @@ def test_mission_flown_in_auto_from_take_off_to_landing(sitl_in_arena, bag):
         assert adapt.p.wait(timeout=DEADLINE) == 0, adapt.output
         started_s = time.monotonic() - t0
         assert 'flying it' in adapt.output and 'with the obstacle excluded' in adapt.output
-        # fly until it has landed: airborne, then back on the floor
+        # fly until it has landed: airborne (at speedup 10 it may be done already), disarmed
         deadline = time.monotonic() + DEADLINE
         flown = False
         while time.monotonic() < deadline:
-            p = mon.position()
-            flown = flown or (p is not None and -p[2] > 0.8 * ARENA.altitude)
-            if flown and p is not None and -p[2] < 0.05 and len(mon.ned) > 10:
+            flown = flown or any(-p[2] > 0.8 * ARENA.altitude for _, p in list(mon.ned))
+            if flown and any('Disarming' in t for t in mon.texts):
                 break
             time.sleep(0.1)
         else:
-            pytest.fail(f'not landed within {DEADLINE} s; SITL said {mon.texts[-8:]}')
+            pytest.fail(f'not landed within {DEADLINE} s ({len(mon.ned)} positions, flown '
+                        f'{flown}, at {mon.position()}); SITL said {mon.texts[-8:]}')
     finally:
         listener.close()
         if adapt is not None:
@@ -459,6 +474,7 @@ def test_mission_flown_in_auto_from_take_off_to_landing(sitl_in_arena, bag):
     in_zone = bool(((enu[:, 0] > zone[0, 0]) & (enu[:, 0] < zone[1, 0])
                     & (enu[:, 1] > zone[0, 1]) & (enu[:, 1] < zone[2, 1])).any())
     end_err = float(np.linalg.norm(enu[-1, :2] - wps[-1, :2]))
+    assert enu[-1, 2] < 0.2, enu[-1]                        # on the floor
     FIGURES['mission in AUTO'] = (
         f'adapt exited 0 {started_s:.1f} s after it started (armed, AUTO, MISSION_START); '
         f'{len(enu)} positions, {len(track)} airborne from the plan start: max cross-track '

@@ -132,6 +132,44 @@ class AdaptConfig:
             setpoint_rate_hz=self.mavlink_rate_hz or MavlinkConfig.setpoint_rate_hz)
 
 
+#: Parameters a running node applies when they are set (``ros2 param set /adapt NAME V``):
+#: the re-planning rule. The others are read once, at the start, and declared read-only.
+LIVE = ('replan_distance', 'replan_period_s', 'tolerance')
+#: What the parameters without a command-line option mean (the others: their option's help).
+TUNABLES = {
+    'pose_timeout_s': 'seconds to wait for a pose to plan from before using the demo start',
+    'replan_distance': 're-plan when the drone is this far (m) off the plan',
+    'replan_period_s': 'at most one re-plan per this many seconds',
+    'linger_s': '--once: keep the latched plan up this long (s)',
+    'tolerance': 'waypoint thinning of the 0.1 m path (m)',
+    'mavlink_timeout_s': "deadline (s) for the autopilot's first HEARTBEAT",
+    'mavlink_exchange_s': 'deadline (s) of each whole mission or fence upload and command',
+    'mavlink_takeoff': 'mission mode: a take-off to the first waypoint height first',
+    'mavlink_speed': 'mission mode: ground speed asked of the autopilot (m/s; 0 = its own)',
+    'mavlink_end': 'mission mode: land, rtl, loiter or none after the last waypoint',
+    'mavlink_start': 'mission mode: arm and fly the mission once uploaded',
+    'mavlink_rate_hz': 'setpoint rate (Hz)',
+    'n_headings': 'heading set of the lattice: 8 or 16',
+}
+
+
+def describe(name: str) -> str:
+    """One line saying what parameter ``name`` is (its option's help, or TUNABLES')."""
+    if name in TUNABLES:
+        return TUNABLES[name]
+    action = next((a for a in parser()._actions if a.dest == name), None)
+    text = (action.help or '') if action is not None else name
+    return ' '.join(text.replace('%%', '%').split())
+
+
+def live_update(config: AdaptConfig, name: str, value) -> AdaptConfig:
+    """``config`` with LIVE parameter ``name`` set to ``value``; AdaptError (one line) for a
+    parameter that is read once or a value it refuses."""
+    if name not in LIVE:
+        raise AdaptError(f'adapt: {name} is read once, at the start (read-only)')
+    return dataclasses.replace(config, **{name: coerce(name, value, getattr(config, name))})
+
+
 def read_config(options: dict, param=None) -> AdaptConfig:
     """The AdaptConfig of the CLI ``options`` (``vars`` of parser().parse_args) and parameters.
 

@@ -29,13 +29,12 @@ import warnings
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from drone_sim.arena import ARENA
 from drone_sim.interfaces import MARKERS_TOPIC, POSE_TOPIC, absolute, frame_problem, sensor_qos
-from micrl_planner.cli.adapt_config import AdaptConfig, read_config
+from micrl_planner.cli.adapt_config import LIVE, AdaptConfig, describe, live_update, read_config
 from micrl_planner.learning import methods
 from micrl_planner.planning.plan import (
     AdaptError,
@@ -95,14 +94,16 @@ class AdaptNode(Node):
 
     def __init__(self, options: dict, sink_kinds=SINKS):
         super().__init__('adapt')
-        dyn = ParameterDescriptor(dynamic_typing=True)
-        self.config = read_config(
-            options, lambda name, default: self.declare_parameter(name, default, dyn).value)
-        given = [Parameter(name, value=options[name]) for name in options
-                 if self.has_parameter(name)
-                 and self.get_parameter(name).value != options[name]]
-        if given:   # the command line won over a params file or -p: show what is in use
-            self.set_parameters(given)
+
+        def declare(name, default):
+            # a value given on the command line wins: the parameter shows what is in use
+            desc = ParameterDescriptor(description=describe(name), dynamic_typing=True,
+                                       read_only=name not in LIVE)
+            return self.declare_parameter(name, default, desc,
+                                          ignore_override=name in options).value
+
+        self.config = read_config(options, declare)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.sinks = make_sinks(self.config, self, sink_kinds)
         sub = self.create_subscription(PoseStamped, POSE_TOPIC, self.on_pose, sensor_qos())
         self.pose_topic = sub.topic_name    # resolved: '/drone/pose', '/uav1/drone/pose'
@@ -111,6 +112,18 @@ class AdaptNode(Node):
         self.model = None
         self.goal = None
         self._last_plan_t = -math.inf
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        """A LIVE parameter set on the running node takes effect at the next pose; any other,
+        or a value the config refuses, is refused with the reason."""
+        config = self.config
+        try:
+            for p in params:
+                config = live_update(config, p.name, p.value)
+        except AdaptError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        self.config = config
+        return SetParametersResult(successful=True)
 
     @property
     def failed(self) -> bool:
