@@ -2,7 +2,8 @@
 # out keeps its default (`adapt --help` and AdaptConfig list them all).
 # Installed as share/micrl_planner/config/adapt.yaml; copy it, edit, and pass it with
 #   adapt BAG --ros-args --params-file adapt.yaml
-# The config is read once, at the node's start. An option given on the command line
+# The config is read once, at the node's start (read-only after it), but for replan_distance,
+# replan_period_s and tolerance, which `ros2 param set` changes live. An option given on the command line
 # (--method, --start, --mavlink, --origin-lat, ...) wins over the same parameter here.
 # `/**/adapt` matches the node in any namespace (-r __ns:=/uav1 included).
 /**/adapt:
