@@ -333,3 +333,22 @@ def test_shipped_params_file_holds_parameters_at_their_defaults():
     assert set(params) <= set(fields) - {'bag'}
     assert all(params[k] == ('' if k == 'start' else fields[k]) for k in params), params
     assert len(params) > 20                          # the tunables are there
+
+
+def test_diagnostic_levels():
+    from micrl_planner.cli import adapt_diagnostics as dg
+
+    base = dict(method='micrl', solver_calls=11, adapt_s=0.5, plan='reaches the goal',
+                pose_age_s=0.1, pose_timeout_s=2.0, heartbeat_age_s=0.2,
+                heartbeat_timeout_s=5.0, sink_failed=False)
+
+    def level(**kw):
+        return dg.status(dg.PlannerState(**{**base, **kw}))[:2]
+
+    assert level() == (dg.OK, 'planning')
+    assert level(plan='none', pose_age_s=None, heartbeat_age_s=None) == \
+        (dg.OK, 'adapted, no plan yet')
+    assert level(plan='does not reach the goal')[0] == dg.WARN
+    assert level(pose_age_s=3.0) == (dg.WARN, 'no pose for 3.0 s')
+    assert level(heartbeat_age_s=6.0) == (dg.ERROR, 'no HEARTBEAT from the autopilot for 6.0 s')
+    assert level(sink_failed=True, heartbeat_age_s=6.0)[0] == dg.ERROR

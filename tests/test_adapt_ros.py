@@ -512,3 +512,40 @@ def test_parameters_are_described_read_only_or_applied_live(bag):
     finally:
         listener.close()
         adapt.kill()
+
+
+def test_diagnostics_report_a_dead_autopilot_link_within_its_timeout(bag):
+    """/diagnostics: OK while the autopilot's HEARTBEATs come on the setpoint link; ERROR
+    ('no HEARTBEAT …') within mavlink_timeout_s (1 s) + 2 s of the autopilot going silent."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', deadline_s=DEADLINE)
+    ap.start()
+    listener = Listener()
+    seen: list = []
+    listener.node.create_subscription(
+        DiagnosticArray, '/diagnostics',
+        lambda m: seen.extend(s for s in m.status if s.name == 'adapt: planner'), 10)
+    adapt = Proc([*adapt_cmd(bag, '--start', '3.5,1.0', '--mavlink', f'udpout:127.0.0.1:{port}',
+                             '--mavlink-mode', 'setpoints'), '-p', 'mavlink_timeout_s:=1.0'])
+    try:
+        listener.spin_until(lambda: any(s.message == 'planning' for s in seen), DEADLINE,
+                            'an OK planning status', [adapt])
+        ok = next(s for s in seen if s.message == 'planning')
+        assert ok.level == b'\x00'
+        values = {kv.key: kv.value for kv in ok.values}
+        assert values['last plan'] == 'reaches the goal' and float(
+            values['autopilot heartbeat age (s)']) < 1.0
+        ap.silent = True                                # no more HEARTBEATs
+        t0 = time.monotonic()
+        listener.spin_until(lambda: any(s.level == b'\x02' for s in seen), 10.0,
+                            'an ERROR status', [adapt])
+        took = time.monotonic() - t0
+        err = next(s for s in seen if s.level == b'\x02')
+        assert err.message.startswith('no HEARTBEAT from the autopilot for') and took < 3.0
+    finally:
+        listener.close()
+        adapt.kill()
+        ap.stop.set()
+        ap.join(timeout=5)

@@ -20,6 +20,7 @@ JAZZY_PACKAGES = {
     'builtin_interfaces': 'rcl_interfaces', 'geometry_msgs': 'common_interfaces',
     'nav_msgs': 'common_interfaces', 'std_msgs': 'common_interfaces',
     'std_srvs': 'common_interfaces', 'visualization_msgs': 'common_interfaces',
+    'diagnostic_msgs': 'common_interfaces',
     'tf2_msgs': 'geometry2', 'launch': 'launch', 'launch_ros': 'launch_ros',
     'ament_index_python': 'ament_index',
 }

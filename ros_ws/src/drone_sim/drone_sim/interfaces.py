@@ -37,8 +37,9 @@ import dataclasses
 from drone_sim.arena import DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS
 
 __all__ = ['POSE_TOPIC', 'ODOM_TOPIC', 'HEADING_TOPIC', 'EVENT_TOPIC', 'MARKERS_TOPIC',
-           'PATH_TOPIC', 'TF_TOPIC', 'FRAME', 'BASE_FRAME', 'MODES', 'DEFAULT_N_HEADINGS',
-           'SUPPORTED_N_HEADINGS', 'QosSpec', 'LATCHED', 'STREAM', 'SENSOR', 'TF',
+           'PATH_TOPIC', 'TF_TOPIC', 'DIAGNOSTICS_TOPIC', 'FRAME', 'BASE_FRAME', 'MODES',
+           'DEFAULT_N_HEADINGS', 'SUPPORTED_N_HEADINGS', 'QosSpec', 'LATCHED', 'STREAM',
+           'SENSOR', 'TF',
            'latched_qos', 'stream_qos', 'sensor_qos', 'tf_qos',
            'POSE_TYPE', 'MARKERS_TYPE', 'PATH_TYPE', 'absolute', 'base_frame', 'frame_problem']
 
@@ -51,6 +52,8 @@ MARKERS_TOPIC = 'arena/markers'
 PATH_TOPIC = 'planner/path'
 #: absolute: one transform tree for all vehicles (their frames are prefixed instead)
 TF_TOPIC = '/tf'
+#: absolute, as the ROS diagnostics aggregator expects it: each node's status, once a second
+DIAGNOSTICS_TOPIC = '/diagnostics'
 #: message types of the recorded topics, as rosbag2 names them
 POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
 MARKERS_TYPE = 'visualization_msgs/msg/MarkerArray'

@@ -28,12 +28,21 @@ import warnings
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 
 from drone_sim.arena import ARENA
-from drone_sim.interfaces import MARKERS_TOPIC, POSE_TOPIC, absolute, frame_problem, sensor_qos
+from drone_sim.interfaces import (
+    DIAGNOSTICS_TOPIC,
+    MARKERS_TOPIC,
+    POSE_TOPIC,
+    absolute,
+    frame_problem,
+    sensor_qos,
+)
+from micrl_planner.cli import adapt_diagnostics
 from micrl_planner.cli.adapt_config import LIVE, AdaptConfig, describe, live_update, read_config
 from micrl_planner.learning import methods
 from micrl_planner.planning.plan import (
@@ -112,6 +121,11 @@ class AdaptNode(Node):
         self.model = None
         self.goal = None
         self._last_plan_t = -math.inf
+        self._pose_t: float | None = None
+        self._adapt_s = 0.0
+        self._verdict = 'none'
+        self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.create_timer(1.0, self.publish_diagnostics)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """A LIVE parameter set on the running node takes effect at the next pose; any other,
@@ -124,6 +138,26 @@ class AdaptNode(Node):
             return SetParametersResult(successful=False, reason=str(err))
         self.config = config
         return SetParametersResult(successful=True)
+
+    def publish_diagnostics(self) -> None:
+        """One DiagnosticArray on /diagnostics (micrl_planner.cli.adapt_diagnostics)."""
+        now = time.monotonic()
+        ages = [a for a in (s.heartbeat_age() for s in self.sinks) if a is not None]
+        level, message, values = adapt_diagnostics.status(adapt_diagnostics.PlannerState(
+            method=self.config.method, solver_calls=getattr(self.model, 'solver_calls', 0),
+            adapt_s=self._adapt_s, plan=self._verdict,
+            pose_age_s=None if self._pose_t is None else now - self._pose_t,
+            pose_timeout_s=self.config.pose_timeout_s,
+            heartbeat_age_s=max(ages) if ages else None,
+            heartbeat_timeout_s=self.config.mavlink_config().heartbeat_timeout_s
+            if self.config.mavlink else 0.0,
+            sink_failed=self.failed))
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [DiagnosticStatus(level=bytes([level]), name=adapt_diagnostics.NAME,
+                                       message=message, hardware_id=self.get_name(),
+                                       values=[KeyValue(key=k, value=v) for k, v in values])]
+        self._diagnostics.publish(msg)
 
     @property
     def failed(self) -> bool:
@@ -154,6 +188,7 @@ class AdaptNode(Node):
         except ValueError as err:  # a prior that does not fit this method or demo
             raise AdaptError(f'adapt: {cfg.prior or cfg.method}: '
                              f'{" ".join(str(err).split())}') from None
+        self._adapt_s = time.perf_counter() - t0
         where = (f'the layout from {absolute(MARKERS_TOPIC)}' if demo.layout is not None
                  else 'poses only (goal: square around the last pose)')
         self.get_logger().info(
@@ -190,6 +225,8 @@ class AdaptNode(Node):
             log.info(text)
         else:
             log.warning(text)
+        self._verdict = ('refused (obstacle contact)' if plan.contact is not None else
+                         'reaches the goal' if plan.reached else 'does not reach the goal')
         if plan.contact is not None:
             log.error(f'plan refused, not sent: the hull would touch the known obstacle at '
                       f'({plan.contact[0]:.2f}, {plan.contact[1]:.2f})')
@@ -211,7 +248,7 @@ class AdaptNode(Node):
             self.get_logger().warning(f'ignoring a NaN {self.pose_topic}',
                                       throttle_duration_sec=1.0)
             return
-        self.pose = pose
+        self.pose, self._pose_t = pose, time.monotonic()
         cfg = self.config
         if cfg.once or self.model is None or self.goal is None:
             return

@@ -57,6 +57,11 @@ class PlanSink:
 
     failed = False
 
+    def heartbeat_age(self) -> float | None:
+        """Seconds since the target's last sign of life where the sink keeps a link, else
+        None."""
+        return None
+
     def __init__(self, config, node):
         self.config = config
         self.log = node.get_logger()
@@ -174,6 +179,9 @@ class SetpointSink(MavlinkSink):
         self._stream.follow(plan.path)
         if self._stream.error is not None:
             self.fail(self._stream.error)
+
+    def heartbeat_age(self) -> float | None:
+        return None if self._stream is None else self._stream.heartbeat_age()
 
     def wait(self) -> None:
         """Until the current path has been streamed to its end (then it is held)."""

@@ -14,7 +14,8 @@ the end of a path must not end the stream. Setpoints are position only (POSITION
 in MAV_FRAME_LOCAL_NED about the autopilot's local origin (micrl_planner.vehicle.geo.map_to_ned
 with the configured yaw); time_boot_ms counts from ``start``. ``error``: the MavlinkError that
 ended the stream (a lost link), or None; ``times``: time.monotonic() of the last 10,000
-setpoints sent.
+setpoints sent; ``heartbeat_age()``: seconds since the autopilot's last HEARTBEAT, read on
+the same link.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ class SetpointStream:
         self._stop = threading.Event()
         self._link: Link | None = None
         self._thread: threading.Thread | None = None
+        self._last_heartbeat: float | None = None
 
     def start(self) -> None:
         """Open the link and wait for the autopilot's HEARTBEAT (MavlinkError), then stream."""
@@ -61,6 +63,7 @@ class SetpointStream:
             link.close()
             raise
         self._link = link
+        self._last_heartbeat = time.monotonic()
         self._thread = threading.Thread(target=self._run, daemon=True, name='setpoints')
         self._thread.start()
 
@@ -86,6 +89,10 @@ class SetpointStream:
         """Points in the current path."""
         return len(self._ned)
 
+    def heartbeat_age(self) -> float | None:
+        """Seconds since the autopilot's last HEARTBEAT on the link (None before start)."""
+        return None if self._last_heartbeat is None else time.monotonic() - self._last_heartbeat
+
     def wait_path(self, timeout: float) -> bool:
         """Whether the current path's last point was sent within ``timeout`` seconds."""
         return self._path_done.wait(timeout)
@@ -103,6 +110,9 @@ class SetpointStream:
                         if self._k >= len(self._ned):
                             self._path_done.set()
                 link.heartbeat()
+                while (msg := link.conn.recv_match(type='HEARTBEAT', blocking=False)) is not None:
+                    if msg.get_srcSystem() == link.target_system:
+                        self._last_heartbeat = time.monotonic()
                 if point is not None:
                     x, y, z = (float(v) for v in point)
                     link.conn.mav.set_position_target_local_ned_send(
