@@ -549,3 +549,38 @@ def test_diagnostics_report_a_dead_autopilot_link_within_its_timeout(bag):
         adapt.kill()
         ap.stop.set()
         ap.join(timeout=5)
+
+
+def test_the_learned_cost_is_a_latched_occupancy_grid_of_the_lattice(bag):
+    """planner/cost_map: nav_msgs/OccupancyGrid in map, the policy lattice's cells and
+    resolution, 0…100; the cells in the bag's obstacle cost more than the free ones."""
+    from nav_msgs.msg import OccupancyGrid
+
+    from micrl_planner.cli.adapt_config import AdaptConfig
+    from micrl_planner.cli.adapt_node import load_prior
+    from micrl_planner.learning.methods import adapt as adapt_model
+
+    listener = Listener()
+    grids: list = []
+    listener.node.create_subscription(OccupancyGrid, '/planner/cost_map', grids.append,
+                                      LATCHED)
+    adapt = Proc(adapt_cmd(bag, '--once', '--start', '3.5,1.0'))
+    try:
+        listener.spin_until(lambda: grids, DEADLINE, '/planner/cost_map', [adapt])
+        assert adapt.p.wait(timeout=DEADLINE) == 0, adapt.output
+    finally:
+        listener.close()
+        adapt.kill()
+    g = grids[0]
+    demo = load_demonstration(bag)
+    lat = adapt_model('micrl', demo, load_prior(AdaptConfig(bag=str(bag))), seed=0).model.lattice
+    assert g.header.frame_id == 'map' and (g.info.height, g.info.width) == lat.shape
+    assert g.info.resolution == pytest.approx(lat.resolution)
+    data = np.array(g.data, dtype=int).reshape(lat.shape)
+    assert data.min() >= 0 and data.max() == 100
+    xs = g.info.origin.position.x + (np.arange(g.info.width) + 0.5) * g.info.resolution
+    ys = g.info.origin.position.y + (np.arange(g.info.height) + 0.5) * g.info.resolution
+    x0, x1, y0, y1 = demo.layout.obstacle_box()
+    inside = np.outer((ys > y0) & (ys < y1), (xs > x0) & (xs < x1))
+    far = np.outer(ys > y1 + 2.0, np.ones_like(xs, dtype=bool))
+    assert data[inside].mean() > data[far].mean() + 20

@@ -37,11 +37,11 @@ import dataclasses
 from drone_sim.arena import DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS
 
 __all__ = ['POSE_TOPIC', 'ODOM_TOPIC', 'HEADING_TOPIC', 'EVENT_TOPIC', 'MARKERS_TOPIC',
-           'PATH_TOPIC', 'TF_TOPIC', 'DIAGNOSTICS_TOPIC', 'FRAME', 'BASE_FRAME', 'MODES',
-           'DEFAULT_N_HEADINGS', 'SUPPORTED_N_HEADINGS', 'QosSpec', 'LATCHED', 'STREAM',
-           'SENSOR', 'TF',
-           'latched_qos', 'stream_qos', 'sensor_qos', 'tf_qos',
-           'POSE_TYPE', 'MARKERS_TYPE', 'PATH_TYPE', 'absolute', 'base_frame', 'frame_problem']
+           'PATH_TOPIC', 'COST_MAP_TOPIC', 'TF_TOPIC', 'DIAGNOSTICS_TOPIC', 'FRAME',
+           'BASE_FRAME', 'MODES', 'DEFAULT_N_HEADINGS', 'SUPPORTED_N_HEADINGS', 'QosSpec',
+           'LATCHED', 'STREAM', 'SENSOR', 'TF', 'latched_qos', 'stream_qos', 'sensor_qos',
+           'tf_qos', 'POSE_TYPE', 'MARKERS_TYPE', 'PATH_TYPE', 'absolute', 'base_frame',
+           'frame_problem']
 
 #: relative names: resolved under the node's namespace (module docstring)
 POSE_TOPIC = 'drone/pose'
@@ -50,6 +50,7 @@ HEADING_TOPIC = 'drone/heading'
 EVENT_TOPIC = 'drone/event'
 MARKERS_TOPIC = 'arena/markers'
 PATH_TOPIC = 'planner/path'
+COST_MAP_TOPIC = 'planner/cost_map'
 #: absolute: one transform tree for all vehicles (their frames are prefixed instead)
 TF_TOPIC = '/tf'
 #: absolute, as the ROS diagnostics aggregator expects it: each node's status, once a second

@@ -30,16 +30,20 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 
 from drone_sim.arena import ARENA
 from drone_sim.interfaces import (
+    COST_MAP_TOPIC,
     DIAGNOSTICS_TOPIC,
+    FRAME,
     MARKERS_TOPIC,
     POSE_TOPIC,
     absolute,
     frame_problem,
+    latched_qos,
     sensor_qos,
 )
 from micrl_planner.cli import adapt_diagnostics
@@ -53,6 +57,7 @@ from micrl_planner.planning.plan import (
     format_waypoints,
     goal_region,
     make_plan,
+    occupancy,
     replan_due,
 )
 from micrl_planner.vehicle.sinks import SINKS, make_sinks
@@ -125,6 +130,7 @@ class AdaptNode(Node):
         self._adapt_s = 0.0
         self._verdict = 'none'
         self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self._cost_map = self.create_publisher(OccupancyGrid, COST_MAP_TOPIC, latched_qos())
         self.create_timer(1.0, self.publish_diagnostics)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -138,6 +144,21 @@ class AdaptNode(Node):
             return SetParametersResult(successful=False, reason=str(err))
         self.config = config
         return SetParametersResult(successful=True)
+
+    def publish_cost_map(self) -> None:
+        """The adapted cost over the policy's lattice as a latched nav_msgs/OccupancyGrid in
+        map (``planning.plan.occupancy``: 100 is the map's largest learned cost)."""
+        lat = self.model.model.lattice
+        x0, _, y0, _ = self.model.map_extent()
+        msg = OccupancyGrid()
+        msg.header.frame_id = FRAME
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.info.resolution = float(lat.resolution)
+        msg.info.height, msg.info.width = (int(n) for n in lat.shape)
+        msg.info.origin.position.x, msg.info.origin.position.y = float(x0), float(y0)
+        msg.info.origin.orientation.w = 1.0
+        msg.data = occupancy(self.model.cost_map('max')).tolist()
+        self._cost_map.publish(msg)
 
     def publish_diagnostics(self) -> None:
         """One DiagnosticArray on /diagnostics (micrl_planner.cli.adapt_diagnostics)."""
@@ -189,6 +210,7 @@ class AdaptNode(Node):
             raise AdaptError(f'adapt: {cfg.prior or cfg.method}: '
                              f'{" ".join(str(err).split())}') from None
         self._adapt_s = time.perf_counter() - t0
+        self.publish_cost_map()
         where = (f'the layout from {absolute(MARKERS_TOPIC)}' if demo.layout is not None
                  else 'poses only (goal: square around the last pose)')
         self.get_logger().info(

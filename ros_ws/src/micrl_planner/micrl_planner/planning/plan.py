@@ -166,3 +166,15 @@ def replan_due(pose, plan: Plan | None, goal, since_s: float, rule: ReplanRule) 
 
 def format_waypoints(wps: np.ndarray) -> str:
     return ' '.join(f'({w[0]:.2f}, {w[1]:.2f}, {w[2]:.2f})' for w in wps)
+
+
+def occupancy(cost: np.ndarray) -> np.ndarray:
+    """A learned cost map (ny, nx) (NaN where every move is blocked) as OccupancyGrid data:
+    int8 (ny · nx,), row-major from the lower-left cell, 0 for no cost, 100 for the map's
+    largest learned cost and for blocked cells (walls)."""
+    c = np.asarray(cost, dtype=float)
+    top = np.nanmax(c) if np.isfinite(c).any() else 0.0
+    scaled = np.where(np.isfinite(c), 100.0 * np.clip(c, 0.0, None) / top if top > 0 else 0.0,
+                      100.0)
+    return np.round(scaled).astype(np.int8).ravel()
+
