@@ -207,7 +207,14 @@ def test_margin_option_reaches_the_plan(bags):
 
 
 def test_no_bag_argument_exits_2():
-    assert_one_line_exit_2(run_adapt(), 'bag')
+    assert_one_line_exit_2(run_adapt(), 'no bag given', '-p bag:=BAG')
+
+
+def test_the_bag_may_be_a_parameter(bags):
+    """`-p bag:=…` (a launch file's parameters=) does what the positional argument does."""
+    res = run_adapt('--once', '--start', '3.5,1.0', '--ros-args', '-p', f'bag:={bags["good"]}',
+                    '-p', 'linger_s:=0.5')
+    assert res.returncode == 0, res.stderr
 
 
 class Evil:

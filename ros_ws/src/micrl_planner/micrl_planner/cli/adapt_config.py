@@ -72,7 +72,8 @@ class AdaptConfig:
 
     def __post_init__(self):
         if not self.bag:
-            raise AdaptError('adapt: no bag given (usage: adapt BAG [options])')
+            raise AdaptError('adapt: no bag given (usage: adapt BAG [options], or the '
+                             'parameter: --ros-args -p bag:=BAG)')
         try:
             methods.get(self.method)
         except ValueError as err:
@@ -302,7 +303,9 @@ def parser() -> argparse.ArgumentParser:
                 description='Adapt a prior to one demonstration bag and publish the greedy '
                 f'plan on\n{absolute(PATH_TOPIC)} (latched); with --mavlink, send it to an '
                 'autopilot too.')
-    p.add_argument('bag', help='rosbag2 directory or .mcap file of one demonstration')
+    p.add_argument('bag', nargs='?',
+                   help='rosbag2 directory or .mcap file of one demonstration (or the '
+                        'parameter bag: -p bag:=BAG, a launch file\'s parameters=)')
     p.add_argument('--prior', metavar='PATH',
                    help="prior checkpoint (default: the method's shipped prior)")
     p.add_argument('--bag-topic', metavar='TOPIC',
