@@ -130,3 +130,29 @@ def test_fly_takes_the_largest_seed():
     r = subprocess.run([str(executable('drone_sim', 'fly')), '--seed', str(2 ** 32 - 1)],
                        env=ros_env(), capture_output=True, text=True, timeout=60)
     assert r.returncode in (0, 1) and 'event:' in r.stdout, r.stderr
+
+
+@pytest.mark.parametrize('command', ['train', 'evaluate'])
+def test_a_second_writer_of_one_out_is_refused(tmp_path, tiny_dataset, command):
+    """While one run holds OUT's lock (.OUT.lock beside it), another train or evaluate on the
+    same --out is refused in one line before any work; the lock is free again after."""
+    import os
+
+    from drone_sim.errors import lock_output
+
+    out = tmp_path / ('t.pt' if command == 'train' else 'r.json')
+    args = (['--data', str(tiny_dataset), '--iterations', '0', '--out', str(out)]
+            if command == 'train' else
+            ['--data', str(tiny_dataset), '--methods', 'expert', '--tasks', '1',
+             '--rollouts', '1', '--plots', '', '--out', str(out)])
+    held = lock_output(out, 'test')
+    try:
+        res = subprocess.run([str(executable('micrl_planner', command)), *args],
+                             capture_output=True, text=True, timeout=120, env=ros_env())
+    finally:
+        os.close(held)
+    assert res.returncode == 2 and res.stderr.count('\n') == 1, res.stderr
+    assert f'another {command} is writing it' in res.stderr and not out.exists()
+    res = subprocess.run([str(executable('micrl_planner', command)), *args],
+                         capture_output=True, text=True, timeout=300, env=ros_env())
+    assert res.returncode == 0, res.stderr

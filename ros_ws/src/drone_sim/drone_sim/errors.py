@@ -84,3 +84,26 @@ def exit_130_on_interrupt(run, message: str) -> int:
     finally:
         if main:
             signal.signal(signal.SIGTERM, old)
+
+
+def lock_output(path, prog: str) -> int:
+    """An exclusive lock on the output file ``path`` for one run of ``prog`` (held on the
+    returned descriptor until it is closed or the process ends), on ``.NAME.lock`` beside it
+    (its folder made); OutputError (one line) when another run holds it."""
+    import os
+    import pathlib
+
+    from drone_sim.files import try_lock
+
+    p = pathlib.Path(path)
+    lock = p.parent / f'.{p.name}.lock'
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd = try_lock(lock)
+    except OSError as err:
+        raise OutputError(f'{p}: cannot open the lock {lock} ({err.strerror})') from None
+    if fd is None:
+        raise OutputError(f'{p}: another {prog} is writing it (lock {lock})')
+    os.set_inheritable(fd, False)
+    return fd
+

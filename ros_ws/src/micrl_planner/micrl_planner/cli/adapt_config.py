@@ -305,7 +305,7 @@ def parser() -> argparse.ArgumentParser:
                 'autopilot too.')
     p.add_argument('bag', nargs='?',
                    help='rosbag2 directory or .mcap file of one demonstration (or the '
-                        'parameter bag: -p bag:=BAG, a launch file\'s parameters=)')
+                        "parameter bag: -p bag:=BAG, a launch file's parameters=)")
     p.add_argument('--prior', metavar='PATH',
                    help="prior checkpoint (default: the method's shipped prior)")
     p.add_argument('--bag-topic', metavar='TOPIC',

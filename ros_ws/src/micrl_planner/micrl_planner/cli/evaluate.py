@@ -77,13 +77,14 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import pathlib
 import sys
 import tempfile
 from typing import TYPE_CHECKING
 
 from drone_sim.cli import Parser
-from drone_sim.errors import MicrlError, check_output, exit_130_on_interrupt, report
+from drone_sim.errors import MicrlError, check_output, exit_130_on_interrupt, lock_output, report
 from drone_sim.files import replace_atomically
 from micrl_planner.evaluation import *  # noqa: F403  (the benches' ``ev.`` namespace)
 from micrl_planner.evaluation import (
@@ -224,10 +225,14 @@ def _main(argv=None) -> int:
         if args.plots:
             check_output(args.plots, '--plots', directory=True)
         priors = load_priors(args.prior, cfg.n_headings)
+        lock = lock_output(out, 'evaluate')       # two runs on one --out: the second refused
     except (MicrlError, OSError, ValueError) as exc:
         return report('evaluate', exc)
-    return distributed.run(_evaluate, args.workers, args, cfg, out, priors,
-                           interrupted=INTERRUPTED)
+    try:
+        return distributed.run(_evaluate, args.workers, args, cfg, out, priors,
+                               interrupted=INTERRUPTED)
+    finally:
+        os.close(lock)
 
 
 def _tasks(args, cfg: EvalConfig, tmp: pathlib.Path, only: list[int]):

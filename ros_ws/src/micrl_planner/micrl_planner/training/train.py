@@ -43,6 +43,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import logging
+import os
 import pathlib
 import signal
 import sys
@@ -52,7 +53,7 @@ import time
 import numpy as np
 import torch
 
-from drone_sim.errors import OutputError, check_output, exit_130_on_interrupt
+from drone_sim.errors import OutputError, check_output, exit_130_on_interrupt, lock_output
 from drone_sim.files import replace_atomically
 from micrl_planner.learning import checkpoint as ck
 from micrl_planner.learning import distributed
@@ -218,8 +219,15 @@ def _main(args) -> int:
     if out.exists() and not same and not args.overwrite:
         return _fail(f'{out} exists (an earlier run?): continue it with --resume {out}, or '
                      f'pass --overwrite to replace it')
-    return distributed.run(_train, args.workers, args, mcfg, adapt, out,
-                           interrupted=INTERRUPTED)
+    try:
+        lock = lock_output(out, 'train')          # two runs on one --out: the second refused
+    except OutputError as exc:
+        return _fail(str(exc))
+    try:
+        return distributed.run(_train, args.workers, args, mcfg, adapt, out,
+                               interrupted=INTERRUPTED)
+    finally:
+        os.close(lock)
 
 
 def prior_config(args, mcfg: MetaConfig, adapt: dict) -> dict:
