@@ -584,3 +584,29 @@ def test_the_learned_cost_is_a_latched_occupancy_grid_of_the_lattice(bag):
     inside = np.outer((ys > y0) & (ys < y1), (xs > x0) & (xs < x1))
     far = np.outer(ys > y1 + 2.0, np.ones_like(xs, dtype=bool))
     assert data[inside].mean() > data[far].mean() + 20
+
+
+def test_the_replan_service_plans_and_sends_now(bag):
+    """~/replan (std_srvs/Trigger) on a running adapt: a new plan from the demonstration start
+    (no pose has come) is published at once, and the answer says whether it reaches the goal."""
+    from std_srvs.srv import Trigger
+
+    listener = Listener()
+    adapt = Proc(adapt_cmd(bag, '--start', '3.5,1.0'))
+    try:
+        listener.spin_until(lambda: listener.paths, DEADLINE, '/planner/path', [adapt])
+        cli = listener.node.create_client(Trigger, '/adapt/replan')
+        assert cli.wait_for_service(timeout_sec=DEADLINE)
+        t0 = time.monotonic()
+        future = cli.call_async(Trigger.Request())
+        listener.spin_until(future.done, 30.0, 'the ~/replan answer', [adapt])
+        res = future.result()
+        listener.spin_until(lambda: len(listener.paths) >= 2, 10.0, 'the new plan', [adapt])
+        took = time.monotonic() - t0
+    finally:
+        listener.close()
+        adapt.kill()
+    assert res.success and 'reaches the goal' in res.message, res.message
+    demo = load_demonstration(bag)
+    assert np.allclose(path_points(listener.paths[1])[0, :2], demo.states[0, :2], atol=1e-6)
+    assert took < 5.0

@@ -33,6 +33,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
+from std_srvs.srv import Trigger
 
 from drone_sim.arena import ARENA
 from drone_sim.interfaces import (
@@ -131,6 +132,7 @@ class AdaptNode(Node):
         self._verdict = 'none'
         self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self._cost_map = self.create_publisher(OccupancyGrid, COST_MAP_TOPIC, latched_qos())
+        self.create_service(Trigger, '~/replan', self.on_replan)
         self.create_timer(1.0, self.publish_diagnostics)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -257,6 +259,28 @@ class AdaptNode(Node):
         for sink in self.sinks:
             sink.send(plan)
         return plan
+
+    def on_replan(self, request, response):
+        """std_srvs/Trigger ~/replan: plan now from the latest pose (else the demonstration
+        start) and send it; success when the plan reaches the goal and was sent."""
+        if self.model is None:
+            response.success, response.message = False, 'not adapted yet'
+            return response
+        try:
+            if self.pose is not None:
+                xy = check_clear_of(self.demo.layout, check_start(self.pose[:2], self.pose_topic),
+                                    self.pose_topic)
+                start, why = np.array([*xy, ARENA.altitude]), f'{self.pose_topic} (~/replan)'
+            else:
+                start, why = self.demo.states[0].copy(), 'the demonstration start (~/replan)'
+        except AdaptError as err:
+            response.success, response.message = False, str(err)
+            return response
+        plan = self.replan(start, why)
+        response.success = bool(plan.flyable)
+        response.message = (f'{len(plan.waypoints)} waypoints, {self._verdict}'
+                            + ('' if plan.contact is None else ', not sent'))
+        return response
 
     def on_pose(self, msg) -> None:
         wrong_frame = frame_problem(msg.header.frame_id)
