@@ -199,16 +199,21 @@ def test_mission_and_fence_accepted_at_once_after_boot(sitl):
     disable_fence(monitor_port)
 
 
+def adapt_proc(bag, port: int, *params: str) -> Proc:
+    """The installed `adapt --once` from START to SITL at ``port``, with ROS ``params``."""
+    return Proc([executable('micrl_planner', 'adapt'), bag, '--once', '--start',
+                 f'{START[0]},{START[1]}', '--mavlink', f'tcp:127.0.0.1:{port}', '--ros-args',
+                 '-p', 'linger_s:=3.0', '-p', 'mavlink_timeout_s:=30.0',
+                 *(a for p in params for a in ('-p', p))])
+
+
 def test_adapt_mission_mode_is_accepted_and_reads_back_equal(sitl, bag):
     port, monitor_port = sitl
     listener = Listener()
     adapt = None
     try:
         t0 = time.monotonic()
-        adapt = Proc([executable('micrl_planner', 'adapt'), bag, '--once', '--start',
-                      f'{START[0]},{START[1]}', '--mavlink', f'tcp:127.0.0.1:{port}',
-                      '--mavlink-mode', 'mission', '--ros-args', '-p', 'linger_s:=3.0',
-                      '-p', 'mavlink_timeout_s:=30.0'])
+        adapt = adapt_proc(bag, port, 'mavlink_mode:=mission')
         listener.spin_until(lambda: listener.paths, DEADLINE, '/planner/path', [adapt])
         pts = path_points(listener.paths[0])
         assert adapt.p.wait(timeout=DEADLINE) == 0, adapt.output
@@ -430,10 +435,7 @@ def test_mission_flown_in_auto_from_take_off_to_landing(sitl_in_arena, bag):
         mon.command(511, 32, 50_000)                  # LOCAL_POSITION_NED at 20 Hz
         mon.param('WPNAV_RADIUS', 10)                 # cm: pass each waypoint, cut no corner
         t0 = time.monotonic()
-        adapt = Proc([executable('micrl_planner', 'adapt'), bag, '--once', '--start',
-                      f'{START[0]},{START[1]}', '--mavlink', f'tcp:127.0.0.1:{port}',
-                      '--ros-args', '-p', 'linger_s:=3.0', '-p', 'mavlink_timeout_s:=30.0',
-                      '-p', 'mavlink_start:=true'])
+        adapt = adapt_proc(bag, port, 'mavlink_start:=true')
         listener.spin_until(lambda: listener.paths, DEADLINE, '/planner/path', [adapt])
         wps = path_points(listener.paths[0])
         assert adapt.p.wait(timeout=DEADLINE) == 0, adapt.output

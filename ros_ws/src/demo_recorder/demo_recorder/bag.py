@@ -412,10 +412,9 @@ def recover_bag(src, dst) -> int:
     messages of every whole chunk are rewritten by BagWriter into the new bag dst (which
     must not exist). src is the bag directory or its .mcap. Returns the messages copied.
     """
-    from mcap.records import Channel, Message, Schema
     from rosbags.rosbag2.metadata import parse_qos
 
-    from demo_recorder.mcap_read import MAX_BAG_BYTES, records
+    from demo_recorder.mcap_read import MAX_BAG_BYTES, messages
     from drone_sim.files import InputFileError, check_regular
 
     src = pathlib.Path(src)
@@ -426,23 +425,16 @@ def recover_bag(src, dst) -> int:
         check_regular(mcaps[0], MAX_BAG_BYTES)
     except InputFileError as err:
         raise FileNotFoundError(f'{mcaps[0]}: {err}') from None
-    schemas, channels, conns = {}, {}, {}
+    conns = {}
     copied = 0
     with mcaps[0].open('rb') as f, BagWriter(dst, flush_period_s=None) as out:
         try:
-            for rec in records(f, MAX_BAG_BYTES):
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                elif isinstance(rec, Message):
-                    if rec.channel_id not in conns:
-                        ch = channels[rec.channel_id]
-                        qos = parse_qos(ch.metadata.get('offered_qos_profiles', '') or [])
-                        conns[rec.channel_id] = out.add_topic(
-                            ch.topic, schemas[ch.schema_id].name, qos)
-                    out.write(conns[rec.channel_id], rec.log_time, rec.data)
-                    copied += 1
+            for schema, ch, rec in messages(f, MAX_BAG_BYTES):
+                if ch.id not in conns:
+                    qos = parse_qos(ch.metadata.get('offered_qos_profiles', '') or [])
+                    conns[ch.id] = out.add_topic(ch.topic, schema.name, qos)
+                out.write(conns[ch.id], rec.log_time, rec.data)
+                copied += 1
         except Exception as err:  # noqa: BLE001 - the damage itself ends the walk
             log.warning('%s: stopped at damage after %d messages (%s: %s)', mcaps[0], copied,
                         type(err).__name__, err)
