@@ -123,6 +123,12 @@ def _build_and_spin(prog, factory, errors, spin, on_term, interrupt_callbacks,
         code = 143
     except MicrlError as err:
         code, reported = report(prog, err), True
+    except RuntimeError:
+        # rcl's "context is not valid" when a signal's shutdown lands inside rcl_wait: the
+        # same external shutdown, reached by another path
+        if rclpy.ok():
+            raise
+        code = 1 if getattr(node, 'failed', False) else 0
     finally:
         try:
             node.destroy_node()
