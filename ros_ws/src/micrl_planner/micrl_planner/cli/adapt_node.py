@@ -7,11 +7,15 @@ micrl_planner.cli.adapt_config: its parameters).
     node.linger()                          # --once: keep the latched plan up, then exit
     rclpy.spin(node)                       # otherwise: re-plan from /drone/pose
 
-The config is read once, at construction (adapt_config.read_config: each AdaptConfig field a ROS
-parameter whose default is the CLI option's value, else the field's; an option given on the
-command line wins over a params file or ``-p``, and the parameter is then set to it). Every
-plan is logged and handed to the plan sinks (micrl_planner.vehicle.sinks) in order: /planner/path,
-then MAVLink when asked. ``failed`` is true once a sink could not deliver a plan.
+The config is read once, at construction (adapt_config.read_config: each AdaptConfig field a
+described ROS parameter whose default is the CLI option's value, else the field's; an option
+given on the command line wins over a params file or ``-p``, and the parameter shows it). All
+parameters are then read-only but adapt_config.LIVE (the re-planning rule), which a set
+changes at once (adapt_config.live_update). Every plan is logged and handed to the plan sinks
+(micrl_planner.vehicle.sinks) in order: /planner/path, then MAVLink when asked. ``failed`` is
+true once a sink could not deliver a plan. Besides: the adapted cost on planner/cost_map (a
+latched OccupancyGrid), the status on /diagnostics once a second
+(micrl_planner.cli.adapt_diagnostics), and the service ~/replan (std_srvs/Trigger).
 
 The pose subscription (drone_sim.interfaces.POSE_TOPIC, relative: /uav1/drone/pose under
 ``-r __ns:=/uav1``; logs name the resolved topic) is best effort (interfaces.sensor_qos), so
