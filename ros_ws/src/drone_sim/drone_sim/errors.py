@@ -90,7 +90,6 @@ def lock_output(path, prog: str) -> int:
     """An exclusive lock on the output file ``path`` for one run of ``prog`` (held on the
     returned descriptor until it is closed or the process ends), on ``.NAME.lock`` beside it
     (its folder made); OutputError (one line) when another run holds it."""
-    import os
     import pathlib
 
     from drone_sim.files import try_lock
@@ -104,6 +103,5 @@ def lock_output(path, prog: str) -> int:
         raise OutputError(f'{p}: cannot open the lock {lock} ({err.strerror})') from None
     if fd is None:
         raise OutputError(f'{p}: another {prog} is writing it (lock {lock})')
-    os.set_inheritable(fd, False)
     return fd
 

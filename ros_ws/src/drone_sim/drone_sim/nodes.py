@@ -33,28 +33,21 @@ def check_params_files(ros_args) -> None:
     """MicrlError (one line) for a ``--params-file`` that is missing, not a regular file,
     over MAX_PARAMS_FILE, or not a YAML mapping, before rcl reads it (rcl would print its own
     log lines and raise)."""
-    import os
-    import stat
-
     import yaml
+
+    from drone_sim.files import InputFileError, read_regular
 
     args = list(ros_args)
     for flag, path in zip(args, args[1:], strict=False):
         if flag != '--params-file':
             continue
         try:
-            st = os.stat(path)
-        except OSError as err:
-            raise MicrlError(f'--params-file {path}: {err.strerror}') from None
-        if not stat.S_ISREG(st.st_mode):
-            raise MicrlError(f'--params-file {path}: not a regular file')
-        if st.st_size > MAX_PARAMS_FILE:
-            raise MicrlError(f'--params-file {path}: {st.st_size} bytes, more than the '
-                             f'{MAX_PARAMS_FILE} read')
+            text = read_regular(path, MAX_PARAMS_FILE)
+        except InputFileError as err:
+            raise MicrlError(f'--params-file {path}: {err}') from None
         try:
-            with open(path, 'rb') as f:
-                doc = yaml.safe_load(f.read(MAX_PARAMS_FILE))
-        except (OSError, yaml.YAMLError, RecursionError) as err:
+            doc = yaml.safe_load(text)
+        except (yaml.YAMLError, RecursionError) as err:
             first = (str(err).splitlines() or [type(err).__name__])[0]
             raise MicrlError(f'--params-file {path}: not YAML ({first})') from None
         if not isinstance(doc, dict):

@@ -21,6 +21,7 @@ from micrl_planner.learning import methods
 from micrl_planner.learning.settings import MAX_BUDGET, MAX_MARGIN
 from micrl_planner.planning.plan import AdaptError, ReplanRule, check_start
 from micrl_planner.vehicle.geo import GeoError, GeoOrigin
+from micrl_planner.vehicle.mavlink import MavlinkConfig, MavlinkError
 
 MAVLINK_MODES = ('mission', 'setpoints')
 
@@ -52,13 +53,13 @@ class AdaptConfig:
     origin_alt: float = GeoOrigin.alt
     origin_yaw: float = GeoOrigin.yaw
     fence: bool = True
-    mavlink_timeout_s: float = 5.0
-    mavlink_exchange_s: float = 30.0
-    mavlink_takeoff: bool = True
-    mavlink_speed: float = 1.0
-    mavlink_end: str = 'land'
-    mavlink_start: bool = False
-    mavlink_rate_hz: float = 10.0
+    mavlink_timeout_s: float = MavlinkConfig.heartbeat_timeout_s    # the defaults are
+    mavlink_exchange_s: float = MavlinkConfig.exchange_timeout_s    # MavlinkConfig's
+    mavlink_takeoff: bool = MavlinkConfig.takeoff
+    mavlink_speed: float = MavlinkConfig.mission_speed
+    mavlink_end: str = MavlinkConfig.mission_end
+    mavlink_start: bool = MavlinkConfig.start
+    mavlink_rate_hz: float = MavlinkConfig.setpoint_rate_hz
     once: bool = False
     pose_timeout_s: float = 2.0
     replan_distance: float = ReplanRule.distance     # the defaults are ReplanRule's
@@ -97,8 +98,6 @@ class AdaptConfig:
                              f'[0, {MAX_MARGIN:g}] m, got {self.margin!r}')
         if self.start is not None:
             check_start(self.start, '--start')
-        from micrl_planner.vehicle.mavlink import MavlinkError
-
         try:
             self.origin()
         except GeoError as err:
@@ -122,8 +121,6 @@ class AdaptConfig:
     def mavlink_config(self):
         """The micrl_planner.vehicle.mavlink.MavlinkConfig of ``mavlink`` (origin, fence,
         deadline)."""
-        from micrl_planner.vehicle.mavlink import MavlinkConfig
-
         return MavlinkConfig(
             url=self.mavlink, origin=self.origin(), fence=self.fence,
             heartbeat_timeout_s=self.mavlink_timeout_s or MavlinkConfig.heartbeat_timeout_s,

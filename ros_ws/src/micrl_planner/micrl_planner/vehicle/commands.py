@@ -69,13 +69,9 @@ def _accepted(link: Link, cmd: int, *params: float) -> None:
     result = command(link, cmd, *params)
     if result != MAV_RESULT_ACCEPTED:
         said = f'; it said {link.statustext!r}' if link.statustext else ''
+        name = link.result_name(result, 'MAV_RESULT')
         raise MavlinkError(f'{link.config.url}: autopilot refused the '
-                           f'{COMMAND_NAMES.get(cmd, cmd)} ({_result_name(link, result)}{said})')
-
-
-def _result_name(link: Link, code: int) -> str:
-    entry = link._mavutil.mavlink.enums['MAV_RESULT'].get(code)
-    return entry.name if entry is not None else str(code)
+                           f'{COMMAND_NAMES.get(cmd, cmd)} ({name}{said})')
 
 
 def enable_fence(link: Link) -> None:
@@ -93,8 +89,9 @@ def arm(link: Link) -> float:
             return time.monotonic() - t0
         if time.monotonic() - t0 > cfg.arm_timeout_s:
             said = f'; it said {link.statustext!r}' if link.statustext else ''
+            name = link.result_name(result, 'MAV_RESULT')
             raise MavlinkError(f'{cfg.url}: autopilot would not arm within '
-                               f'{cfg.arm_timeout_s:g} s ({_result_name(link, result)}{said})')
+                               f'{cfg.arm_timeout_s:g} s ({name}{said})')
         time.sleep(min(1.0, cfg.item_timeout_s))
 
 

@@ -309,8 +309,9 @@ class Link:
             it.current, it.autocontinue, it.param1, it.param2, it.param3, it.param4,
             it.x, it.y, it.z, it.mission_type)
 
-    def result_name(self, code: int) -> str:
-        entry = self._mavutil.mavlink.enums['MAV_MISSION_RESULT'].get(code)
+    def result_name(self, code: int, enum: str = 'MAV_MISSION_RESULT') -> str:
+        """The name of ``code`` in the MAVLink ``enum`` (MAV_MISSION_RESULT, MAV_RESULT)."""
+        entry = self._mavutil.mavlink.enums[enum].get(code)
         return entry.name if entry is not None else str(code)
 
 
@@ -323,6 +324,15 @@ def probe(config: MavlinkConfig) -> tuple[int, int]:
 def setpoint_times(n: int, rate_hz: float) -> np.ndarray:
     """time_boot_ms-style offsets (ms) of n setpoints at rate_hz, shape (n,)."""
     return np.round(np.arange(n) * 1000.0 / rate_hz).astype(np.int64)
+
+
+def send_setpoint(link: Link, time_boot_ms: int, ned) -> None:
+    """One position-only SET_POSITION_TARGET_LOCAL_NED to ``ned`` (3,) on a link past its
+    HEARTBEAT."""
+    x, y, z = (float(v) for v in ned)
+    link.conn.mav.set_position_target_local_ned_send(
+        int(time_boot_ms), link.target_system, link.target_component, MAV_FRAME_LOCAL_NED,
+        POSITION_ONLY_MASK, x, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def stream_setpoints(config: MavlinkConfig, points, stop=None, on_send=None) -> int:
@@ -345,10 +355,7 @@ def stream_setpoints(config: MavlinkConfig, points, stop=None, on_send=None) -> 
             if stop is not None and stop.is_set():
                 break
             link.heartbeat()
-            x, y, z = (float(v) for v in ned[k])
-            link.conn.mav.set_position_target_local_ned_send(
-                int(ms), link.target_system, link.target_component, MAV_FRAME_LOCAL_NED,
-                POSITION_ONLY_MASK, x, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            send_setpoint(link, int(ms), ned[k])
             if on_send is not None:
                 on_send(k, time.monotonic())
             sent += 1

@@ -27,13 +27,7 @@ import time
 import numpy as np
 
 from micrl_planner.vehicle.geo import map_to_ned
-from micrl_planner.vehicle.mavlink import (
-    MAV_FRAME_LOCAL_NED,
-    POSITION_ONLY_MASK,
-    Link,
-    MavlinkConfig,
-    MavlinkError,
-)
+from micrl_planner.vehicle.mavlink import Link, MavlinkConfig, MavlinkError, send_setpoint
 
 
 class SetpointStream:
@@ -114,11 +108,7 @@ class SetpointStream:
                     if msg.get_srcSystem() == link.target_system:
                         self._last_heartbeat = time.monotonic()
                 if point is not None:
-                    x, y, z = (float(v) for v in point)
-                    link.conn.mav.set_position_target_local_ned_send(
-                        int((time.monotonic() - t0) * 1000), link.target_system,
-                        link.target_component, MAV_FRAME_LOCAL_NED, POSITION_ONLY_MASK,
-                        x, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                    send_setpoint(link, int((time.monotonic() - t0) * 1000), point)
                     self.sent += 1
                     self.times.append(time.monotonic())
                 tick += 1
