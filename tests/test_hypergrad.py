@@ -105,6 +105,7 @@ def _approx(setup, K, delta):
 
 
 def _cos(a, b):
+    a, b = a.reshape(-1), b.reshape(-1)
     return float(a @ b / (a.norm() * b.norm()))
 
 
@@ -148,15 +149,18 @@ def test_first_order_only_is_worse(setup, exact, best):
 
 
 # ---------------------------------------------------------------------- unrolled (lower msgd)
-def _unrolled_exact(model, p_tr, p_ev, theta, omega, log_step, steps):
-    """F = L(θ, η(steps); D_eval) with η(k+1) = η(k) − e^ℓ ⊙ g/rms(g), by autograd through
-    the exact dense solves (second derivatives of G through the soft Bellman solve)."""
-    a = log_step.exp()
-    eta = omega
-    for _ in range(steps):
+def _unrolled_exact(model, p_tr, p_ev, theta, omega, log_step, steps, every=False):
+    """F = L(θ, η(steps); D_eval) (or, ``every``, the mean of L(θ, η(k); D_eval) over k = 1 ..
+    steps) with η(k+1) = η(k) − e^ℓ_k ⊙ g/rms(g) (ℓ_k: row k of a 2-D ℓ), by autograd
+    through the exact dense solves (second derivatives of G through the soft Bellman solve)."""
+    eta, F = omega, 0.0
+    for k in range(steps):
+        a = (log_step[k] if log_step.dim() == 2 else log_step).exp()
         (g,) = torch.autograd.grad(_phi(model, p_tr, theta, eta), eta, create_graph=True)
         eta = eta - a * g / g.pow(2).mean().sqrt()
-    return _nll(model, p_ev, theta, eta)
+        if every:
+            F = F + _nll(model, p_ev, theta, eta) / steps
+    return F if every else _nll(model, p_ev, theta, eta)
 
 
 @pytest.mark.parametrize('activation', ['relu', 'tanh'])
@@ -190,3 +194,42 @@ def test_unrolled_hypergradient_matches_autograd(activation):
         assert _err(ours, ref) < 1e-5
     # the procedure moved the cost (the check is not of a no-op)
     assert float((ug.eta - omega).norm() / omega.norm()) > 1e-3
+
+
+def test_per_step_sizes_and_every_step_loss_match_autograd():
+    """The anytime options of lower msgd: step sizes of their own for each of the K − 1 steps
+    and the outer loss averaged over every step's adaptation, on shipped-width ReLU networks;
+    the terms at the intermediate steps cost no solver call of D_eval's."""
+    torch.set_num_threads(1)
+    layout = sample_layouts(1, 3)[0]
+    with DroneEnv(SimConfig()) as env:
+        demos = [demonstrate(env, layout, seed=s).demonstration() for s in range(3)]
+    dt = torch.float64
+    model = Model(Lattice.build(0.5), RewardNet(reward_config(), dtype=dt),
+                  CostNet(cost_config(), dtype=dt), dtype=dt)
+    p_tr = Problem(model, layout.goal_box(), demos[:1], gamma=0.99, tol=1e-12)
+    p_ev = Problem(model, layout.goal_box(), demos[1:], gamma=0.99, task=p_tr.task, tol=1e-12)
+    theta, omega = model.initial()
+    gen = torch.Generator().manual_seed(1)
+    steps = 4
+    log_step = (torch.log(torch.tensor(2.5e-3, dtype=dt))
+                + torch.tensor([1.5, 0.0, -0.5, 0.5], dtype=dt)[:, None]
+                + 0.5 * torch.randn((steps, omega.numel()), generator=gen, dtype=dt))
+    ug = meta.unrolled_hyper_gradient(p_tr, p_ev, theta, omega, log_step, steps, 'every')
+    th, om, ls = (t.clone().requires_grad_(True) for t in (theta, omega, log_step))
+    F = _unrolled_exact(model, p_tr, p_ev, th, om, ls, steps, every=True)
+    g_th, g_om, g_ls = torch.autograd.grad(F, (th, om, ls))
+    assert abs(float(F.detach()) - ug.nll_eval) < 1e-8 * max(1.0, abs(float(F.detach())))
+    assert ug.g_log_step.shape == log_step.shape
+    for ours, ref in ((ug.g_theta, g_th), (ug.g_omega, g_om), (ug.g_log_step, g_ls)):
+        assert _cos(ours, ref) > 0.9999
+        assert _err(ours, ref) < 1e-5
+    # every row of the step sizes gets its own gradient, and the loss is not the last step's
+    assert all(float(g_ls[k].norm()) > 0 for k in range(steps))
+    last = meta.unrolled_hyper_gradient(p_tr, p_ev, theta, omega, log_step, steps, 'last')
+    assert abs(last.nll_eval - ug.nll_eval) > 1e-6
+    # the intermediate terms reuse D_tr's solves: one solve on D_eval, as for the last step
+    calls = p_tr.counter.calls + p_ev.counter.calls
+    p_tr.reset(), p_ev.reset()
+    meta.unrolled_hyper_gradient(p_tr, p_ev, theta, omega, log_step, steps, 'every')
+    assert p_tr.counter.calls + p_ev.counter.calls - calls == steps + 1

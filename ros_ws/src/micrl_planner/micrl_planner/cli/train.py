@@ -79,6 +79,11 @@ def parse(argv):
                         "Algorithm 2's ±δ correction of the reward step)")
     p.add_argument('--lr-steps', type=float, default=d.lr_steps,
                    help='msgd: meta step size of the log step sizes')
+    p.add_argument('--step-sizes', choices=('shared', 'per-step'), default=d.step_sizes,
+                   help='msgd: one learned step size vector for every step, or one per step')
+    p.add_argument('--outer-loss', choices=('last', 'every'), default=d.outer_loss,
+                   help="msgd: the outer loss at the last step's adaptation, or its mean over "
+                        'every step (each budget of calls an adaptation of its own)')
     p.add_argument('--refine-tau', type=float,
                    help='msgd: Adam step with which a budget beyond the K − 1 learned steps '
                         'goes on solving the lower level (stored in the prior)')

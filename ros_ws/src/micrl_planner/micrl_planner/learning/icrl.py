@@ -165,6 +165,14 @@ class Problem:
         sol, _ = self.solve(theta, eta)
         return gr.nll_grad(sol, self.model.nets, theta, eta, self.data)
 
+    def grads_on(self, source: 'Problem', theta, eta) -> tuple[float, torch.Tensor, torch.Tensor]:
+        """``grads`` of this problem's data on ``source``'s solve at (θ, η): one task's D_tr
+        and D_eval share the model and the task, hence the soft solution; no call of its own."""
+        if source.model is not self.model or source.task is not self.task:
+            raise ValueError('grads_on needs a problem of the same model and task')
+        sol, _ = source.solve(theta, eta)
+        return gr.nll_grad(sol, self.model.nets, theta, eta, self.data)
+
     def grad_eta(self, theta, eta) -> torch.Tensor:
         """∇_η G(η; θ, D) = (1/D)Σ_j ∇_η J_c(ζ_j) − E_ρ[Σ γ^t ∇_η c] (A.3), on the lattice
         (the demonstrations' visits w_D). One solver call (shared with ``grads``).

@@ -28,6 +28,12 @@ products. No ROS, no arena: the lattice, solver and networks live behind ``Probl
       ∂F/∂ℓ += −u ⊙ g_k/rms(g_k),  ∂F/∂θ += −∇²_θη G(η(k))·w,  v ← v − ∇²_ηη G(η(k))·w,
   and ∂F/∂ω = v at k = 0. One solve per step on D_tr (K − 1 calls at test time), one on
   D_eval, and K − 1 Hessian–vector products that share each step's cached solve.
+  Two options of this procedure (``MetaConfig``): per-step sizes a_k = exp(ℓ_k), ℓ (K − 1,
+  P_c), and the outer loss F = Σ_k w_k L(θ, η(k); D_eval) over every step (w_k = 1/(K − 1),
+  MAML++'s multi-step loss, Antoniou et al. 2019), whose terms at η(1) .. η(K − 2) add
+      v += w_k ∇_η L(η(k)),  ∂F/∂θ += w_k ∇_θ L(η(k))
+  on the way back and cost no solver call: D_tr and D_eval are one task's, so the solve at
+  η(k) made for step k serves L too (``Problem.grads_on``).
 - ``MetaTrainer``: Algorithm 1, task batches of size B, step sizes exposed in ``MetaConfig``;
   a batch's tasks shared over the ranks of a ``distributed.World``.
 """
@@ -68,25 +74,38 @@ def _rms(g: torch.Tensor) -> torch.Tensor:
     return g.pow(2).mean().sqrt().clamp_min(1e-30)
 
 
+def step_size(log_step: torch.Tensor, k: int) -> torch.Tensor:
+    """a_k = exp(ℓ_k) (P_c,) of step k: row k of per-step sizes (K − 1, P_c), else ℓ itself."""
+    return (log_step[k] if log_step.dim() == 2 else log_step).exp()
+
+
 def msgd_lower(problem, theta: torch.Tensor, omega: torch.Tensor, log_step: torch.Tensor,
                steps: int) -> tuple[torch.Tensor, list, list]:
-    """η(steps) of η(k+1) = η(k) − exp(ℓ) ⊙ g_k / rms(g_k), η(0) = ω (module docstring).
+    """η(steps) of η(k+1) = η(k) − a_k ⊙ g_k / rms(g_k), η(0) = ω (module docstring).
 
     Returns (η (P_c,), [η(0) .. η(steps−1)], [g_0 .. g_{steps−1}]); one solver call a step.
     """
-    a = log_step.exp()
+    if log_step.dim() == 2 and steps > log_step.shape[0]:
+        raise ValueError(f'{steps} steps, but step sizes for {log_step.shape[0]} only')
     eta, etas, gs = omega.clone(), [], []
-    for _ in range(steps):
+    for k in range(steps):
         g = problem.grad_eta(theta, eta)
         etas.append(eta)
         gs.append(g)
-        eta = eta - a * g / _rms(g)
+        eta = eta - step_size(log_step, k) * g / _rms(g)
     return eta, etas, gs
+
+
+def outer_weights(outer_loss: str, steps: int) -> list[float]:
+    """w_1 .. w_steps of the outer loss F = Σ_k w_k L(η(k); D_eval) (``MetaConfig``)."""
+    if outer_loss == 'every':
+        return [1.0 / steps] * steps
+    return [0.0] * (steps - 1) + [1.0]
 
 
 @dataclasses.dataclass(frozen=True)
 class UnrolledGradient:
-    """∂F/∂θ (P_r,), ∂F/∂ω (P_c,), ∂F/∂ℓ (P_c,) of F = L(θ, η(K−1); D_eval), and F."""
+    """∂F/∂θ (P_r,), ∂F/∂ω (P_c,), ∂F/∂ℓ (shaped as ℓ) of the outer loss F, F, and η(K−1)."""
 
     g_theta: torch.Tensor
     g_omega: torch.Tensor
@@ -97,25 +116,33 @@ class UnrolledGradient:
 
 def unrolled_hyper_gradient(problem_tr, problem_eval, theta: torch.Tensor,
                             omega: torch.Tensor, log_step: torch.Tensor,
-                            steps: int) -> UnrolledGradient:
-    """Exact gradient of L(θ, η(steps); D_eval) through ``msgd_lower`` on D_tr (module
-    docstring): reverse mode over the steps with ``Problem.hvp_eta_pair`` on each step's
-    cached solve (``Problem.KEEP`` ≥ steps)."""
+                            steps: int, outer_loss: str = 'last') -> UnrolledGradient:
+    """Exact gradient of F = Σ_k w_k L(θ, η(k); D_eval) (``outer_weights``) through
+    ``msgd_lower`` on D_tr (module docstring): reverse mode over the steps with
+    ``Problem.hvp_eta_pair`` on each step's cached solve (``Problem.KEEP`` ≥ steps)."""
     if steps > problem_tr.KEEP:
         raise ValueError(f'{steps} unrolled steps exceed the solve cache ({problem_tr.KEEP})')
-    a = log_step.exp()
+    w = outer_weights(outer_loss, steps)
     eta, etas, gs = msgd_lower(problem_tr, theta, omega, log_step, steps)
     nll, g_theta, v = problem_eval.grads(theta, eta)
+    F, g_theta, v = w[-1] * nll, w[-1] * g_theta, w[-1] * v
     g_log = torch.zeros_like(log_step)
-    for eta_k, g in zip(reversed(etas), reversed(gs), strict=True):
+    for k in reversed(range(steps)):
+        g = gs[k]
         s = _rms(g)
-        u = a * v
-        g_log = g_log - u * g / s
-        w = (u - g * (g @ u) / (g @ g).clamp_min(1e-30)) / s
-        h_ee, h_te = problem_tr.hvp_eta_pair(theta, eta_k, w)
+        u = step_size(log_step, k) * v
+        if log_step.dim() == 2:
+            g_log[k] = -u * g / s
+        else:
+            g_log = g_log - u * g / s
+        z = (u - g * (g @ u) / (g @ g).clamp_min(1e-30)) / s
+        h_ee, h_te = problem_tr.hvp_eta_pair(theta, etas[k], z)
         v = v - h_ee
         g_theta = g_theta - h_te
-    return UnrolledGradient(g_theta, v, g_log, nll, eta)
+        if k > 0 and w[k - 1] > 0:               # L at η(k), on step k's solve
+            nll_k, gt_k, ge_k = problem_eval.grads_on(problem_tr, theta, etas[k])
+            F, g_theta, v = F + w[k - 1] * nll_k, g_theta + w[k - 1] * gt_k, v + w[k - 1] * ge_k
+    return UnrolledGradient(g_theta, v, g_log, F, eta)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -251,6 +278,23 @@ class _Adam:
         self.t = int(tensors[f'{prefix}.t'])
 
 
+def initial_steps(cfg: MetaConfig, omega: torch.Tensor,
+                  log_step: torch.Tensor | None = None) -> torch.Tensor:
+    """ℓ at the start of meta-training: ``log_step`` (shared sizes repeated for every step
+    when ``cfg.step_sizes`` is 'per-step'), else log τ everywhere; shaped (P_c,) or (K − 1,
+    P_c) as ``cfg.step_sizes`` says."""
+    per_step = cfg.step_sizes == 'per-step'
+    if log_step is None:
+        log_step = torch.full_like(omega, float(np.log(cfg.tau)))
+    log_step = log_step.detach().clone().to(omega.dtype)
+    if per_step and log_step.dim() == 1:
+        return log_step.expand(cfg.K - 1, -1).clone()
+    want = (cfg.K - 1, omega.numel()) if per_step else (omega.numel(),)
+    if tuple(log_step.shape) != want:
+        raise ValueError(f'step sizes {tuple(log_step.shape)}, this run needs {want}')
+    return log_step
+
+
 @dataclasses.dataclass(frozen=True)
 class MetaTask:
     """The three problems of one training task: D_tr, D_eval and D_h (here D_h = D_eval)."""
@@ -284,9 +328,8 @@ class MetaTrainer:
         # lower 'msgd': the learned step sizes ℓ = log a (P_c,), initialised at log τ
         self.log_step = None
         if cfg.lower == 'msgd':
-            self.log_step = (log_step.detach().clone() if log_step is not None
-                             else torch.full_like(self.omega, float(np.log(cfg.tau))))
-            self.opt_l = _Adam(omega.numel(), cfg.lr_steps, omega.dtype)
+            self.log_step = initial_steps(cfg, self.omega, log_step)
+            self.opt_l = _Adam(self.log_step.numel(), cfg.lr_steps, omega.dtype)
         self.world = World()   # train sets the group's: each rank computes its share
         self.last_calls = 0    # solver calls of the last step, every rank's
         self.comm_s = 0.0      # seconds the last step spent exchanging rows
@@ -360,7 +403,7 @@ class MetaTrainer:
             # F = L(θ, η(K−1); D_eval): the outer loss is also the held-out NLL of the
             # model adapted on D_tr alone (its solve is cached: no extra call).
             hg = unrolled_hyper_gradient(task.tr, task.eval, self.theta, self.omega,
-                                         self.log_step, cfg.K - 1)
+                                         self.log_step, cfg.K - 1, cfg.outer_loss)
             if heldout:
                 held = task.eval.nll(self.theta, hg.eta)
             gl = hg.g_log_step
@@ -388,10 +431,11 @@ class MetaTrainer:
         cfg = self.cfg
         g_t = torch.zeros_like(self.theta)
         g_w = torch.zeros_like(self.omega)
-        g_l = torch.zeros_like(self.omega)
+        steps = self.log_step if self.log_step is not None else self.omega
+        g_l = torch.zeros_like(steps)
         nlls, held = [], []
         rows = self.task_rows(self.batch(), lambda t: self._task_terms(t, heldout),
-                              (self.theta, self.omega, self.omega), floats=2)
+                              (self.theta, self.omega, steps), floats=2)
         for gt, gw, gl, nll, h in rows:
             g_t += gt
             g_w += gw
@@ -405,7 +449,8 @@ class MetaTrainer:
             self.theta = self.opt_t.step(self.theta, g_t)
             self.omega = self.opt_w.step(self.omega, g_w)
             if self.log_step is not None:
-                self.log_step = self.opt_l.step(self.log_step, g_l)
+                self.log_step = self.opt_l.step(self.log_step.reshape(-1),
+                                                g_l.reshape(-1)).reshape(self.log_step.shape)
         else:
             self.theta = self.theta - cfg.lr_theta * g_t
             self.omega = self.omega - cfg.lr_omega * g_w

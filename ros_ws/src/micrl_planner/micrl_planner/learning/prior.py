@@ -79,10 +79,11 @@ class Prior:
     omega: torch.Tensor
     config: dict
     metadata: dict = dataclasses.field(default_factory=dict)
-    log_step: torch.Tensor | None = None   # (P_c,) learned step sizes of lower 'msgd'
+    log_step: torch.Tensor | None = None   # learned step sizes of lower 'msgd': (P_c,), or
+    #                                        (K − 1, P_c) with step_sizes 'per-step'
 
     def __post_init__(self):
-        if self.log_step is not None and self.log_step.shape != self.omega.shape:
+        if self.log_step is not None and self.log_step.shape[-1:] != self.omega.shape:
             raise ck.CheckpointError(f'log_step {tuple(self.log_step.shape)} does not match '
                                      f'ω {tuple(self.omega.shape)}')
         if self.config.get('meta', {}).get('lower') == 'msgd' and self.log_step is None:
@@ -134,12 +135,15 @@ class Prior:
                 return 'resolution or gamma out of range'
         except (KeyError, TypeError, ValueError) as exc:
             return f'bad configuration ({" ".join(str(exc).split())[:120]})'
-        named = [('theta', self.theta, nets[0].n_params), ('omega', self.omega, nets[1].n_params)]
+        mcfg = meta_config(cfg)
+        named = [('theta', self.theta, (nets[0].n_params,)),
+                 ('omega', self.omega, (nets[1].n_params,))]
         if self.log_step is not None:
-            named.append(('log_step', self.log_step, nets[1].n_params))
-        for name, t, size in named:
-            if t.dtype not in (torch.float32, torch.float64) or tuple(t.shape) != (size,):
-                return f'{name} is {t.dtype} {tuple(t.shape)}, its network needs ({size},) floats'
+            rows = (mcfg.K - 1,) if mcfg.step_sizes == 'per-step' else ()
+            named.append(('log_step', self.log_step, (*rows, nets[1].n_params)))
+        for name, t, shape in named:
+            if t.dtype not in (torch.float32, torch.float64) or tuple(t.shape) != shape:
+                return f'{name} is {t.dtype} {tuple(t.shape)}, its network needs {shape} floats'
             if not torch.isfinite(t).all():
                 return f'{name} holds NaN or infinite values'
             big = MAX_LOG_STEP if name == 'log_step' else MAX_PARAM

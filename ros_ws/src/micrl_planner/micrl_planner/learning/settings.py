@@ -61,6 +61,10 @@ class MetaConfig:
     lower: how the lower level steps: 'gd' (eq. 3 as written), 'adam', or 'msgd' (learned
     per-parameter steps, exact unrolled hyper-gradient; module docstring): then τ is the
     initial step size, λ and α must be 0, and lr_steps is the meta step size of ℓ = log a.
+    step_sizes (msgd): 'shared' (one ℓ (P_c,) for every step) or 'per-step' (ℓ (K − 1, P_c),
+    row k for step k).
+    outer_loss (msgd): 'last' (the outer loss at η(K − 1)) or 'every' (its mean over
+    η(1) .. η(K − 1): each prefix of the steps is itself an adaptation).
     """
 
     alpha: float = 0.02
@@ -78,6 +82,8 @@ class MetaConfig:
     lower: str = 'gd'
     lr_steps: float = 0.0
     implicit: str = 'gd'
+    step_sizes: str = 'shared'
+    outer_loss: str = 'last'
 
     def __post_init__(self):
         if not _int_in(self.K, 1, MAX_K):
@@ -90,6 +96,12 @@ class MetaConfig:
             raise ValueError(f'lower must be gd, adam or msgd, got {self.lower!r}')
         if self.implicit not in ('gd', 'cg'):
             raise ValueError(f'implicit must be gd or cg, got {self.implicit!r}')
+        if self.step_sizes not in ('shared', 'per-step'):
+            raise ValueError(f'step_sizes must be shared or per-step, got {self.step_sizes!r}')
+        if self.outer_loss not in ('last', 'every'):
+            raise ValueError(f'outer_loss must be last or every, got {self.outer_loss!r}')
+        if self.lower != 'msgd' and (self.step_sizes, self.outer_loss) != ('shared', 'last'):
+            raise ValueError('step_sizes and outer_loss are options of lower msgd')
         if self.lower == 'msgd' and (self.alpha != 0 or self.lam != 0):
             raise ValueError('lower msgd adapts the cost only, from ω: needs alpha = lam = 0')
         for name in ('alpha', 'lam', 'tau', 'beta', 'lr_theta', 'lr_omega', 'lr_steps', 'clip'):

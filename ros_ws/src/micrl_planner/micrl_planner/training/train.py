@@ -252,7 +252,8 @@ def meta_config(args) -> MetaConfig:
     return MetaConfig(alpha=args.alpha, lam=args.lam, K=args.K, tau=args.tau, beta=args.beta,
                       delta=args.delta, batch=args.batch, lr_theta=args.lr_theta,
                       lr_omega=args.lr_omega, clip=args.clip, lower=args.lower,
-                      lr_steps=args.lr_steps,
+                      lr_steps=args.lr_steps, step_sizes=args.step_sizes,
+                      outer_loss=args.outer_loss,
                       first_order_only=args.first_order, implicit=args.implicit)
 
 
@@ -300,7 +301,10 @@ def _setup(args, mcfg: MetaConfig, adapt: dict):
         config['train']['init'] = {'path': str(args.init), 'method': init.method,
                                    'dataset': init.metadata.get('dataset'),
                                    'iterations': init.metadata.get('iterations')}
-    trainer = get(args.method).trainer(tasks, theta, omega, mcfg, args.seed, init_steps)
+    try:
+        trainer = get(args.method).trainer(tasks, theta, omega, mcfg, args.seed, init_steps)
+    except ValueError as exc:
+        return f'{args.init}: {exc}'
     curve: list[dict] = []
     if args.resume:
         try:
@@ -309,7 +313,11 @@ def _setup(args, mcfg: MetaConfig, adapt: dict):
             return str(exc)
         if meta.get('method') != args.method or meta.get('dataset') != dataset.digest:
             return f'{args.resume}: made by another method or on another dataset'
-        if (meta.get('config', {}).get('meta') != config['meta']
+        try:
+            same = MetaConfig(**meta.get('config', {}).get('meta', {})) == mcfg
+        except (TypeError, ValueError):
+            same = False
+        if (not same
                 or meta['config'].get('train', {}).get('val_tasks', 0) != args.val_tasks):
             return f'{args.resume}: made with another configuration'
         try:
