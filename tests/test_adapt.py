@@ -182,6 +182,7 @@ def test_bad_bag_exits_2_with_one_line(bags, case, words):
     (['--origin-lon', '200'], ['--origin-lon must lie in [-180, 180]']),
     (['--ros-args', '-p', 'origin_yaw:=nan'], ['--origin-yaw must be a finite number']),
     (['--ros-args', '-p', 'replan_distance:=abc'], ['replan_distance must be float']),
+    (['--budget', '3', '--first-budget', '3'], ['first_budget (3) must be below budget (3)']),
 ])
 def test_bad_options_exit_2_with_one_line(bags, args, words):
     assert_one_line_exit_2(run_adapt(bags['good'], '--once', *args), *words)

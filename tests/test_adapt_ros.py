@@ -26,7 +26,7 @@ from std_msgs.msg import String
 from test_mavlink import Autopilot, free_port
 
 from demo_recorder.bag import write_episode_bag, write_pose_bag
-from demo_recorder.loader import load_demonstration
+from demo_recorder.loader import demonstration_of_stream, load_demonstration
 from drone_sim.arena import Layout
 from drone_sim.env import DroneEnv
 from drone_sim.episode import goal_box_of
@@ -610,3 +610,50 @@ def test_the_replan_service_plans_and_sends_now(bag):
     demo = load_demonstration(bag)
     assert np.allclose(path_points(listener.paths[1])[0, :2], demo.states[0, :2], atol=1e-6)
     assert took < 5.0
+
+
+def _path_of(states, frame: str = 'map') -> Path:
+    """A nav_msgs/Path of demonstration states, stamped 0.1 s apart, in ``frame``."""
+    msg = Path()
+    msg.header.frame_id = frame
+    msg.poses = [pose_msg(*s, int(i * 1e8)) for i, s in enumerate(states)]
+    for p in msg.poses:
+        p.header.frame_id = ''              # as many publishers leave it: the path's frame
+    return msg
+
+
+def test_anytime_first_plan_then_refined_and_a_new_demonstration(bag):
+    """``--first-budget 1``: the first plan goes out after one solver call and the adaptation
+    goes on to the prior's steps (logged); a nav_msgs/Path on planner/demonstration is a new
+    demonstration, planned from its own start into the square past its last pose; a path
+    that cannot be one (NaN, another frame) is refused in one line and the node serves on."""
+    with DroneEnv(SimConfig()) as env:
+        other = demonstrate(env, Layout(goal=(5.5, 10.5), obstacle=(0.5, 4.5)), seed=3)
+    states = other.demonstration().states
+    goal = GoalRegion(goal_box_of(demonstration_of_stream(np.zeros(len(states)), states, '')))
+    listener = Listener()
+    pub = listener.node.create_publisher(Path, '/planner/demonstration', 1)
+    adapt = Proc(adapt_cmd(bag, '--start', '3.5,1.0', '--first-budget', '1'))
+    try:
+        listener.spin_until(lambda: listener.paths, DEADLINE, '/planner/path', [adapt])
+        adapt.wait_for('solver calls; plans', 10.0)
+        adapt.wait_for('refined: 11 solver calls', DEADLINE)
+        listener.spin_until(lambda: pub.get_subscription_count() > 0, DEADLINE,
+                            'the demonstration subscriber', [adapt])
+        bad = _path_of(states)
+        bad.poses[5].pose.position.x = float('nan')
+        pub.publish(bad)
+        adapt.wait_for('planner/demonstration: ignored, pose 5 is NaN', DEADLINE)
+        pub.publish(_path_of(states, 'odom'))
+        adapt.wait_for("ignored, frame 'odom', expected 'map'", DEADLINE)
+        n = len(listener.paths)
+        pub.publish(_path_of(states))
+        listener.spin_until(lambda: len(listener.paths) > n, DEADLINE, 'the new plan', [adapt])
+        adapt.wait_for('adapted to a new demonstration on /planner/demonstration', 10.0)
+        pts = path_points(listener.paths[n])
+        assert adapt.p.poll() is None, adapt.output
+    finally:
+        listener.close()
+        adapt.kill()
+    assert np.allclose(pts[0, :2], states[0, :2], atol=1e-6)
+    assert goal.in_goal(pts[-1, 0], pts[-1, 1])

@@ -145,6 +145,42 @@ def test_msgd_adapts_as_trained_within_budget(demo, msgd_prior, tmp_path):
     assert torch.equal(M.adapt('micrl', demo, back).eta, full.eta)
 
 
+def test_per_step_sizes_adapt_by_their_own_rows_and_anytime_reuses_the_solves(
+        demo, msgd_prior, tmp_path):
+    """A prior with per-step sizes ℓ (K − 1, P_c) takes row k at step k; a wrong number of
+    rows is refused when the prior is loaded; ``adapt_anytime`` yields, budget after budget,
+    exactly the models ``adapt`` makes at each, the later paying only the calls between."""
+    import dataclasses
+
+    from micrl_planner.learning import meta
+    from micrl_planner.learning.icrl import Problem
+
+    mcfg = dataclasses.replace(M.meta_config(msgd_prior.config), step_sizes='per-step',
+                               outer_loss='every')
+    cfg = dict(msgd_prior.config, meta=dataclasses.asdict(mcfg))
+    rows = msgd_prior.log_step.expand(5, -1) + torch.tensor([1.0, 0, -0.5, 0.3, 0])[:, None]
+    p = M.Prior('micrl', msgd_prior.theta, msgd_prior.omega, cfg, log_step=rows.clone())
+    one = M.adapt('micrl', demo, p, budget=1)
+    prob = Problem(M.build_model(cfg), goal_box_of(demo), [demo])
+    g = prob.grad_eta(p.theta, p.omega)
+    first = p.omega - rows[0].exp() * g / g.pow(2).mean().sqrt()
+    assert torch.allclose(one.eta, first)
+    shared = M.adapt('micrl', demo, msgd_prior, budget=1)
+    assert not torch.allclose(one.eta, shared.eta)
+    models = list(M.adapt_anytime('micrl', demo, p, (1, 3, None)))
+    assert [m.solver_calls for m in models] == [1 + 1, 3 + 1, 5 + 1]
+    for m, b in zip(models, (1, 3, None), strict=True):
+        alone = M.adapt('micrl', demo, p, budget=b)
+        assert torch.equal(m.eta, alone.eta) and m.solver_calls == alone.solver_calls
+    p.save(tmp_path / 'p.pt')
+    assert torch.equal(M.Prior.load(tmp_path / 'p.pt').log_step, p.log_step)
+    M.Prior('micrl', p.theta, p.omega, cfg, log_step=rows[:4].clone()).save(tmp_path / 'q.pt')
+    with pytest.raises(CheckpointError, match=r'log_step .*\(4, .*needs \(5, '):
+        M.Prior.load(tmp_path / 'q.pt')
+    with pytest.raises(ValueError, match='options of lower msgd'):
+        meta.MetaConfig(step_sizes='per-step')
+
+
 def test_msgd_prior_needs_its_step_sizes(msgd_prior):
     with pytest.raises(CheckpointError, match='log_step'):
         M.Prior('micrl', msgd_prior.theta, msgd_prior.omega, msgd_prior.config)

@@ -313,6 +313,24 @@ def demonstration_from_poses(xyz: np.ndarray, n_headings: int = DEFAULT_N_HEADIN
     return prepare_demonstration(np.arange(len(xyz)), xyz, n_headings, layout, source)[0]
 
 
+def demonstration_of_stream(t_ns, xyz, source: str,
+                            n_headings: int = DEFAULT_N_HEADINGS) -> Demonstration:
+    """The Demonstration of poses sent rather than recorded (a nav_msgs/Path): stamps t_ns
+    (N,) (all zero: taken in order), xyz (N, 3), no layout; BagError naming ``source`` for
+    what ``load_demonstration`` refuses in a bag's poses (fewer than two, NaN, outside the
+    arena, stamps backwards, a stream the cleaning cannot use)."""
+    xyz = np.asarray(xyz, dtype=float).reshape(-1, 3)
+    t_ns = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+    check_poses(source, xyz)
+    check_stamps(source, source, t_ns)
+    if not t_ns.any():
+        t_ns = np.arange(len(xyz), dtype=np.int64)
+    try:
+        return prepare_demonstration(t_ns, xyz, n_headings, None, source=source)[0]
+    except ValueError as err:
+        raise BagError(source, str(err)) from None
+
+
 def load_prepared(path, n_headings: int = DEFAULT_N_HEADINGS,
                   topic: str | None = None) -> tuple[Demonstration, Cleaning]:
     """``load_demonstration``'s demonstration and the record of its cleaning (Cleaning)."""

@@ -37,7 +37,8 @@ import dataclasses
 from drone_sim.arena import DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS
 
 __all__ = ['POSE_TOPIC', 'ODOM_TOPIC', 'HEADING_TOPIC', 'EVENT_TOPIC', 'MARKERS_TOPIC',
-           'PATH_TOPIC', 'COST_MAP_TOPIC', 'TF_TOPIC', 'DIAGNOSTICS_TOPIC', 'FRAME',
+           'PATH_TOPIC', 'COST_MAP_TOPIC', 'DEMONSTRATION_TOPIC', 'TF_TOPIC',
+           'DIAGNOSTICS_TOPIC', 'FRAME',
            'BASE_FRAME', 'MODES', 'DEFAULT_N_HEADINGS', 'SUPPORTED_N_HEADINGS', 'QosSpec',
            'LATCHED', 'STREAM', 'SENSOR', 'TF', 'latched_qos', 'stream_qos', 'sensor_qos',
            'tf_qos', 'POSE_TYPE', 'MARKERS_TYPE', 'PATH_TYPE', 'absolute', 'base_frame',
@@ -51,6 +52,8 @@ EVENT_TOPIC = 'drone/event'
 MARKERS_TOPIC = 'arena/markers'
 PATH_TOPIC = 'planner/path'
 COST_MAP_TOPIC = 'planner/cost_map'
+#: nav_msgs/Path: a new demonstration for a running `adapt` (poses in map, in time order)
+DEMONSTRATION_TOPIC = 'planner/demonstration'
 #: absolute: one transform tree for all vehicles (their frames are prefixed instead)
 TF_TOPIC = '/tf'
 #: absolute, as the ROS diagnostics aggregator expects it: each node's status, once a second

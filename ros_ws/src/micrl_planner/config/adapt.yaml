@@ -13,6 +13,7 @@
     prior: ''                # checkpoint path; '' = the method's shipped prior
     bag_topic: ''            # the bag's pose topic (PoseStamped or Odometry); '' = find it
     budget: 0                # adaptation solver calls; 0 = the method's default
+    first_budget: 0          # solver calls of a first plan, then refined to budget; 0 = none
     seed: 0                  # seed of the adaptation
     n_headings: 8            # heading set of the lattice: 8 or 16
     # -- planning

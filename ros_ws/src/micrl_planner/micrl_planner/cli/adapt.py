@@ -45,6 +45,7 @@ def main(argv=None) -> int:
         try:
             node.prepare()
             node.first_plan = node.replan(*node.first_start())
+            node.schedule_refinement()
         except BaseException:
             node.destroy_node()
             raise

@@ -34,8 +34,9 @@ class AdaptConfig:
     demo_recorder.loader.pose_topic_of); start: (x, y) or None; prior: '' for the method's
     shipped prior;
     mavlink: '' for none; budget: solver calls allowed for adaptation, 0 for the method's
-    default; margin: metres by which the plan grows the learned cost and the walls
-    (``methods.plan_margin``), −1 for the method's validated one; mavlink_timeout_s /
+    default; first_budget: solver calls of a first plan sent before the adaptation goes on
+    to ``budget``, 0 for none; margin: metres by which the plan grows the learned cost and
+    the walls (``methods.plan_margin``), −1 for the method's validated one; mavlink_timeout_s /
     mavlink_exchange_s / mavlink_rate_hz: 0 for MavlinkConfig's defaults; mavlink_takeoff,
     mavlink_speed, mavlink_end, mavlink_start: MavlinkConfig's takeoff, mission_speed,
     mission_end and start.
@@ -68,6 +69,7 @@ class AdaptConfig:
     tolerance: float = ReplanRule.tolerance
     seed: int = 0
     budget: int = 0
+    first_budget: int = 0
     margin: float = -1.0
     n_headings: int = DEFAULT_N_HEADINGS
 
@@ -93,6 +95,12 @@ class AdaptConfig:
         if not 0 <= self.budget <= MAX_BUDGET:
             raise AdaptError(f'adapt: budget must lie in [0, {MAX_BUDGET}] solver calls, '
                              f'got {self.budget}')
+        if not 0 <= self.first_budget <= MAX_BUDGET:
+            raise AdaptError(f'adapt: first_budget must lie in [0, {MAX_BUDGET}] solver '
+                             f'calls, got {self.first_budget}')
+        if self.budget and self.first_budget >= self.budget:
+            raise AdaptError(f'adapt: first_budget ({self.first_budget}) must be below '
+                             f'budget ({self.budget})')
         if not (self.margin == -1.0 or 0.0 <= self.margin <= MAX_MARGIN):   # NaN too
             raise AdaptError(f"adapt: margin must be -1 (the method's) or lie in "
                              f'[0, {MAX_MARGIN:g}] m, got {self.margin!r}')
@@ -344,6 +352,10 @@ def parser() -> argparse.ArgumentParser:
                    help="adaptation solver calls (default: the method's own; M-ICRL: the "
                         "learned steps of its prior, and more only where the prior stores a "
                         'refinement)')
+    p.add_argument('--first-budget', type=_budget, metavar='N',
+                   help='send a first plan after N solver calls, then go on adapting to '
+                        '--budget and send the plan again where it changed (not with --once; '
+                        'default: 0, one plan at --budget)')
     p.add_argument('--margin', type=_margin, metavar='M',
                    help='plan this many metres clear of what the learned cost marks and '
                         "of the walls (default: the method's validated margin, "

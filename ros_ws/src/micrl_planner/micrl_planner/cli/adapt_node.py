@@ -17,6 +17,13 @@ true once a sink could not deliver a plan. Besides: the adapted cost on planner/
 latched OccupancyGrid), the status on /diagnostics once a second
 (micrl_planner.cli.adapt_diagnostics), and the service ~/replan (std_srvs/Trigger).
 
+Anytime: with ``first_budget`` (not with ``once``) the first plan is sent after that many
+solver calls and the adaptation then goes on to ``budget`` (``methods.adapt_anytime``), one
+step of it per turn of the executor; the refined plan is sent where it differs. A
+nav_msgs/Path on planner/demonstration is a new demonstration (poses only, as a bag without
+markers: the goal around its last pose, no known obstacle): it replaces the old one, is
+adapted the same way and planned from the latest pose (else its own start).
+
 The pose subscription (drone_sim.interfaces.POSE_TOPIC, relative: /uav1/drone/pose under
 ``-r __ns:=/uav1``; logs name the resolved topic) is best effort (interfaces.sensor_qos), so
 it matches a best-effort publisher (MAVROS, the uXRCE-DDS bridge, a mocap driver) as well as
@@ -34,7 +41,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import OccupancyGrid
+from nav_msgs.msg import OccupancyGrid, Path
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from std_srvs.srv import Trigger
@@ -42,6 +49,7 @@ from std_srvs.srv import Trigger
 from drone_sim.arena import ARENA
 from drone_sim.interfaces import (
     COST_MAP_TOPIC,
+    DEMONSTRATION_TOPIC,
     DIAGNOSTICS_TOPIC,
     FRAME,
     MARKERS_TOPIC,
@@ -108,6 +116,30 @@ def load_prior(cfg: AdaptConfig):
     return prior
 
 
+def demonstration_of_path(msg, n_headings: int):
+    """The Demonstration of a nav_msgs/Path (``demo_recorder.loader.demonstration_of_stream``:
+    poses in map, in time order; no layout); AdaptError (one line) for a frame other than
+    map or any problem that loader finds."""
+    from demo_recorder.loader import BagError, demonstration_of_stream
+
+    others = {p.header.frame_id for p in msg.poses} - {'', msg.header.frame_id}
+    wrong = frame_problem(msg.header.frame_id) or (
+        f'poses in frame {sorted(others)[0]!r} in a path in map' if others else None)
+    if wrong is not None:
+        raise AdaptError(wrong)
+    xyz = [(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in msg.poses]
+    t_ns = [p.header.stamp.sec * 10**9 + p.header.stamp.nanosec for p in msg.poses]
+    try:
+        return demonstration_of_stream(t_ns, xyz, DEMONSTRATION_TOPIC, n_headings)
+    except BagError as err:
+        raise AdaptError(err.problem) from None
+
+
+def _same_waypoints(a: Plan, b: Plan) -> bool:
+    return (len(a.waypoints) == len(b.waypoints)
+            and bool(np.allclose(a.waypoints, b.waypoints, atol=1e-6)))
+
+
 class AdaptNode(Node):
     """Node 'adapt' (docs/design.md, "adapt"); ``sink_kinds``: vehicle.sinks.SINKS."""
 
@@ -137,6 +169,11 @@ class AdaptNode(Node):
         self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self._cost_map = self.create_publisher(OccupancyGrid, COST_MAP_TOPIC, latched_qos())
         self.create_service(Trigger, '~/replan', self.on_replan)
+        demo_sub = self.create_subscription(Path, DEMONSTRATION_TOPIC, self.on_demonstration, 1)
+        self._demo_topic = demo_sub.topic_name
+        self.prior = None
+        self._refining = None          # the models still to come of the adaptation, or None
+        self._refine_timer = None
         self.create_timer(1.0, self.publish_diagnostics)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -203,26 +240,82 @@ class AdaptNode(Node):
         prior = load_prior(cfg)
         for sink in self.sinks:
             sink.open()
-        from micrl_planner.learning.methods import adapt
-
-        self.demo, self.goal = demo, goal_region(demo)
-        t0 = time.perf_counter()
-        try:
-            self.model = adapt(cfg.method, demo, prior, budget=cfg.budget or None,
-                               seed=cfg.seed)
-            if cfg.margin >= 0.0:          # the operator's margin over the method's
-                self.model = self.model.with_margin(cfg.margin)
-        except ValueError as err:  # a prior that does not fit this method or demo
-            raise AdaptError(f'adapt: {cfg.prior or cfg.method}: '
-                             f'{" ".join(str(err).split())}') from None
-        self._adapt_s = time.perf_counter() - t0
-        self.publish_cost_map()
+        self.adopt(demo, prior)
         where = (f'the layout from {absolute(MARKERS_TOPIC)}' if demo.layout is not None
                  else 'poses only (goal: square around the last pose)')
         self.get_logger().info(
             f'{cfg.method} adapted to {cfg.bag} ({len(demo)} steps, {where}) in '
-            f'{time.perf_counter() - t0:.2f} s, {self.model.solver_calls} solver calls; plans '
+            f'{self._adapt_s:.2f} s, {self.model.solver_calls} solver calls; plans '
             f'{self.model.margin:g} m clear of its cost and the walls')
+
+    def adopt(self, demo, prior) -> None:
+        """Adapt to ``demo``: ``self.model`` at the first budget (``first_budget`` where set
+        and not ``once``, else ``budget``), the models at the later budgets left in
+        ``_refining``; AdaptError for a prior that does not fit."""
+        from micrl_planner.learning.methods import adapt_anytime
+
+        cfg = self.config
+        budgets = [cfg.budget or None]
+        if cfg.first_budget and not cfg.once:
+            budgets.insert(0, cfg.first_budget)
+        self.demo, self.goal, self.prior = demo, goal_region(demo), prior
+        t0 = time.perf_counter()
+        self._refining = adapt_anytime(cfg.method, demo, prior, budgets, seed=cfg.seed)
+        self._take_next(t0)
+
+    def _take_next(self, t0: float) -> bool:
+        """The next model of ``_refining`` as ``self.model`` (the operator's margin applied,
+        the cost map published); False when there is none."""
+        cfg = self.config
+        try:
+            model = next(self._refining, None)
+        except ValueError as err:  # a prior that does not fit this method or demo
+            self._refining = None
+            raise AdaptError(f'adapt: {cfg.prior or cfg.method}: '
+                             f'{" ".join(str(err).split())}') from None
+        if model is None:
+            self._refining = None
+            return False
+        self.model = model.with_margin(cfg.margin) if cfg.margin >= 0.0 else model
+        self._adapt_s = time.perf_counter() - t0
+        self.publish_cost_map()
+        return True
+
+    def schedule_refinement(self) -> None:
+        """Go on adapting on the executor's next turn, where models at later budgets remain."""
+        if self._refining is not None and self._refine_timer is None:
+            self._refine_timer = self.create_timer(0.0, self._refine)
+
+    def _refine(self) -> None:
+        """One later budget of the adaptation; the plan from the latest pose (else the last
+        plan's start) is sent again where its waypoints changed."""
+        self.destroy_timer(self._refine_timer)
+        self._refine_timer = None
+        log, t0, before = self.get_logger(), time.perf_counter(), self.plan
+        try:
+            if self._refining is None or not self._take_next(t0):
+                return
+            log.info(f'{self.config.method} refined: {self.model.solver_calls} solver calls, '
+                     f'{self._adapt_s:.2f} s more')
+            self.schedule_refinement()
+            start, why = (self._plan_start('refined adaptation') if self.pose is not None
+                          else (self._start, 'the last start (refined adaptation)'))
+        except AdaptError as err:
+            log.error(f'not refined: {err}')
+            return
+        plan = make_plan(self.model.policy, start, self.goal, self.config.n_headings,
+                         self.config.tolerance, self.demo.layout)
+        if before is None or not _same_waypoints(plan, before):
+            self.replan(start, why, plan)
+
+    def _plan_start(self, what: str) -> tuple[np.ndarray, str]:
+        """(start xyz, why) for a plan made off the pose callback: the latest pose, else the
+        demonstration start; AdaptError for a pose in the known obstacle."""
+        if self.pose is not None:
+            xy = check_clear_of(self.demo.layout, check_start(self.pose[:2], self.pose_topic),
+                                self.pose_topic)
+            return np.array([*xy, ARENA.altitude]), f'{self.pose_topic} ({what})'
+        return self.demo.states[0].copy(), f'the demonstration start ({what})'
 
     def first_start(self) -> tuple[np.ndarray, str]:
         """(start xyz, what it is): --start, a fresh /drone/pose, or the demo start."""
@@ -238,12 +331,14 @@ class AdaptNode(Node):
         return self.demo.states[0].copy(), 'the demonstration start'
 
     # -- planning
-    def replan(self, start: np.ndarray, why: str) -> Plan:
-        """The greedy plan from start (3,), logged and sent to every sink."""
+    def replan(self, start: np.ndarray, why: str, plan: Plan | None = None) -> Plan:
+        """The greedy plan from start (3,) (or ``plan``, made from it), logged and sent to
+        every sink."""
         cfg = self.config
-        plan = make_plan(self.model.policy, start, self.goal, cfg.n_headings, cfg.tolerance,
-                         self.demo.layout)
-        self._last_plan_t = time.monotonic()
+        if plan is None:
+            plan = make_plan(self.model.policy, start, self.goal, cfg.n_headings,
+                             cfg.tolerance, self.demo.layout)
+        self._last_plan_t, self._start = time.monotonic(), start
         log = self.get_logger()
         text = (f'plan from {why} at ({start[0]:.2f}, {start[1]:.2f}): {len(plan.path) - 1} '
                 f'steps, {len(plan.waypoints)} waypoints, '
@@ -271,12 +366,7 @@ class AdaptNode(Node):
             response.success, response.message = False, 'not adapted yet'
             return response
         try:
-            if self.pose is not None:
-                xy = check_clear_of(self.demo.layout, check_start(self.pose[:2], self.pose_topic),
-                                    self.pose_topic)
-                start, why = np.array([*xy, ARENA.altitude]), f'{self.pose_topic} (~/replan)'
-            else:
-                start, why = self.demo.states[0].copy(), 'the demonstration start (~/replan)'
+            start, why = self._plan_start('~/replan')
         except AdaptError as err:
             response.success, response.message = False, str(err)
             return response
@@ -285,6 +375,25 @@ class AdaptNode(Node):
         response.message = (f'{len(plan.waypoints)} waypoints, {self._verdict}'
                             + ('' if plan.contact is None else ', not sent'))
         return response
+
+    def on_demonstration(self, msg) -> None:
+        """A nav_msgs/Path on planner/demonstration: adapt to it (module docstring) and send
+        the first plan; a path that cannot be a demonstration is logged and ignored (the
+        old adaptation stays)."""
+        t0 = time.perf_counter()
+        log = self.get_logger()
+        try:
+            demo = demonstration_of_path(msg, self.config.n_headings)
+            self.adopt(demo, self.prior)
+            start, why = self._plan_start(f'new demonstration on {self._demo_topic}')
+        except AdaptError as err:
+            log.error(f'{self._demo_topic}: ignored, {err}')
+            return
+        log.info(f'{self.config.method} adapted to a new demonstration on {self._demo_topic} '
+                 f'({len(demo)} steps, poses only) in {time.perf_counter() - t0:.2f} s, '
+                 f'{self.model.solver_calls} solver calls')
+        self.replan(start, why)
+        self.schedule_refinement()
 
     def on_pose(self, msg) -> None:
         wrong_frame = frame_problem(msg.header.frame_id)

@@ -399,6 +399,16 @@ def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = No
           seed: int = 0, config: dict | None = None) -> AdaptedModel:
     """Adapt ``method`` to one demonstration, or to a list of demonstrations of one task
     (module docstring); returns an AdaptedModel."""
+    return next(adapt_anytime(method, demo, prior, (budget,), seed, config))
+
+
+def adapt_anytime(method: str, demo, prior: Prior | None = None, budgets=(None,),
+                  seed: int = 0, config: dict | None = None):
+    """``adapt`` at each of ``budgets`` in turn (increasing; None: the method's own), yielding
+    one AdaptedModel per budget. One Problem serves them all: its cache of solves
+    (``Problem.KEEP``) hands a budget's solves to the next, so the model at budget B costs,
+    beyond the one before it, the calls between the two (M-ICRL's steps are its prefixes) and
+    its own final solve; ``solver_calls`` and ``adapt_seconds`` count from the start."""
     import torch
 
     from drone_sim.episode import goal_box_of
@@ -418,8 +428,9 @@ def adapt(method: str, demo, prior: Prior | None = None, budget: int | None = No
     counter = CallCounter()
     goal = goal_box_of(demos[0])
     problem = Problem(model, goal, demos, gamma=cfg['gamma'], counter=counter)
-    theta, eta = learner.run(problem, prior, cfg, budget)
-    inner = time.perf_counter() - t0
-    out = rebuild(method, cfg, theta, eta, goal, counter.calls)
-    out.adapt_seconds = inner
-    return out
+    for budget in budgets:
+        theta, eta = learner.run(problem, prior, cfg, budget)
+        inner = time.perf_counter() - t0
+        out = rebuild(method, cfg, theta, eta, goal, counter.calls)
+        out.adapt_seconds = inner
+        yield out
