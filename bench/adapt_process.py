@@ -1,6 +1,7 @@
 """`adapt BAG --once` as a whole process: start → adapted → `/planner/path` received → exit.
 
-    python bench/adapt_process.py [--methods micrl,icrl] [--repeats 5] [--seed 0]
+    python bench/adapt_process.py [--methods micrl,icrl] [--repeats 5] [--seed 0] [--load N]
+    python bench/adapt_process.py --new-demo [--methods micrl@1] [--repeats 5] [--load N]
 
 Writes one expert demonstration bag (a sampled layout), then for each method runs the
 installed `adapt` executable (what `ros2 run micrl_planner adapt` starts) with
@@ -9,6 +10,12 @@ subscriber in this process waits for the latched `/planner/path` (TRANSIENT_LOCA
 reliable). Prints per method the medians (and max) over ``--repeats`` of: the adaptation as
 the node logs it, the time from process start to the path arriving at the subscriber, and
 to the process's exit; methods run alternately so that machine load hits both alike.
+A method ``NAME@B`` adapts with ``--budget B``. ``--load N`` runs N CPU-bound processes
+(a busy loop each) beside the whole measurement.
+
+``--new-demo``: one running `adapt BAG --start 3.5,1.0` per method (``NAME@B``: ``--first-budget
+B``), then ``--repeats`` times a new demonstration (the same flight as a nav_msgs/Path on
+planner/demonstration) and the time from its publication to the new plan's arrival.
 Needs `make build` (it reads ros_ws/install).
 """
 
@@ -45,6 +52,9 @@ def main(argv=None) -> int:
     p.add_argument('--methods', default='micrl,icrl')
     p.add_argument('--repeats', type=int, default=5)
     p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--load', type=int, default=0, help='CPU-bound processes beside it')
+    p.add_argument('--new-demo', action='store_true',
+                   help='time a running node from a new demonstration to its new plan')
     args = p.parse_args(argv)
     exe = INSTALL / 'micrl_planner' / 'lib' / 'micrl_planner' / 'adapt'
     if not exe.exists():
@@ -67,9 +77,19 @@ def main(argv=None) -> int:
         ep = demonstrate(sim, layout, seed=args.seed)
     methods = [m for m in args.methods.split(',') if m]
     rows = {m: {'adapt': [], 'path': [], 'exit': [], 'calls': None} for m in methods}
+    busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+            for _ in range(args.load)]
     rclpy.init()
     node = rclpy.create_node('bench_adapt_process')
     qos = latched_qos()
+    if args.new_demo:
+        try:
+            return new_demo(args, node, exe, ep, methods, busy)
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown()
+            for b in busy:
+                b.kill()
     try:
         with tempfile.TemporaryDirectory() as tmp:
             bag = write_episode_bag(pathlib.Path(tmp) / 'demo', ep)
@@ -79,8 +99,11 @@ def main(argv=None) -> int:
                     sub = node.create_subscription(Path, PATH_TOPIC,
                                                    lambda msg, got=got: got.append(msg), qos)
                     t0 = time.monotonic()
-                    proc = subprocess.Popen([str(exe), str(bag), '--once', '--method', m,
-                                             '--start', '3.5,1.0'], env=env(),
+                    name, _, budget = m.partition('@')
+                    proc = subprocess.Popen([str(exe), str(bag), '--once', '--method', name,
+                                             '--start', '3.5,1.0',
+                                             *(['--budget', budget] if budget else [])],
+                                            env=env(),
                                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                             text=True)
                     deadline = t0 + 120
@@ -105,8 +128,11 @@ def main(argv=None) -> int:
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+        for b in busy:
+            b.kill()
     print(f'layout goal {layout.goal} obstacle {layout.obstacle}; demo {len(ep.path)} poses; '
-          f'{args.repeats} runs each, one core (OMP_NUM_THREADS=1)')
+          f'{args.repeats} runs each, one core (OMP_NUM_THREADS=1), {args.load} CPU-bound '
+          'processes beside')
     print('| method | solver calls | adaptation (s) | start → /planner/path (s) | '
           'start → exit (s) |')
     print('| --- | --- | --- | --- | --- |')
@@ -120,6 +146,61 @@ def main(argv=None) -> int:
         path = np.median(rows[b]['path']) / np.median(rows[a]['path'])
         adapt = np.median(rows[b]['adapt']) / np.median(rows[a]['adapt'])
         print(f'ratio {b}/{a}: start → path {path:.2f}×, adaptation {adapt:.2f}×')
+    return 0
+
+
+def new_demo(args, node, exe, ep, methods, busy) -> int:
+    """``--new-demo`` (module docstring): per method, median and max of publication → plan."""
+    import rclpy
+    from nav_msgs.msg import Path
+
+    from demo_recorder.bag import write_episode_bag
+    from drone_sim.interfaces import DEMONSTRATION_TOPIC, PATH_TOPIC, absolute, latched_qos
+    from drone_sim.ros_msgs import pose_msg
+
+    demo_msg = Path()
+    demo_msg.header.frame_id = 'map'
+    demo_msg.poses = [pose_msg(*s, int(i * 1e8)) for i, s in enumerate(ep.path)]
+    pub = node.create_publisher(Path, absolute(DEMONSTRATION_TOPIC), 1)
+    got: list = []
+    node.create_subscription(Path, PATH_TOPIC, got.append, latched_qos())
+    table = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = write_episode_bag(pathlib.Path(tmp) / 'demo', ep)
+        for m in methods:
+            name, _, first = m.partition('@')
+            proc = subprocess.Popen([str(exe), str(bag), '--method', name, '--start', '3.5,1.0',
+                                     *(['--first-budget', first] if first else [])],
+                                    env=env(), stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.DEVNULL)
+            try:
+                got.clear()
+                deadline = time.monotonic() + 120
+                while (not got or pub.get_subscription_count() == 0) and \
+                        time.monotonic() < deadline:
+                    rclpy.spin_once(node, timeout_sec=0.01)
+                end = time.monotonic() + 10          # the refinement, where there is one
+                while time.monotonic() < end:
+                    rclpy.spin_once(node, timeout_sec=0.01)
+                times = []
+                for _ in range(args.repeats):
+                    n = len(got)
+                    t0 = time.monotonic()
+                    pub.publish(demo_msg)
+                    while len(got) == n and time.monotonic() < t0 + 60:
+                        rclpy.spin_once(node, timeout_sec=0.002)
+                    times.append(time.monotonic() - t0 if len(got) > n else float('nan'))
+                    end = time.monotonic() + 5
+                    while time.monotonic() < end:
+                        rclpy.spin_once(node, timeout_sec=0.01)
+                table[m] = times
+            finally:
+                proc.terminate()
+                proc.wait(timeout=20)
+    print(f'new demonstration → new plan, {args.repeats} each, one core, {len(busy)} '
+          'CPU-bound processes beside')
+    for m, t in table.items():
+        print(f'| {m} | {np.median(t):.3f} s (max {np.max(t):.3f} s) |')
     return 0
 
 

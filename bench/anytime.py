@@ -3,7 +3,8 @@
     python bench/anytime.py [--tasks 100] [--seed 1] [--budgets 1,3,10,30,100]
         [--methods micrl,icrl,icrl-pre,meta-irl] [--variant NAME=PRIOR.pt ...]
         [--rollouts 10] [--protocol generalize] [--cache DIR] [--out anytime.json]
-        [--plot docs/results/anytime.png] [--merge EARLIER.json ...] [--quiet]
+        [--plot docs/results/anytime.png] [--merge EARLIER.json ...] [--policy rules|paper]
+        [--quiet]
 
 For every budget B (solver calls: a soft solve with its occupancy, or a Hessian–vector product,
 each count; ``evaluate --budget B``), every method adapts within B on the same test layouts
@@ -14,12 +15,15 @@ prior (the controls: the pooled prior with M-ICRL's procedure, M-ICRL meta-train
 networks' initialisation). Prints per budget SR / CVR
 (mean ± std over layouts), the mean adaptation wall time, and M-ICRL minus each other row: the
 mean paired difference of the per-layout SR (and CVR) with its 95 % t-interval over layouts.
-"M-ICRL beats X at B" means the whole interval lies above 0.
+"M-ICRL beats X at B" means the whole interval lies above 0. ``--policy paper`` flies every
+row with the paper's policy (r − c: κ = 1, margin 0) instead of its planning rules (the same
+adaptations: the cache serves both).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pathlib
 import sys
@@ -29,12 +33,21 @@ import numpy as np
 
 from drone_sim.seeds import TREE, other_tree
 from micrl_planner.cli import evaluate as ev
-from micrl_planner.learning.methods import Prior, get, names
+from micrl_planner.learning.methods import Prior, get, load_default_prior, names
+
+#: the paper's policy: the soft policy of r − c (κ = 1) with no margin
+PAPER_PLAN = {'cost_weight': 1.0, 'margin': 0.0}
+
+
+def paper_policy(prior: Prior) -> Prior:
+    """``prior`` planning with the paper's policy (``PAPER_PLAN``); its adaptation unchanged."""
+    return dataclasses.replace(prior, config=dict(prior.config, plan=dict(PAPER_PLAN)))
 
 
 def run(args) -> dict:
     base = ev.EvalConfig(protocol=args.protocol, tasks=args.tasks, rollouts=args.rollouts,
                          seed=args.seed, methods=('micrl',), kinds=('rollout',))
+    margin = 0.0 if args.policy == 'paper' else None
     variants = {}
     for spec in args.variant:
         name, _, path = spec.partition('=')
@@ -45,13 +58,19 @@ def run(args) -> dict:
                  else ev.tasks_from_seed(base, pathlib.Path(tmp)))
         ids = [t.task_id for t in tasks]
         priors = ev.load_priors(args.prior, base.n_headings)
+        if args.policy == 'paper':
+            for m in args.methods:
+                if get(m).uses_prior and m not in priors:
+                    priors[m] = load_default_prior(m)
+            priors = {m: paper_policy(pr) for m, pr in priors.items()}
+            variants = {n: paper_policy(pr) for n, pr in variants.items()}
         for b in args.budgets:
             jobs = [(m, m, priors) for m in args.methods]
             jobs += [(name, p.method, {p.method: p}) for name, p in variants.items()]
             for name, method, pri in jobs:
                 cfg = ev.EvalConfig(protocol=args.protocol, tasks=len(tasks),
                                     rollouts=args.rollouts, seed=args.seed, methods=(method,),
-                                    budget=b, kinds=('rollout',))
+                                    budget=b, kinds=('rollout',), margin=margin)
                 res, _ = ev.evaluate(cfg, tasks, pri, progress=not args.quiet,
                                      cache=args.cache)
                 sr, cvr = ev.rates(res['episodes'], method, ids)
@@ -65,7 +84,8 @@ def run(args) -> dict:
                       f'CVR {cvr.mean():.2f} ± {cvr.std():.2f}  calls {r["solver_calls"] - 1:.0f}'
                       f'  adapt {r["adapt_s"]:.2f} s', flush=True)
     return {'tasks': len(ids), 'seed': args.seed, 'seeds': TREE, 'rollouts': args.rollouts,
-            'protocol': args.protocol, 'budgets': list(args.budgets), 'rows': rows}
+            'protocol': args.protocol, 'policy': args.policy, 'budgets': list(args.budgets),
+            'rows': rows}
 
 
 def report(out: dict, ref: str = 'micrl') -> str:
@@ -154,24 +174,28 @@ def main(argv=None) -> int:
     p.add_argument('--plot', default='')
     p.add_argument('--merge', action='append', default=[],
                    help='earlier --out files whose rows are added (same layouts and seed)')
+    p.add_argument('--policy', choices=('rules', 'paper'), default='rules',
+                   help="rules: each method's planning rules (κ, margin); paper: κ = 1, margin 0")
     p.add_argument('--quiet', action='store_true')
     args = p.parse_args(argv)
     args.budgets = [int(b) for b in args.budgets.split(',') if b]
     args.methods = [m for m in args.methods.split(',') if m]
     out = run(args) if (args.methods or args.variant) else {
         'tasks': args.tasks, 'seed': args.seed, 'seeds': TREE, 'rollouts': args.rollouts,
-        'protocol': args.protocol, 'budgets': [], 'rows': {}}
+        'protocol': args.protocol, 'policy': args.policy, 'budgets': [], 'rows': {}}
     for path in args.merge:
         other = json.loads(pathlib.Path(path).read_text())
         if (why := other_tree(other)) is not None:
             print(f'{path}: {why}; fly it again', file=sys.stderr)
             return 2
-        if (other['tasks'], other['seed'], other['rollouts'], other['protocol']) != (
-                out['tasks'], out['seed'], out['rollouts'], out['protocol']) and out['rows']:
+        keys = ('tasks', 'seed', 'rollouts', 'protocol')
+        if ([other[k] for k in keys] + [other.get('policy', 'rules')]
+                != [out[k] for k in keys] + [out['policy']]) and out['rows']:
             print(f'{path}: other layouts or settings', file=sys.stderr)
             return 2
-        for k in ('tasks', 'seed', 'rollouts', 'protocol'):
+        for k in keys:
             out[k] = other[k]
+        out['policy'] = other.get('policy', 'rules')
         for name, by_b in other['rows'].items():
             out['rows'].setdefault(name, {}).update({int(b): r for b, r in by_b.items()})
         out['budgets'] = sorted(set(out['budgets']) | {int(b) for b in other['budgets']})
