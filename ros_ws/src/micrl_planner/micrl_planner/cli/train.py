@@ -81,9 +81,10 @@ def parse(argv):
                    help='msgd: meta step size of the log step sizes')
     p.add_argument('--step-sizes', choices=('shared', 'per-step'), default=d.step_sizes,
                    help='msgd: one learned step size vector for every step, or one per step')
-    p.add_argument('--outer-loss', choices=('last', 'every'), default=d.outer_loss,
-                   help="msgd: the outer loss at the last step's adaptation, or its mean over "
-                        'every step (each budget of calls an adaptation of its own)')
+    p.add_argument('--outer-loss', default=d.outer_loss,
+                   help="msgd: last (the outer loss at the last step's adaptation), every (its "
+                        'mean over every step: each budget an adaptation of its own) or steps '
+                        "such as 1,3,10 (its mean over those)")
     p.add_argument('--refine-tau', type=float,
                    help='msgd: Adam step with which a budget beyond the K − 1 learned steps '
                         'goes on solving the lower level (stored in the prior)')

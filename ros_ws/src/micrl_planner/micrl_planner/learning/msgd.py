@@ -27,7 +27,7 @@ import dataclasses
 import numpy as np
 import torch
 
-from micrl_planner.learning.settings import MetaConfig
+from micrl_planner.learning.settings import MetaConfig, outer_loss_steps
 
 
 def _rms(g: torch.Tensor) -> torch.Tensor:
@@ -57,10 +57,14 @@ def msgd_lower(problem, theta: torch.Tensor, omega: torch.Tensor, log_step: torc
 
 
 def outer_weights(outer_loss: str, steps: int) -> list[float]:
-    """w_1 .. w_steps of the outer loss F = Σ_k w_k L(η(k); D_eval) (``MetaConfig``)."""
+    """w_1 .. w_steps of the outer loss F = Σ_k w_k L(η(k); D_eval) (``MetaConfig``):
+    'last' all on η(steps), 'every' 1/steps each, 'K1,K2,..' equal weights at those steps."""
+    if outer_loss == 'last':
+        return [0.0] * (steps - 1) + [1.0]
     if outer_loss == 'every':
         return [1.0 / steps] * steps
-    return [0.0] * (steps - 1) + [1.0]
+    at = outer_loss_steps(outer_loss, steps)
+    return [1.0 / len(at) if k in at else 0.0 for k in range(1, steps + 1)]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -37,6 +37,18 @@ def _finite_at_least(value, low: float) -> bool:
             and math.isfinite(value) and value >= low)
 
 
+def outer_loss_steps(outer_loss, steps: int) -> set[int]:
+    """The steps 'K1,K2,..' of an outer loss, each within 1 .. ``steps``; ValueError else."""
+    try:
+        at = {int(k) for k in str(outer_loss).split(',')}
+    except ValueError:
+        at = set()
+    if not at or min(at) < 1 or max(at) > steps:
+        raise ValueError(f"outer_loss must be last, every or steps within 1..{steps} such as "
+                         f"'1,3,{steps}', got {outer_loss!r}")
+    return at
+
+
 def _check_steps(config, names) -> None:
     for name in names:
         if getattr(config, name) > MAX_STEP:
@@ -63,8 +75,9 @@ class MetaConfig:
     initial step size, λ and α must be 0, and lr_steps is the meta step size of ℓ = log a.
     step_sizes (msgd): 'shared' (one ℓ (P_c,) for every step) or 'per-step' (ℓ (K − 1, P_c),
     row k for step k).
-    outer_loss (msgd): 'last' (the outer loss at η(K − 1)) or 'every' (its mean over
-    η(1) .. η(K − 1): each prefix of the steps is itself an adaptation).
+    outer_loss (msgd): 'last' (the outer loss at η(K − 1)), 'every' (its mean over
+    η(1) .. η(K − 1): each prefix of the steps is itself an adaptation) or steps 'K1,K2,..'
+    (its mean over η(K1), η(K2), ..).
     """
 
     alpha: float = 0.02
@@ -99,7 +112,7 @@ class MetaConfig:
         if self.step_sizes not in ('shared', 'per-step'):
             raise ValueError(f'step_sizes must be shared or per-step, got {self.step_sizes!r}')
         if self.outer_loss not in ('last', 'every'):
-            raise ValueError(f'outer_loss must be last or every, got {self.outer_loss!r}')
+            outer_loss_steps(self.outer_loss, self.K - 1)
         if self.lower != 'msgd' and (self.step_sizes, self.outer_loss) != ('shared', 'last'):
             raise ValueError('step_sizes and outer_loss are options of lower msgd')
         if self.lower == 'msgd' and (self.alpha != 0 or self.lam != 0):
