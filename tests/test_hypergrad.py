@@ -149,18 +149,18 @@ def test_first_order_only_is_worse(setup, exact, best):
 
 
 # ---------------------------------------------------------------------- unrolled (lower msgd)
-def _unrolled_exact(model, p_tr, p_ev, theta, omega, log_step, steps, every=False):
-    """F = L(θ, η(steps); D_eval) (or, ``every``, the mean of L(θ, η(k); D_eval) over k = 1 ..
-    steps) with η(k+1) = η(k) − e^ℓ_k ⊙ g/rms(g) (ℓ_k: row k of a 2-D ℓ), by autograd
-    through the exact dense solves (second derivatives of G through the soft Bellman solve)."""
+def _unrolled_exact(model, p_tr, p_ev, theta, omega, log_step, steps, weights=None):
+    """F = L(θ, η(steps); D_eval) (or Σ_k weights[k−1] L(θ, η(k); D_eval)) with η(k+1) =
+    η(k) − e^ℓ_k ⊙ g/rms(g) (ℓ_k: row k of a 2-D ℓ), by autograd through the exact dense
+    solves (second derivatives of G through the soft Bellman solve)."""
     eta, F = omega, 0.0
     for k in range(steps):
         a = (log_step[k] if log_step.dim() == 2 else log_step).exp()
         (g,) = torch.autograd.grad(_phi(model, p_tr, theta, eta), eta, create_graph=True)
         eta = eta - a * g / g.pow(2).mean().sqrt()
-        if every:
-            F = F + _nll(model, p_ev, theta, eta) / steps
-    return F if every else _nll(model, p_ev, theta, eta)
+        if weights is not None and weights[k]:
+            F = F + weights[k] * _nll(model, p_ev, theta, eta)
+    return F if weights is not None else _nll(model, p_ev, theta, eta)
 
 
 @pytest.mark.parametrize('activation', ['relu', 'tanh'])
@@ -196,7 +196,8 @@ def test_unrolled_hypergradient_matches_autograd(activation):
     assert float((ug.eta - omega).norm() / omega.norm()) > 1e-3
 
 
-def test_per_step_sizes_and_every_step_loss_match_autograd():
+@pytest.mark.parametrize('outer', ['every', '1,3'])
+def test_per_step_sizes_and_every_step_loss_match_autograd(outer):
     """The anytime options of lower msgd: step sizes of their own for each of the K − 1 steps
     and the outer loss averaged over every step's adaptation, on shipped-width ReLU networks;
     the terms at the intermediate steps cost no solver call of D_eval's."""
@@ -215,21 +216,25 @@ def test_per_step_sizes_and_every_step_loss_match_autograd():
     log_step = (torch.log(torch.tensor(2.5e-3, dtype=dt))
                 + torch.tensor([1.5, 0.0, -0.5, 0.5], dtype=dt)[:, None]
                 + 0.5 * torch.randn((steps, omega.numel()), generator=gen, dtype=dt))
-    ug = meta.unrolled_hyper_gradient(p_tr, p_ev, theta, omega, log_step, steps, 'every')
+    ug = meta.unrolled_hyper_gradient(p_tr, p_ev, theta, omega, log_step, steps, outer)
     th, om, ls = (t.clone().requires_grad_(True) for t in (theta, omega, log_step))
-    F = _unrolled_exact(model, p_tr, p_ev, th, om, ls, steps, every=True)
+    weights = [0.25] * 4 if outer == 'every' else [0.5, 0, 0.5, 0]
+    assert meta.outer_weights(outer, steps) == weights
+    F = _unrolled_exact(model, p_tr, p_ev, th, om, ls, steps, weights)
     g_th, g_om, g_ls = torch.autograd.grad(F, (th, om, ls))
     assert abs(float(F.detach()) - ug.nll_eval) < 1e-8 * max(1.0, abs(float(F.detach())))
     assert ug.g_log_step.shape == log_step.shape
     for ours, ref in ((ug.g_theta, g_th), (ug.g_omega, g_om), (ug.g_log_step, g_ls)):
         assert _cos(ours, ref) > 0.9999
         assert _err(ours, ref) < 1e-5
-    # every row of the step sizes gets its own gradient, and the loss is not the last step's
-    assert all(float(g_ls[k].norm()) > 0 for k in range(steps))
+    # every row of the step sizes before the loss's last step gets its own gradient (none
+    # after it), and the loss is not the last step's
+    assert all(float(g_ls[k].norm()) > 0 for k in range(3))
+    assert (float(g_ls[3].norm()) > 0) == (outer == 'every')
     last = meta.unrolled_hyper_gradient(p_tr, p_ev, theta, omega, log_step, steps, 'last')
     assert abs(last.nll_eval - ug.nll_eval) > 1e-6
     # the intermediate terms reuse D_tr's solves: one solve on D_eval, as for the last step
     calls = p_tr.counter.calls + p_ev.counter.calls
     p_tr.reset(), p_ev.reset()
-    meta.unrolled_hyper_gradient(p_tr, p_ev, theta, omega, log_step, steps, 'every')
+    meta.unrolled_hyper_gradient(p_tr, p_ev, theta, omega, log_step, steps, outer)
     assert p_tr.counter.calls + p_ev.counter.calls - calls == steps + 1
