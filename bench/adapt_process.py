@@ -1,6 +1,7 @@
 """`adapt BAG --once` as a whole process: start → adapted → `/planner/path` received → exit.
 
     python bench/adapt_process.py [--methods micrl,icrl] [--repeats 5] [--seed 0] [--load N]
+        [--prior METHOD=PATH]
     python bench/adapt_process.py --new-demo [--methods micrl@1] [--repeats 5] [--load N]
 
 Writes one expert demonstration bag (a sampled layout), then for each method runs the
@@ -10,7 +11,8 @@ subscriber in this process waits for the latched `/planner/path` (TRANSIENT_LOCA
 reliable). Prints per method the medians (and max) over ``--repeats`` of: the adaptation as
 the node logs it, the time from process start to the path arriving at the subscriber, and
 to the process's exit; methods run alternately so that machine load hits both alike.
-A method ``NAME@B`` adapts with ``--budget B``. ``--load N`` runs N CPU-bound processes
+A method ``NAME@B`` adapts with ``--budget B``; ``--prior METHOD=PATH`` gives that method's
+`adapt` the prior PATH. ``--load N`` runs N CPU-bound processes
 (a busy loop each) beside the whole measurement.
 
 ``--new-demo``: one running `adapt BAG --start 3.5,1.0` per method (``NAME@B``: ``--first-budget
@@ -53,6 +55,7 @@ def main(argv=None) -> int:
     p.add_argument('--repeats', type=int, default=5)
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--load', type=int, default=0, help='CPU-bound processes beside it')
+    p.add_argument('--prior', action='append', default=[], metavar='METHOD=PATH')
     p.add_argument('--new-demo', action='store_true',
                    help='time a running node from a new demonstration to its new plan')
     args = p.parse_args(argv)
@@ -76,6 +79,7 @@ def main(argv=None) -> int:
     with DroneEnv(SimConfig()) as sim:
         ep = demonstrate(sim, layout, seed=args.seed)
     methods = [m for m in args.methods.split(',') if m]
+    args.priors = {m: ['--prior', path] for m, _, path in (s.partition('=') for s in args.prior)}
     rows = {m: {'adapt': [], 'path': [], 'exit': [], 'calls': None} for m in methods}
     busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
             for _ in range(args.load)]
@@ -101,7 +105,7 @@ def main(argv=None) -> int:
                     t0 = time.monotonic()
                     name, _, budget = m.partition('@')
                     proc = subprocess.Popen([str(exe), str(bag), '--once', '--method', name,
-                                             '--start', '3.5,1.0',
+                                             '--start', '3.5,1.0', *args.priors.get(name, []),
                                              *(['--budget', budget] if budget else [])],
                                             env=env(),
                                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -170,6 +174,7 @@ def new_demo(args, node, exe, ep, methods, busy) -> int:
         for m in methods:
             name, _, first = m.partition('@')
             proc = subprocess.Popen([str(exe), str(bag), '--method', name, '--start', '3.5,1.0',
+                                     *args.priors.get(name, []),
                                      *(['--first-budget', first] if first else [])],
                                     env=env(), stdout=subprocess.DEVNULL,
                                     stderr=subprocess.DEVNULL)

@@ -112,14 +112,20 @@ def report(out: dict, ref: str = 'micrl') -> str:
 
 #: the legend's name of each row of anytime.json (the control's key predates the label).
 ROW_LABELS = {'pooled+msgd': "pooled control (pooled prior, M-ICRL (Meta-SGD)'s learned steps)",
-              'pooled-tuned': 'pooled control at its own tuning (steps of 10⁻³, κ = 8)'}
+              'pooled-tuned': 'pooled control at its own tuning (steps of 10⁻³, κ = 8)',
+              'micrl-anytime': 'M-ICRL (Meta-SGD), anytime prior (micrl-anytime.pt)',
+              'pooled-anytime': 'pooled control, its own anytime steps (κ = 8)'}
 #: drone_sim.style's colour of each row.
-ROW_STYLE = {'pooled+msgd': 'pooled', 'pooled-tuned': 'pooled-tuned'}
+ROW_STYLE = {'pooled+msgd': 'pooled', 'pooled-tuned': 'pooled-tuned',
+             'micrl-anytime': 'micrl', 'pooled-anytime': 'pooled'}
+#: rows drawn with another marker than a circle (a variant in its method's colour)
+ROW_MARKER = {'micrl-anytime': 's', 'pooled-anytime': 's'}
 
 
-def plot(out: dict, path: pathlib.Path) -> None:
+def plot(out: dict, path: pathlib.Path, paper: dict | None = None) -> None:
     """SR and CVR against the budget: measured budgets as markers (95 % bootstrap interval of
-    the mean over layouts, inside [0, 1]), thin dotted lines only to guide the eye."""
+    the mean over layouts, inside [0, 1]), thin dotted lines only to guide the eye; with
+    ``paper`` (the same rows flown with the paper's policy) a second row of panels."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -127,27 +133,32 @@ def plot(out: dict, path: pathlib.Path) -> None:
     from drone_sim import style
     from micrl_planner.evaluation.report import interval_of_mean
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    budgets = sorted({int(b) for by_b in out['rows'].values() for b in by_b})
-    for name, by_b in out['rows'].items():
-        bs = sorted(int(b) for b in by_b)
-        colour = style.mpl(ROW_STYLE.get(name, name))
-        for ax, key in zip(axes, ('sr', 'cvr'), strict=True):
-            ci = np.array([interval_of_mean(by_b[str(b)][key]) for b in bs])
-            ax.plot(bs, ci[:, 0], ':', lw=0.8, color=colour)
-            ax.errorbar(bs, ci[:, 0], yerr=[ci[:, 0] - ci[:, 1], ci[:, 2] - ci[:, 0]],
-                        fmt='o', ms=5, capsize=3, color=colour,
-                        label=ROW_LABELS.get(name, ev.label(name)))
-    for ax, label in zip(axes, ('success rate (SR)', 'constraint violation rate (CVR)'),
-                         strict=True):
-        ax.set_xscale('log')
-        ax.set_xticks(budgets, [str(b) for b in budgets])
-        ax.minorticks_off()
-        ax.set_xlabel('adaptation budget B (solver calls); markers: the budgets measured')
-        ax.set_ylabel(f'{label}, mean over layouts')
-        ax.set_ylim(-0.02, 1.02)
-        ax.grid(alpha=0.3)
-    axes[1].legend(fontsize=7, loc='upper right')
+    sets = [out] + ([paper] if paper else [])
+    fig, axes = plt.subplots(len(sets), 2, figsize=(11, 4.2 * len(sets)), squeeze=False)
+    for row, res in zip(axes, sets, strict=True):
+        budgets = sorted({int(b) for by_b in res['rows'].values() for b in by_b})
+        policy = ("the paper's policy (κ = 1, margin 0)" if res.get('policy') == 'paper'
+                  else "each method's planning rules (its κ and margin)")
+        for name, by_b in res['rows'].items():
+            bs = sorted(int(b) for b in by_b)
+            colour = style.mpl(ROW_STYLE.get(name, name))
+            for ax, key in zip(row, ('sr', 'cvr'), strict=True):
+                ci = np.array([interval_of_mean(by_b[str(b)][key]) for b in bs])
+                ax.plot(bs, ci[:, 0], ':', lw=0.8, color=colour)
+                ax.errorbar(bs, ci[:, 0], yerr=[ci[:, 0] - ci[:, 1], ci[:, 2] - ci[:, 0]],
+                            fmt=ROW_MARKER.get(name, 'o'), ms=5, capsize=3, color=colour,
+                            label=ROW_LABELS.get(name, ev.label(name)))
+        for ax, label in zip(row, ('success rate (SR)', 'constraint violation rate (CVR)'),
+                             strict=True):
+            ax.set_xscale('log')
+            ax.set_xticks(budgets, [str(b) for b in budgets])
+            ax.minorticks_off()
+            ax.set_xlabel('adaptation budget B (solver calls); markers: the budgets measured')
+            ax.set_ylabel(f'{label}, mean over layouts')
+            ax.set_ylim(-0.02, 1.02)
+            ax.grid(alpha=0.3)
+            ax.set_title(policy, fontsize=9)
+        row[1].legend(fontsize=7, loc='upper right')
     fig.suptitle(f"{out['protocol']}, kinematic, sampled rollouts, {out['tasks']} held-out "
                  f"layouts (seed {out['seed']}) × {out['rollouts']} starts; bars: 95 % "
                  'bootstrap interval of the mean over layouts; dotted lines only join the '
@@ -172,6 +183,8 @@ def main(argv=None) -> int:
     p.add_argument('--cache')
     p.add_argument('--out', default='anytime.json')
     p.add_argument('--plot', default='')
+    p.add_argument('--plot-paper', default='',
+                   help="--policy paper results of the same rows: the plot's second row")
     p.add_argument('--merge', action='append', default=[],
                    help='earlier --out files whose rows are added (same layouts and seed)')
     p.add_argument('--policy', choices=('rules', 'paper'), default='rules',
@@ -203,7 +216,8 @@ def main(argv=None) -> int:
     pathlib.Path(args.out).write_text(json.dumps(out))
     print(report(out))
     if args.plot:
-        plot(out, pathlib.Path(args.plot))
+        paper = json.loads(pathlib.Path(args.plot_paper).read_text()) if args.plot_paper else None
+        plot(out, pathlib.Path(args.plot), paper)
     return 0
 
 
