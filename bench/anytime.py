@@ -4,7 +4,7 @@
         [--methods micrl,icrl,icrl-pre,meta-irl] [--variant NAME=PRIOR.pt ...]
         [--rollouts 10] [--protocol generalize] [--cache DIR] [--out anytime.json]
         [--plot docs/results/anytime.png] [--merge EARLIER.json ...] [--policy rules|paper]
-        [--quiet]
+        [--add NAME@B=RESULTS.json[#METHOD] ...] [--quiet]
 
 For every budget B (solver calls: a soft solve with its occupancy, or a Hessian–vector product,
 each count; ``evaluate --budget B``), every method adapts within B on the same test layouts
@@ -17,7 +17,9 @@ networks' initialisation). Prints per budget SR / CVR
 mean paired difference of the per-layout SR (and CVR) with its 95 % t-interval over layouts.
 "M-ICRL beats X at B" means the whole interval lies above 0. ``--policy paper`` flies every
 row with the paper's policy (r − c: κ = 1, margin 0) instead of its planning rules (the same
-adaptations: the cache serves both).
+adaptations: the cache serves both). ``--add`` takes a row at one budget from an `evaluate`
+results file (or a docs/results file with per-layout rates; ``bench/fair_table.read_row``)
+flown on the same layouts, e.g. a method at its own budget.
 """
 
 from __future__ import annotations
@@ -189,10 +191,12 @@ def main(argv=None) -> int:
                    help='earlier --out files whose rows are added (same layouts and seed)')
     p.add_argument('--policy', choices=('rules', 'paper'), default='rules',
                    help="rules: each method's planning rules (κ, margin); paper: κ = 1, margin 0")
+    p.add_argument('--add', action='append', default=[], metavar='NAME@B=FILE[#METHOD]')
     p.add_argument('--quiet', action='store_true')
     args = p.parse_args(argv)
     args.budgets = [int(b) for b in args.budgets.split(',') if b]
     args.methods = [m for m in args.methods.split(',') if m]
+    sys.path.insert(0, str(pathlib.Path(__file__).parent))
     out = run(args) if (args.methods or args.variant) else {
         'tasks': args.tasks, 'seed': args.seed, 'seeds': TREE, 'rollouts': args.rollouts,
         'protocol': args.protocol, 'policy': args.policy, 'budgets': [], 'rows': {}}
@@ -212,6 +216,22 @@ def main(argv=None) -> int:
         for name, by_b in other['rows'].items():
             out['rows'].setdefault(name, {}).update({int(b): r for b, r in by_b.items()})
         out['budgets'] = sorted(set(out['budgets']) | {int(b) for b in other['budgets']})
+    for spec in args.add:
+        from fair_table import read_row
+
+        where, _, path = spec.partition('=')
+        name, _, b = where.partition('@')
+        path, _, method = path.partition('#')
+        r = read_row(pathlib.Path(path), method or name)
+        sr, cvr = np.asarray(r['sr']), np.asarray(r['cvr'])
+        if len(sr) != out['tasks']:
+            print(f'{path}: {len(sr)} layouts, not {out["tasks"]}', file=sys.stderr)
+            return 2
+        out['rows'].setdefault(name, {})[int(b)] = {
+            'sr': sr.tolist(), 'cvr': cvr.tolist(), 'sr_mean': float(sr.mean()),
+            'sr_std': float(sr.std()), 'cvr_mean': float(cvr.mean()),
+            'cvr_std': float(cvr.std()), 'solver_calls': int(b), 'adapt_s': float('nan')}
+        out['budgets'] = sorted(set(out['budgets']) | {int(b)})
     out['rows'] = {n: {int(b): r for b, r in by_b.items()} for n, by_b in out['rows'].items()}
     pathlib.Path(args.out).write_text(json.dumps(out))
     print(report(out))

@@ -5,7 +5,8 @@ curves. Each figure's numbers come from the file named beside it.
     python bench/figures.py [--out docs/results]
 
     heldout-generalize-table.png   docs/results/heldout-generalize.json (per-layout rates)
-    anytime.png                    docs/results/anytime.json (per-layout rates at each budget)
+    anytime.png                    docs/results/anytime.json (per-layout rates at each budget),
+                                   and anytime-paper.json (the paper's policy) below it
     train-curve-<method>.png       the 'curve' in each shipped prior's metadata
                                    (ros_ws/src/micrl_planner/micrl_planner/data/<method>.pt)
 """
@@ -40,7 +41,9 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(HERE))
     import anytime
 
-    anytime.plot(json.loads((RESULTS / 'anytime.json').read_text()), out / 'anytime.png')
+    paper = RESULTS / 'anytime-paper.json'
+    anytime.plot(json.loads((RESULTS / 'anytime.json').read_text()), out / 'anytime.png',
+                 json.loads(paper.read_text()) if paper.exists() else None)
     print(out / 'anytime.png')
 
     for method in names(uses_prior=True):

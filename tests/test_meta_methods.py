@@ -219,3 +219,18 @@ def test_msgd_refine_with_a_reward_step_runs_icrl_from_the_adapted_point(demo, m
     th, et = icrl(problem, p.theta, eta, IcrlConfig(iterations=4, lr_theta=5e-3, tau=5e-3),
                   budget=4)
     assert torch.allclose(out.theta, th) and torch.allclose(out.eta, et)
+
+
+def test_the_shipped_anytime_prior_is_trained_for_every_step(demo):
+    """micrl-anytime.pt (docs/results.md §19): per-step sizes, an outer loss over every step;
+    it adapts at 1, 3 and its 10 steps in turn, each a prefix of the next."""
+    from micrl_planner.learning.prior import DATA_DIR
+
+    p = M.load_prior(DATA_DIR / 'micrl-anytime.pt')
+    mcfg = M.meta_config(p.config)
+    assert p.method == 'micrl' and mcfg.step_sizes == 'per-step' and mcfg.outer_loss == 'every'
+    assert p.log_step.shape == (mcfg.K - 1, p.omega.numel()) == (10, p.omega.numel())
+    assert not torch.equal(p.log_step[0], p.log_step[-1])
+    models = list(M.adapt_anytime('micrl', demo, p, (1, 3, None)))
+    assert [m.solver_calls for m in models] == [1 + 1, 3 + 1, 10 + 1]
+    assert not torch.equal(models[0].eta, models[2].eta)
