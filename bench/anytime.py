@@ -92,7 +92,7 @@ def run(args) -> dict:
 
 def report(out: dict, ref: str = 'micrl') -> str:
     lines = ['| B | row | SR | CVR | solver calls | adaptation (s) | '
-             f'ΔSR vs {get(ref).label} [95 % CI] | ΔCVR [95 % CI] |',
+             f'ΔSR vs {ROW_LABELS.get(ref) or get(ref).label} [95 % CI] | ΔCVR [95 % CI] |',
              '| --- | --- | --- | --- | --- | --- | --- | --- |']
     for b in out['budgets']:
         for name, by_b in out['rows'].items():
@@ -192,6 +192,7 @@ def main(argv=None) -> int:
     p.add_argument('--policy', choices=('rules', 'paper'), default='rules',
                    help="rules: each method's planning rules (κ, margin); paper: κ = 1, margin 0")
     p.add_argument('--add', action='append', default=[], metavar='NAME@B=FILE[#METHOD]')
+    p.add_argument('--ref', default='micrl', help='the row the others are paired with')
     p.add_argument('--quiet', action='store_true')
     args = p.parse_args(argv)
     args.budgets = [int(b) for b in args.budgets.split(',') if b]
@@ -234,7 +235,7 @@ def main(argv=None) -> int:
         out['budgets'] = sorted(set(out['budgets']) | {int(b)})
     out['rows'] = {n: {int(b): r for b, r in by_b.items()} for n, by_b in out['rows'].items()}
     pathlib.Path(args.out).write_text(json.dumps(out))
-    print(report(out))
+    print(report(out, args.ref))
     if args.plot:
         paper = json.loads(pathlib.Path(args.plot_paper).read_text()) if args.plot_paper else None
         plot(out, pathlib.Path(args.plot), paper)

@@ -97,7 +97,10 @@ def test_the_caveats_are_the_results_files():
     quoted = [f"control flies {anytime['pooled-tuned']['3']['sr_mean']:.3f} at B = 3",
               f"the variant only {anytime['micrl']['1']['sr_mean']:.2f} and "
               f"{anytime['micrl']['3']['sr_mean']:.2f} at 1 and 3 solver calls",
-              f"0.999 against {heldout['micrl-paper']['sr_mean']:.3f}"]
+              f"0.999 against {heldout['micrl-paper']['sr_mean']:.3f}",
+              f"flies {anytime['micrl-anytime']['1']['sr_mean']:.3f} at 1 call, "
+              f"{anytime['micrl-anytime']['3']['sr_mean']:.3f} at 3 and "
+              f"{anytime['micrl-anytime']['10']['sr_mean']:.3f} at 10"]
     best = max(anytime['pooled-tuned'], key=lambda b: anytime['pooled-tuned'][b]['sr_mean'])
     assert best == '3'
     d, lo, hi = paired(loop['micrl']['closed-loop']['sr'], loop['icrl']['closed-loop']['sr'])
