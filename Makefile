@@ -74,26 +74,30 @@ lock:
 	set -o pipefail; $(call CHECK_LOCK,3.11)
 	set -o pipefail; $(call CHECK_LOCK,3.12)
 
-# tf2_msgs/TFMessage (the sim's /tf), which the ROS wheels do not ship: built from
-# interfaces/tf2_msgs into the venv, beside the wheels' own messages. Skipped where a ROS
-# install already provides tf2_msgs (the Docker image).
-TF2 := interfaces/tf2_msgs
-TF2_BUILD := $(CURDIR)/build-interfaces/tf2_msgs
-TF2_LOG := $(TF2_BUILD).log
-$(VENV)/.tf2_msgs: $(VENV)/.installed $(wildcard $(TF2)/* $(TF2)/msg/*)
-	if [ ! -e $@ ] && $(PY) -c 'import tf2_msgs.msg' 2>/dev/null; then \
-	  echo 'tf2_msgs: provided by this ROS install'; \
+# Message packages the ROS wheels do not ship, built from interfaces/ into the venv beside
+# the wheels' own messages: tf2_msgs (the sim's /tf), px4_msgs (PX4's uXRCE-DDS topics) and
+# nav2_msgs (the ComputePathToPose action). Each is skipped where a ROS install already
+# provides it (IFACE_CHECK: the module that shows it; the Docker image's tf2_msgs, nav2_msgs).
+IFACES := tf2_msgs px4_msgs nav2_msgs
+IFACE_CHECK_tf2_msgs := tf2_msgs.msg
+IFACE_CHECK_px4_msgs := px4_msgs.msg
+IFACE_CHECK_nav2_msgs := nav2_msgs.action
+IFACE_BUILD := $(CURDIR)/build-interfaces
+.SECONDEXPANSION:
+$(VENV)/.%_msgs: $(VENV)/.installed $$(wildcard interfaces/$$*_msgs/* interfaces/$$*_msgs/*/*)
+	if [ ! -e $@ ] && $(PY) -c 'import $(IFACE_CHECK_$*_msgs)' 2>/dev/null; then \
+	  echo '$*_msgs: provided by this ROS install'; \
 	else \
-	  rm -rf $(TF2_BUILD) && mkdir -p $(TF2_BUILD) && { cmake -S $(TF2) -B $(TF2_BUILD) -DBUILD_TESTING=OFF \
-	    -DCMAKE_INSTALL_PREFIX=$(CURDIR)/$(VENV) -DCMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) \
-	    -DPython3_EXECUTABLE=$(PY) && cmake --build $(TF2_BUILD) -j2 \
-	    && cmake --install $(TF2_BUILD); } > $(TF2_LOG) 2>&1 \
-	  || { tail -40 $(TF2_LOG); exit 1; }; \
+	  b=$(IFACE_BUILD)/$*_msgs; rm -rf $$b && mkdir -p $$b && { cmake -S interfaces/$*_msgs -B $$b \
+	    -DBUILD_TESTING=OFF -DCMAKE_INSTALL_PREFIX=$(CURDIR)/$(VENV) \
+	    -DCMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) -DPython3_EXECUTABLE=$(PY) \
+	    && cmake --build $$b -j2 && cmake --install $$b; } > $$b.log 2>&1 \
+	  || { tail -40 $$b.log; exit 1; }; \
 	fi
 	touch $@
 
 build: $(WS)/install/.built
-$(WS)/install/.built: $(VENV)/.installed $(VENV)/.tf2_msgs $(SRC)
+$(WS)/install/.built: $(VENV)/.installed $(addprefix $(VENV)/.,$(IFACES)) $(SRC)
 	cd $(WS) && $(CURDIR)/$(VENV)/bin/colcon build --event-handlers console_cohesion- \
 	  > $(CURDIR)/$(WS)/colcon-build.log 2>&1 || { tail -40 $(CURDIR)/$(WS)/colcon-build.log; exit 1; }
 	printf '%s\n' $(foreach p,$(PKGS),$(CURDIR)/$(WS)/src/$(p)) \

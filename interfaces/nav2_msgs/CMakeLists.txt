@@ -1,0 +1,30 @@
+cmake_minimum_required(VERSION 3.16)
+project(nav2_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(action_msgs REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(geometry_msgs REQUIRED)
+find_package(nav_msgs REQUIRED)
+
+# The ROS 2 PyPI wheels export their Python typesupport targets with the include paths of
+# the machine that built them (/opt/python/cp311-cp311/...); point those at this
+# interpreter's headers and numpy's. A no-op on a ROS install, whose paths exist.
+find_package(Python3 REQUIRED COMPONENTS Interpreter Development NumPy)
+get_property(imported DIRECTORY PROPERTY IMPORTED_TARGETS)
+foreach(target IN LISTS imported)
+  get_target_property(dirs ${target} INTERFACE_INCLUDE_DIRECTORIES)
+  if(dirs AND dirs MATCHES "^/opt/python/")
+    set_target_properties(${target} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES
+      "${Python3_INCLUDE_DIRS};${Python3_NumPy_INCLUDE_DIRS}")
+  endif()
+endforeach()
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "action/ComputePathToPose.action"
+  DEPENDENCIES action_msgs builtin_interfaces geometry_msgs nav_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()
