@@ -557,7 +557,7 @@ def test_the_learned_cost_is_a_latched_occupancy_grid_of_the_lattice(bag):
     from nav_msgs.msg import OccupancyGrid
 
     from micrl_planner.cli.adapt_config import AdaptConfig
-    from micrl_planner.cli.adapt_node import load_prior
+    from micrl_planner.cli.adapt_inputs import load_prior
     from micrl_planner.learning.methods import adapt as adapt_model
 
     listener = Listener()

@@ -307,7 +307,7 @@ def test_setpoint_stream_is_followed_in_guided(sitl, bag):
     port, monitor_port = sitl
     from demo_recorder.loader import load_demonstration
     from micrl_planner.cli.adapt_config import AdaptConfig
-    from micrl_planner.cli.adapt_node import load_prior
+    from micrl_planner.cli.adapt_inputs import load_prior
     from micrl_planner.learning.methods import adapt
     from micrl_planner.planning.plan import make_plan
 

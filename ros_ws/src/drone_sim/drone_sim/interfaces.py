@@ -13,6 +13,11 @@ built as rclpy profiles on first use (``latched_qos``, ``stream_qos``, ``sensor_
     arena/markers   visualization_msgs/MarkerArray   the layout (latched)
     planner/path    nav_msgs/Path               the adapted plan (latched)
     /tf             tf2_msgs/TFMessage          map → base_link (sim; make builds tf2_msgs)
+    planner/dense_path  nav_msgs/Path           the plan's 0.1 m path (latched)
+    compute_path_to_pose  nav2_msgs/action/ComputePathToPose   plan to a pose (adapt)
+    fmu/out/vehicle_odometry, fmu/out/vehicle_local_position   PX4's pose (→ adapt --px4)
+    fmu/in/trajectory_setpoint, fmu/in/offboard_control_mode, fmu/in/vehicle_command
+                                                PX4 offboard setpoints (adapt --px4 →)
 
 Namespaces: the topic names are relative, so a node resolves them under its namespace
 (``--ros-args -r __ns:=/uav1`` → /uav1/drone/pose) and, without one, to exactly /drone/pose
@@ -23,6 +28,11 @@ for every vehicle, in which each vehicle's frames carry its namespace as a prefi
 
 Frames: every pose and path exchanged is in ``FRAME`` ('map'); a message in another frame,
 or with an empty frame_id, is refused with a warning (``frame_problem``).
+
+PX4's topics (px4_msgs, make builds them) are PX4's uXRCE-DDS names, relative like ours (a
+PX4 namespace, ``uxrce_dds_client start -n uav1``, is the node's: ``-r __ns:=/uav1``); PX4
+publishes them best effort, so they are read with ``sensor_qos``, and reads best effort, which
+a reliable ``stream_qos`` publisher matches.
 
 QoS: publishers of poses stay reliable; pose subscribers use ``sensor_qos`` (best effort),
 which matches reliable and best-effort publishers alike (MAVROS, the uXRCE-DDS bridge, mocap
@@ -37,7 +47,9 @@ import dataclasses
 from drone_sim.arena import DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS
 
 __all__ = ['POSE_TOPIC', 'ODOM_TOPIC', 'HEADING_TOPIC', 'EVENT_TOPIC', 'MARKERS_TOPIC',
-           'PATH_TOPIC', 'COST_MAP_TOPIC', 'DEMONSTRATION_TOPIC', 'TF_TOPIC',
+           'PATH_TOPIC', 'DENSE_PATH_TOPIC', 'COST_MAP_TOPIC', 'PLAN_ACTION',
+           'PX4_ODOMETRY_TOPIC', 'PX4_LOCAL_POSITION_TOPIC', 'PX4_SETPOINT_TOPIC',
+           'PX4_OFFBOARD_MODE_TOPIC', 'PX4_COMMAND_TOPIC', 'DEMONSTRATION_TOPIC', 'TF_TOPIC',
            'DIAGNOSTICS_TOPIC', 'FRAME',
            'BASE_FRAME', 'MODES', 'DEFAULT_N_HEADINGS', 'SUPPORTED_N_HEADINGS', 'QosSpec',
            'LATCHED', 'STREAM', 'SENSOR', 'TF', 'latched_qos', 'stream_qos', 'sensor_qos',
@@ -51,6 +63,16 @@ HEADING_TOPIC = 'drone/heading'
 EVENT_TOPIC = 'drone/event'
 MARKERS_TOPIC = 'arena/markers'
 PATH_TOPIC = 'planner/path'
+#: nav_msgs/Path: the plan's whole 0.1 m path (PATH_TOPIC has its waypoints)
+DENSE_PATH_TOPIC = 'planner/dense_path'
+#: nav2_msgs/action/ComputePathToPose, Nav2's planner-server action name
+PLAN_ACTION = 'compute_path_to_pose'
+#: PX4's uXRCE-DDS topics (module docstring)
+PX4_ODOMETRY_TOPIC = 'fmu/out/vehicle_odometry'
+PX4_LOCAL_POSITION_TOPIC = 'fmu/out/vehicle_local_position'
+PX4_SETPOINT_TOPIC = 'fmu/in/trajectory_setpoint'
+PX4_OFFBOARD_MODE_TOPIC = 'fmu/in/offboard_control_mode'
+PX4_COMMAND_TOPIC = 'fmu/in/vehicle_command'
 COST_MAP_TOPIC = 'planner/cost_map'
 #: nav_msgs/Path: a new demonstration for a running `adapt` (poses in map, in time order)
 DEMONSTRATION_TOPIC = 'planner/demonstration'

@@ -20,8 +20,9 @@ from drone_sim.interfaces import PATH_TOPIC, POSE_TOPIC, absolute
 from micrl_planner.learning import methods
 from micrl_planner.learning.settings import MAX_BUDGET, MAX_MARGIN
 from micrl_planner.planning.plan import AdaptError, ReplanRule, check_start
-from micrl_planner.vehicle.geo import GeoError, GeoOrigin
+from micrl_planner.vehicle.geo import GeoError, GeoOrigin, LocalPlacement
 from micrl_planner.vehicle.mavlink import MavlinkConfig, MavlinkError
+from micrl_planner.vehicle.px4 import POSE_SOURCES, Px4Config, Px4PoseError
 
 MAVLINK_MODES = ('mission', 'setpoints')
 
@@ -39,7 +40,10 @@ class AdaptConfig:
     the walls (``methods.plan_margin``), −1 for the method's validated one; mavlink_timeout_s /
     mavlink_exchange_s / mavlink_rate_hz: 0 for MavlinkConfig's defaults; mavlink_takeoff,
     mavlink_speed, mavlink_end, mavlink_start: MavlinkConfig's takeoff, mission_speed,
-    mission_end and start.
+    mission_end and start; px4, px4_pose, px4_offboard, px4_rate_hz: PX4 over uXRCE-DDS
+    (Px4Config's pose, offboard, rate_hz); arena_north / arena_east / arena_down: the arena
+    corner in the vehicle's local NED frame about its EKF origin (LocalPlacement, with
+    origin_yaw), for PX4's poses and setpoints and MAVLink's LOCAL_NED setpoints.
     """
 
     bag: str = ''
@@ -61,6 +65,13 @@ class AdaptConfig:
     mavlink_end: str = MavlinkConfig.mission_end
     mavlink_start: bool = MavlinkConfig.start
     mavlink_rate_hz: float = MavlinkConfig.setpoint_rate_hz
+    px4: bool = False
+    px4_pose: str = Px4Config.pose                   # the defaults are Px4Config's
+    px4_offboard: bool = Px4Config.offboard
+    px4_rate_hz: float = Px4Config.rate_hz
+    arena_north: float = LocalPlacement.north        # the defaults are LocalPlacement's
+    arena_east: float = LocalPlacement.east
+    arena_down: float = LocalPlacement.down
     once: bool = False
     pose_timeout_s: float = 2.0
     replan_distance: float = ReplanRule.distance     # the defaults are ReplanRule's
@@ -115,6 +126,20 @@ class AdaptConfig:
                 self.mavlink_config()
             except MavlinkError as err:
                 raise AdaptError(f'adapt: --mavlink {err}') from None
+        try:
+            self.px4_config()
+        except (GeoError, Px4PoseError) as err:
+            raise AdaptError(f'adapt: {err}') from None
+
+    def placement(self) -> LocalPlacement:
+        """The arena's LocalPlacement in the vehicle's local NED frame (arena_*, origin_yaw)."""
+        return LocalPlacement(north=self.arena_north, east=self.arena_east,
+                              down=self.arena_down, yaw=self.origin_yaw)
+
+    def px4_config(self) -> Px4Config:
+        """The micrl_planner.vehicle.px4.Px4Config of the px4_* fields and the placement."""
+        return Px4Config(placement=self.placement(), rate_hz=self.px4_rate_hz,
+                         pose=self.px4_pose, offboard=self.px4_offboard)
 
     def origin(self):
         """The micrl_planner.vehicle.geo.GeoOrigin of the origin_* fields."""
@@ -135,7 +160,8 @@ class AdaptConfig:
             exchange_timeout_s=self.mavlink_exchange_s or MavlinkConfig.exchange_timeout_s,
             takeoff=self.mavlink_takeoff, mission_speed=self.mavlink_speed,
             mission_end=self.mavlink_end, start=self.mavlink_start,
-            setpoint_rate_hz=self.mavlink_rate_hz or MavlinkConfig.setpoint_rate_hz)
+            setpoint_rate_hz=self.mavlink_rate_hz or MavlinkConfig.setpoint_rate_hz,
+            local_offset=(self.arena_north, self.arena_east, self.arena_down))
 
 
 #: Parameters a running node applies when they are set (``ros2 param set /adapt NAME V``):
@@ -155,6 +181,13 @@ TUNABLES = {
     'mavlink_end': 'mission mode: land, rtl, loiter or none after the last waypoint',
     'mavlink_start': 'mission mode: arm and fly the mission once uploaded',
     'mavlink_rate_hz': 'setpoint rate (Hz)',
+    'px4_pose': f'--px4: the pose from {" or ".join(POSE_SOURCES)} (VehicleOdometry or '
+                'VehicleLocalPosition)',
+    'px4_rate_hz': '--px4: setpoint rate (Hz), over 2',
+    'arena_north': "the arena corner's north (m) about the vehicle's EKF origin (PX4 poses and "
+                   'setpoints, MAVLink LOCAL_NED setpoints)',
+    'arena_east': "the arena corner's east (m) about the vehicle's EKF origin",
+    'arena_down': "the arena corner's down (m) about the vehicle's EKF origin",
     'n_headings': 'heading set of the lattice: 8 or 16',
 }
 
@@ -290,6 +323,8 @@ mavlink_exchange_s ({_C.mavlink_exchange_s:g} s)
   mavlink_takeoff (true)  mavlink_speed ({_C.mavlink_speed:g} m/s)  mavlink_end \
 ({_C.mavlink_end}: land, rtl, loiter or none)  mavlink_start (false)
   mavlink_rate_hz ({_C.mavlink_rate_hz:g} Hz)  n_headings ({_C.n_headings})
+  px4_pose ({_C.px4_pose}: odometry or local_position)  px4_rate_hz ({_C.px4_rate_hz:g} Hz)
+  arena_north, arena_east, arena_down (0 m: the EKF origin is the arena corner)
 Set them with --ros-args -p NAME:=VALUE or --params-file (the shipped
 share/micrl_planner/config/adapt.yaml lists them all); an option given on the command
 line wins over the same parameter.
@@ -343,6 +378,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--origin-yaw', type=_origin_value('origin-yaw'), metavar='DEG',
                    help="direction of the arena's x axis, degrees counter-clockwise from "
                         f'east (default: {c.origin_yaw:g}: x east, y north)')
+    p.add_argument('--px4', action='store_true',
+                   help='PX4 over uXRCE-DDS: plan from fmu/out/vehicle_odometry and stream each '
+                        'plan as offboard setpoints on fmu/in/trajectory_setpoint (default: '
+                        'the pose from drone/pose, no setpoints)')
+    p.add_argument('--px4-offboard', action='store_true',
+                   help='--px4: switch PX4 to offboard and arm it once the setpoints stream '
+                        '(default: leave the mode and arming to the pilot)')
     p.add_argument('--once', action='store_true',
                    help='publish one plan, keep it latched linger_s, exit (default: keep '
                         f're-planning from {absolute(POSE_TOPIC)})')

@@ -15,7 +15,8 @@ changes at once (adapt_config.live_update). Every plan is logged and handed to t
 (micrl_planner.vehicle.sinks) in order: /planner/path, then MAVLink when asked. ``failed`` is
 true once a sink could not deliver a plan. Besides: the adapted cost on planner/cost_map (a
 latched OccupancyGrid), the status on /diagnostics once a second
-(micrl_planner.cli.adapt_diagnostics), and the service ~/replan (std_srvs/Trigger).
+(micrl_planner.cli.adapt_diagnostics), the service ~/replan (std_srvs/Trigger) and the action
+compute_path_to_pose (nav2_msgs ComputePathToPose: micrl_planner.cli.adapt_action).
 
 Anytime: with ``first_budget`` (not with ``once``) the first plan is sent after that many
 solver calls and the adaptation then goes on to ``budget`` (``methods.adapt_anytime``), one
@@ -28,14 +29,15 @@ The pose subscription (drone_sim.interfaces.POSE_TOPIC, relative: /uav1/drone/po
 ``-r __ns:=/uav1``; logs name the resolved topic) is best effort (interfaces.sensor_qos), so
 it matches a best-effort publisher (MAVROS, the uXRCE-DDS bridge, a mocap driver) as well as
 the sim's reliable one. A pose whose header.frame_id is not ``map`` (empty included), or
-that is NaN, is ignored with a warning at most once a second: never planned from.
+that is NaN, is ignored with a warning at most once a second: never planned from. With
+``px4`` the pose comes from PX4 instead (micrl_planner.vehicle.px4: fmu/out/vehicle_odometry
+or vehicle_local_position, through the arena's placement), refused the same way.
 """
 
 from __future__ import annotations
 
 import math
 import time
-import warnings
 
 import numpy as np
 import rclpy
@@ -53,6 +55,7 @@ from drone_sim.interfaces import (
     DIAGNOSTICS_TOPIC,
     FRAME,
     MARKERS_TOPIC,
+    PLAN_ACTION,
     POSE_TOPIC,
     absolute,
     frame_problem,
@@ -60,8 +63,8 @@ from drone_sim.interfaces import (
     sensor_qos,
 )
 from micrl_planner.cli import adapt_diagnostics
-from micrl_planner.cli.adapt_config import LIVE, AdaptConfig, describe, live_update, read_config
-from micrl_planner.learning import methods
+from micrl_planner.cli.adapt_config import LIVE, describe, live_update, read_config
+from micrl_planner.cli.adapt_inputs import demonstration_of_path, load_demo, load_prior
 from micrl_planner.planning.plan import (
     AdaptError,
     Plan,
@@ -74,65 +77,6 @@ from micrl_planner.planning.plan import (
     replan_due,
 )
 from micrl_planner.vehicle.sinks import SINKS, make_sinks
-
-
-def load_demo(cfg: AdaptConfig):
-    """The bag's Demonstration; AdaptError (one line) for every problem with the bag."""
-    from demo_recorder.loader import BagError, load_demonstration
-
-    try:
-        return load_demonstration(cfg.bag, n_headings=cfg.n_headings,
-                                  topic=cfg.bag_topic or None)
-    except BagError as err:
-        raise AdaptError(f'adapt: {err}') from None
-    except ValueError as err:  # Demonstration's own NaN / shape checks
-        raise AdaptError(f'adapt: {cfg.bag}: {" ".join(str(err).split())}') from None
-
-
-def load_prior(cfg: AdaptConfig):
-    """The prior to adapt: ``cfg.prior`` if given, else the method's shipped one (or None).
-
-    AdaptError (one line) for a missing, foreign, pickled or mismatched checkpoint, a prior
-    trained by another method, or a prior given to a method that adapts from none ('icrl').
-    """
-    from micrl_planner.learning.checkpoint import CheckpointError
-
-    uses_prior = methods.get(cfg.method).uses_prior
-    try:
-        if not cfg.prior:
-            return methods.load_default_prior(cfg.method) if uses_prior else None
-        if not uses_prior:
-            raise AdaptError(f'adapt: {cfg.prior}: method {cfg.method} learns from no prior '
-                             f'(methods that adapt one: '
-                             f'{", ".join(methods.names(uses_prior=True))})')
-        with warnings.catch_warnings():  # torch warns on foreign pickles before refusing
-            warnings.simplefilter('ignore')
-            prior = methods.load_prior(cfg.prior, n_headings=cfg.n_headings)
-    except CheckpointError as err:
-        raise AdaptError(f'adapt: {" ".join(str(err).split())}') from None
-    if prior.method != cfg.method:
-        raise AdaptError(f'adapt: {cfg.prior}: prior trained for {prior.method}, not {cfg.method} '
-                         f'(use --method {prior.method})')
-    return prior
-
-
-def demonstration_of_path(msg, n_headings: int):
-    """The Demonstration of a nav_msgs/Path (``demo_recorder.loader.demonstration_of_stream``:
-    poses in map, in time order; no layout); AdaptError (one line) for a frame other than
-    map or any problem that loader finds."""
-    from demo_recorder.loader import BagError, demonstration_of_stream
-
-    others = {p.header.frame_id for p in msg.poses} - {'', msg.header.frame_id}
-    wrong = frame_problem(msg.header.frame_id) or (
-        f'poses in frame {sorted(others)[0]!r} in a path in map' if others else None)
-    if wrong is not None:
-        raise AdaptError(wrong)
-    xyz = [(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in msg.poses]
-    t_ns = [p.header.stamp.sec * 10**9 + p.header.stamp.nanosec for p in msg.poses]
-    try:
-        return demonstration_of_stream(t_ns, xyz, DEMONSTRATION_TOPIC, n_headings)
-    except BagError as err:
-        raise AdaptError(err.problem) from None
 
 
 def _same_waypoints(a: Plan, b: Plan) -> bool:
@@ -156,7 +100,10 @@ class AdaptNode(Node):
         self.config = read_config(options, declare)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.sinks = make_sinks(self.config, self, sink_kinds)
-        sub = self.create_subscription(PoseStamped, POSE_TOPIC, self.on_pose, sensor_qos())
+        if self.config.px4:
+            sub = self._subscribe_px4()
+        else:
+            sub = self.create_subscription(PoseStamped, POSE_TOPIC, self.on_pose, sensor_qos())
         self.pose_topic = sub.topic_name    # resolved: '/drone/pose', '/uav1/drone/pose'
         self.pose: np.ndarray | None = None
         self.plan: Plan | None = None
@@ -175,6 +122,47 @@ class AdaptNode(Node):
         self._refining = None          # the models still to come of the adaptation, or None
         self._refine_timer = None
         self.create_timer(1.0, self.publish_diagnostics)
+        self._plan_server = self._serve_plans()
+
+    def _subscribe_px4(self):
+        """The PX4 pose subscription (micrl_planner.vehicle.px4.pose_reader), best effort."""
+        from micrl_planner.vehicle.px4 import Px4PoseError, pose_reader
+
+        msg_type, topic, convert = pose_reader(self.config.px4_config())
+        placement = self.config.placement()
+
+        def on_px4(msg):
+            try:
+                pose = convert(msg, placement)
+            except Px4PoseError as err:
+                self.get_logger().warning(f'ignoring a {self.pose_topic} pose: {err}',
+                                          throttle_duration_sec=1.0)
+                return
+            self.take_pose(pose)
+        return self.create_subscription(msg_type, topic, on_px4, sensor_qos())
+
+    def _serve_plans(self):
+        """The ComputePathToPose action server (micrl_planner.cli.adapt_action), or None
+        where nav2_msgs is not installed (logged)."""
+        try:
+            from nav2_msgs.action import ComputePathToPose
+        except ImportError:
+            self.get_logger().warning(f'no {PLAN_ACTION} action: nav2_msgs is not installed')
+            return None
+        from rclpy.action import ActionServer
+
+        from micrl_planner.cli.adapt_action import compute_path
+
+        def execute(handle):
+            result = compute_path(self, handle.request, ComputePathToPose.Result)
+            if result.error_code == ComputePathToPose.Result.NONE:
+                handle.succeed()
+            else:
+                self.get_logger().warning(f'{PLAN_ACTION}: error {result.error_code}, '
+                                          f'{result.error_msg}')
+                handle.abort()
+            return result
+        return ActionServer(self, ComputePathToPose, PLAN_ACTION, execute)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """A LIVE parameter set on the running node takes effect at the next pose; any other,
@@ -407,6 +395,10 @@ class AdaptNode(Node):
             self.get_logger().warning(f'ignoring a NaN {self.pose_topic}',
                                       throttle_duration_sec=1.0)
             return
+        self.take_pose(pose)
+
+    def take_pose(self, pose: np.ndarray) -> None:
+        """A pose (3,) in map to plan from; re-plans where ``replan_due``."""
         self.pose, self._pose_t = pose, time.monotonic()
         cfg = self.config
         if cfg.once or self.model is None or self.goal is None:

@@ -1,7 +1,10 @@
-"""Where the arena is on Earth, and its frames: map (ENU at the arena's lower-left floor
-corner), local ENU/NED about a GeoOrigin, WGS-84.
+"""Where the arena is on Earth and in a vehicle's local frame, and its frames: map (ENU at
+the arena's lower-left floor corner), local ENU/NED about a GeoOrigin or an EKF origin
+(LocalPlacement), WGS-84.
 
 - map → local ENU (eq. M1): e = x cos ψ − y sin ψ, n = x sin ψ + y cos ψ, u = z.
+- map → a vehicle's local NED (eq. M3, LocalPlacement.to_ned): (n, e, −u) of eq. M1 plus
+  the arena corner's place (north, east, down) about the vehicle's EKF origin.
 - local ENU → WGS-84 (eq. M2, :func:`enu_to_geodetic`): the tangent-plane offset added to
   the origin's ECEF position and converted back (exact, no flat-Earth approximation).
 
@@ -50,6 +53,43 @@ class GeoOrigin:
             raise GeoError(f'origin: lat must lie in [-89, 89] degrees, got {self.lat:g}')
         if not -180.0 <= self.lon <= 180.0:
             raise GeoError(f'origin: lon must lie in [-180, 180] degrees, got {self.lon:g}')
+
+
+@dataclasses.dataclass(frozen=True)
+class LocalPlacement:
+    """Where the arena's map origin lies in a vehicle's local NED frame, the frame about its
+    EKF origin (PX4's VehicleOdometry and TrajectorySetpoint, MAVLink's LOCAL_NED): north,
+    east, down (m), and yaw, the arena's x axis in degrees counter-clockwise from east (the
+    GeoOrigin's). The default: the EKF origin is the arena corner, x east."""
+
+    north: float = 0.0
+    east: float = 0.0
+    down: float = 0.0
+    yaw: float = 0.0
+
+    def __post_init__(self):
+        for name in ('north', 'east', 'down', 'yaw'):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise GeoError(f'arena placement: {name} must be a finite number, got {v!r}')
+
+    @property
+    def offset(self) -> np.ndarray:
+        return np.array([self.north, self.east, self.down], dtype=float)
+
+    def to_ned(self, points) -> np.ndarray:
+        """Map (K, 3) → the vehicle's local NED (K, 3), eq. M3."""
+        return map_to_ned(points, self.yaw) + self.offset
+
+    def from_ned(self, ned) -> np.ndarray:
+        """The vehicle's local NED (K, 3) → map (K, 3), the inverse of eq. M3."""
+        return ned_to_map(np.asarray(ned, dtype=float).reshape(-1, 3) - self.offset, self.yaw)
+
+    def yaw_ned(self, heading) -> np.ndarray:
+        """A heading in map (rad, counter-clockwise from x) as a NED yaw (rad, clockwise from
+        north, in [−π, π))."""
+        enu = np.asarray(heading, dtype=float) + math.radians(self.yaw)
+        return (math.pi / 2 - enu + math.pi) % (2 * math.pi) - math.pi
 
 
 def map_to_enu(points, yaw_deg: float = 0.0) -> np.ndarray:

@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 from drone_sim.errors import MicrlError
-from micrl_planner.vehicle.geo import GeoOrigin, map_to_ned
+from micrl_planner.vehicle.geo import GeoError, GeoOrigin, LocalPlacement
 
 log = logging.getLogger(__name__)
 
@@ -103,7 +103,9 @@ class MavlinkConfig:
     last waypoint, return to launch, loiter there, or nothing); start: after the upload, arm
     and fly it (micrl_planner.vehicle.commands.start_mission), waiting up to arm_timeout_s
     for the autopilot to accept the arming; acceptance_radius:
-    MAV_CMD_NAV_WAYPOINT param2 (m); setpoint_rate_hz: setpoint stream rate; source_system /
+    MAV_CMD_NAV_WAYPOINT param2 (m); setpoint_rate_hz: setpoint stream rate; local_offset:
+    the arena corner's (north, east, down) about the autopilot's EKF origin, where LOCAL_NED
+    setpoints are (``placement``); source_system /
     source_component: our MAVLink ids (255 / 190 = a GCS).
     """
 
@@ -123,6 +125,7 @@ class MavlinkConfig:
     arm_timeout_s: float = 60.0
     acceptance_radius: float = 0.1
     setpoint_rate_hz: float = 10.0
+    local_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     source_system: int = 255
     source_component: int = 190
 
@@ -149,6 +152,15 @@ class MavlinkConfig:
                 or self.retries < 0:
             raise MavlinkError(f'{self.url}: retries must be an integer ≥ 0, got '
                                f'{self.retries!r}')
+        try:
+            self.placement()
+        except (GeoError, TypeError, ValueError) as err:
+            raise MavlinkError(f'{self.url}: local_offset {self.local_offset!r}: {err}') from None
+
+    def placement(self) -> LocalPlacement:
+        """The arena's LocalPlacement about the autopilot's EKF origin (local_offset, and the
+        origin's yaw)."""
+        return LocalPlacement(*self.local_offset, yaw=self.origin.yaw)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -336,7 +348,8 @@ def send_setpoint(link: Link, time_boot_ms: int, ned) -> None:
 
 
 def stream_setpoints(config: MavlinkConfig, points, stop=None, on_send=None) -> int:
-    """Stream points (N, 3) in map as SET_POSITION_TARGET_LOCAL_NED (map_to_ned) at the rate.
+    """Stream points (N, 3) in map as SET_POSITION_TARGET_LOCAL_NED (``config.placement``) at
+    the rate.
 
     Position only (POSITION_ONLY_MASK). Waits for the autopilot's HEARTBEAT first; ``stop``
     (a threading.Event, optional) ends the stream early; ``on_send(k, t)`` (optional) is
@@ -345,7 +358,7 @@ def stream_setpoints(config: MavlinkConfig, points, stop=None, on_send=None) -> 
     p = np.asarray(points, dtype=float).reshape(-1, 3)
     if len(p) == 0 or not np.isfinite(p).all():
         raise MavlinkError(f'{config.url}: setpoints must be a non-empty finite (N, 3) array')
-    ned = map_to_ned(p, config.origin.yaw)
+    ned = config.placement().to_ned(p)
     period = 1.0 / config.setpoint_rate_hz
     with Link(config) as link:
         link.wait_heartbeat()

@@ -13,8 +13,9 @@ parser).
 
 Kinds:
 - PathSink: nav_msgs/Path of the waypoints on /planner/path (interfaces.PATH_TOPIC,
-  relative: /uav1/planner/path under ``-r __ns:=/uav1``), frame ``map``, latched
-  (TRANSIENT_LOCAL, depth 1); ``wait`` waits 1 s for the matched readers' acknowledgements.
+  relative: /uav1/planner/path under ``-r __ns:=/uav1``) and of the whole 0.1 m path on
+  /planner/dense_path, frame ``map``, latched (TRANSIENT_LOCAL, depth 1); ``wait`` waits 1 s
+  for the matched readers' acknowledgements.
 - MissionSink (``--mavlink``, mode 'mission'): each plan's waypoints uploaded as a
   global-frame mission from the configured geodetic origin (take-off, speed, the waypoints,
   the end action), after the free arena as an inclusion fence with the known obstacle as an
@@ -25,6 +26,8 @@ Kinds:
   ``mavlink_rate_hz`` on one link kept open from ``open`` to ``close``
   (micrl_planner.vehicle.stream.SetpointStream): a new plan takes over at the next tick, the
   last point is held after the path ends; ``wait`` lets the current path reach its end.
+- Px4Sink (``--px4``): the same path as PX4 offboard setpoints over uXRCE-DDS
+  (micrl_planner.vehicle.px4.Px4Stream) on the same schedule.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from nav_msgs.msg import Path
 from rclpy.duration import Duration
 
 from drone_sim.errors import MicrlError
-from drone_sim.interfaces import FRAME, PATH_TOPIC, latched_qos
+from drone_sim.interfaces import DENSE_PATH_TOPIC, FRAME, PATH_TOPIC, latched_qos
 from drone_sim.ros_msgs import pose_msg
 from micrl_planner.planning.plan import Plan
 from micrl_planner.vehicle import mavlink as mv
@@ -95,19 +98,26 @@ class PathSink(PlanSink):
         super().__init__(config, node)
         self.node = node
         self.pub = node.create_publisher(Path, PATH_TOPIC, LATCHED)
+        self.dense = node.create_publisher(Path, DENSE_PATH_TOPIC, LATCHED)
 
     def send(self, plan: Plan) -> None:
         now = self.node.get_clock().now().nanoseconds
-        msg = Path()
-        msg.header.frame_id = FRAME
-        msg.header.stamp = pose_msg(0, 0, 0, now).header.stamp
-        msg.poses = [pose_msg(x, y, z, now) for x, y, z in plan.waypoints]
-        self.pub.publish(msg)
+        self.pub.publish(path_msg(plan.waypoints, now))
+        self.dense.publish(path_msg(plan.path, now))
 
     def wait(self) -> None:
         if not self.pub.wait_for_all_acked(Duration(seconds=1.0)):
             self.log.warning(f'a {self.pub.topic_name} subscriber did not acknowledge the '
                              'plan within 1 s of the linger')
+
+
+def path_msg(points, stamp_ns: int) -> Path:
+    """A nav_msgs/Path in map of points (K, 3), every pose stamped ``stamp_ns``."""
+    msg = Path()
+    msg.header.frame_id = FRAME
+    msg.header.stamp = pose_msg(0, 0, 0, stamp_ns).header.stamp
+    msg.poses = [pose_msg(x, y, z, stamp_ns) for x, y, z in points]
+    return msg
 
 
 class MavlinkSink(PlanSink):
@@ -152,26 +162,20 @@ class MissionSink(MavlinkSink):
                       f'{"; flying it" if self.mavlink.start else ""}')
 
 
-class SetpointSink(MavlinkSink):
-    """Each plan's 0.1 m path (T + 1, 3) streamed as setpoints on one persistent link, its
-    last point held until the next plan takes over (micrl_planner.vehicle.stream)."""
+class StreamSink(PlanSink):
+    """Base of the setpoint sinks: each plan's 0.1 m path (T + 1, 3) streamed on one
+    vehicle.stream.PathStream kept from ``open`` to ``close``, its last point held until the
+    next plan takes over; ``wait`` lets the current path reach its end."""
 
-    mode = 'setpoints'
+    _stream = None
+    target = ''
 
-    def __init__(self, config, node):
-        super().__init__(config, node)
-        self._stream: SetpointStream | None = None
+    def _make_stream(self):
+        """The started stream; SinkError where the vehicle cannot be reached."""
+        raise NotImplementedError
 
     def open(self) -> None:
-        self._stream = SetpointStream(self.mavlink)
-        try:
-            self._stream.start()
-        except mv.MavlinkError as err:
-            self._stream = None
-            raise SinkError(str(err)) from None
-        system, component = self._stream.target
-        self.log.info(f'{self.mavlink.url}: autopilot {system}/{component} is up; streaming '
-                      'setpoints')
+        self._stream = self._make_stream()
 
     def send(self, plan: Plan) -> None:
         if self._stream is None:
@@ -180,19 +184,16 @@ class SetpointSink(MavlinkSink):
         if self._stream.error is not None:
             self.fail(self._stream.error)
 
-    def heartbeat_age(self) -> float | None:
-        return None if self._stream is None else self._stream.heartbeat_age()
-
     def wait(self) -> None:
         """Until the current path has been streamed to its end (then it is held)."""
         if self._stream is None:
             return
         n = self._stream.path_length
-        self._stream.wait_path(n / self.mavlink.setpoint_rate_hz + 5.0)
+        self._stream.wait_path(n * self._stream.period + 5.0)
         if self._stream.error is not None:
             self.fail(self._stream.error)
         else:
-            self.log.info(f'{self.mavlink.url}: streamed the {n} setpoints of the plan; '
+            self.log.info(f'{self.target}: streamed the {n} setpoints of the plan; '
                           'holding the last')
 
     def close(self) -> None:
@@ -201,8 +202,53 @@ class SetpointSink(MavlinkSink):
             self._stream = None
 
 
+class SetpointSink(StreamSink, MavlinkSink):
+    """MAVLink setpoints on one persistent link (micrl_planner.vehicle.stream)."""
+
+    mode = 'setpoints'
+
+    def _make_stream(self):
+        stream = SetpointStream(self.mavlink)
+        try:
+            stream.start()
+        except mv.MavlinkError as err:
+            raise SinkError(str(err)) from None
+        self.target = self.mavlink.url
+        system, component = stream.target
+        self.log.info(f'{self.mavlink.url}: autopilot {system}/{component} is up; streaming '
+                      'setpoints')
+        return stream
+
+    def heartbeat_age(self) -> float | None:
+        return None if self._stream is None else self._stream.heartbeat_age()
+
+
+class Px4Sink(StreamSink):
+    """PX4 offboard setpoints over uXRCE-DDS (micrl_planner.vehicle.px4), ``--px4``."""
+
+    @classmethod
+    def wanted(cls, config) -> bool:
+        return bool(config.px4)
+
+    def __init__(self, config, node):
+        super().__init__(config, node)
+        self.node = node
+
+    def _make_stream(self):
+        from micrl_planner.vehicle.px4 import Px4Stream
+
+        stream = Px4Stream(self.node, self.config.px4_config())
+        stream.start()
+        self.target = stream.setpoint_topic
+        px4 = self.config.px4_config()
+        self.log.info(f'{self.target}: streaming PX4 setpoints at {px4.rate_hz:g} Hz'
+                      + ('; switching to offboard and arming after '
+                         f'{px4.offboard_after}' if px4.offboard else ''))
+        return stream
+
+
 #: The sink kinds, in the order each plan reaches them; make_sinks keeps the wanted ones.
-SINKS: tuple[type[PlanSink], ...] = (PathSink, MissionSink, SetpointSink)
+SINKS: tuple[type[PlanSink], ...] = (PathSink, MissionSink, SetpointSink, Px4Sink)
 
 
 def make_sinks(config, node, kinds=SINKS) -> list[PlanSink]:
