@@ -21,7 +21,8 @@ JAZZY_PACKAGES = {
     'nav_msgs': 'common_interfaces', 'std_msgs': 'common_interfaces',
     'std_srvs': 'common_interfaces', 'visualization_msgs': 'common_interfaces',
     'diagnostic_msgs': 'common_interfaces',
-    'tf2_msgs': 'geometry2', 'launch': 'launch', 'launch_ros': 'launch_ros',
+    'tf2_msgs': 'geometry2', 'nav2_msgs': 'navigation2', 'launch': 'launch',
+    'launch_ros': 'launch_ros',
     'ament_index_python': 'ament_index',
 }
 #: rosdep/python.yaml: key -> what it installs on Ubuntu (apt package, or pip: wheel)
@@ -47,6 +48,9 @@ IMPORT_KEY = {
 }
 #: imports no rosdep key provides: pip installs them (requirement name)
 NO_KEY = {'rerun': 'rerun-sdk', 'mcap': 'mcap'}
+#: message packages no distribution releases, imported only where asked for (``adapt --px4``):
+#: `make` builds them from interfaces/; a PX4 workspace has its own (its autopilot's release)
+WORKSPACE_ONLY = {'px4_msgs'}
 BUILD_ONLY = {'setuptools'}          # setup.py's, as in ros2/examples (not declared)
 PACKAGES = sorted(OWN)
 
@@ -79,7 +83,7 @@ def test_every_key_exists_in_rosdistro(pkg):
 def test_every_import_is_declared(pkg):
     declared = depends(pkg)
     for name in sorted(imports(pkg)):
-        if name == pkg:
+        if name == pkg or name in WORKSPACE_ONLY:
             continue
         key = name if name in OWN else IMPORT_KEY.get(name)
         if key is None:

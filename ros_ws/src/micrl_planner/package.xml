@@ -17,6 +17,10 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <!-- the ComputePathToPose action (make builds it where ROS is from PyPI); px4_msgs, for
+       the px4 option only, is not declared: no distribution releases it (a PX4 workspace has it,
+       make builds it from interfaces/px4_msgs) -->
+  <exec_depend>nav2_msgs</exec_depend>
   <!-- launch/adapt_sim.launch.py -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

@@ -41,3 +41,13 @@
     origin_lon: 8.5456       # degrees east
     origin_alt: 488.0        # metres AMSL of the arena floor = the vehicle's home altitude
     origin_yaw: 0.0          # arena x axis, degrees counter-clockwise from east (0: x east)
+    # -- PX4 over uXRCE-DDS (only with px4 true): pose from fmu/out, setpoints to fmu/in
+    px4: false               # plan from PX4's pose and stream each plan as offboard setpoints
+    px4_pose: odometry       # odometry (VehicleOdometry) | local_position (VehicleLocalPosition)
+    px4_offboard: false      # switch PX4 to offboard and arm it once the setpoints stream
+    px4_rate_hz: 10.0        # setpoint rate, over 2 Hz (PX4's offboard loss); x 0.1 m = 1 m/s
+    # -- the arena in the vehicle's local NED frame (PX4, MAVLink LOCAL_NED setpoints), with
+    #    origin_yaw: the arena corner about the vehicle's EKF origin, in metres
+    arena_north: 0.0
+    arena_east: 0.0
+    arena_down: 0.0
