@@ -22,7 +22,7 @@ from visualization_msgs.msg import MarkerArray
 
 from drone_sim.arena import ARENA, Layout, headings
 from drone_sim.follow import TRACK_TOLERANCE, follow_step, join_index, segment_distances
-from drone_sim.interfaces import absolute, base_frame, frame_problem
+from drone_sim.interfaces import absolute, base_frame, frame_problem, odom_frame
 from drone_sim.ros_msgs import markers_layout, transform_msg
 from drone_sim.sim_node import LATCHED, config_from_params, path_problem
 
@@ -298,6 +298,12 @@ def test_bad_parameters_exit_with_one_line():
                           env=ros_env(), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert 'contact with the obstacle' in proc.stderr and 'Traceback' not in proc.stderr
+    proc = subprocess.run([str(executable('drone_sim', 'sim')), '--ros-args', '-p',
+                           'odom_frame:=1'], env=ros_env(), capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        'sim: parameter odom_frame must be true or false, got 1'], proc.stderr
 
 
 def test_config_from_params_and_path_follower():
@@ -308,8 +314,12 @@ def test_config_from_params_and_path_follower():
     sampled = config_from_params({'layout_seed': 4})
     assert sampled.layout == config_from_params({'layout_seed': 4}).layout
     assert sampled.layout != config_from_params({'layout_seed': 5}).layout
+    assert cfg.odom_frame is False
+    assert config_from_params({'odom_frame': True}).odom_frame is True
     for bad, match in [({'rate': 5.0}, 'rate'), ({'mode': 'warp'}, 'mode'),
                        ({'seed': 1.5}, 'seed'), ({'start_x': 1.0}, 'start_y'),
+                       ({'odom_frame': 1}, 'odom_frame must be true or false, got 1'),
+                       ({'odom_frame': 'false'}, 'odom_frame must be true or false'),
                        ({'goal_x': 9.0, 'goal_y': 10.0, 'obstacle_x': 1.0,
                          'obstacle_y': 4.0}, 'layout')]:
         with pytest.raises(ValueError, match=match):
@@ -372,6 +382,8 @@ def test_interfaces_names_frames():
     assert base_frame() == base_frame('/') == 'base_link'
     assert base_frame('/uav1') == 'uav1/base_link'
     assert base_frame('/fleet/uav1') == 'fleet/uav1/base_link'
+    assert odom_frame() == odom_frame('/') == 'odom'
+    assert odom_frame('/uav1') == 'uav1/odom' and odom_frame('/fleet/uav1/') == 'fleet/uav1/odom'
     assert frame_problem('map') is None
     assert frame_problem('odom') == "frame 'odom', expected 'map'"
     assert frame_problem('') == "no frame_id (empty), expected 'map'"
@@ -379,6 +391,8 @@ def test_interfaces_names_frames():
     assert (tf.header.frame_id, tf.child_frame_id) == ('map', 'uav1/base_link')
     assert (tf.transform.translation.x, tf.transform.translation.z) == (1.0, 3.0)
     assert tf.transform.rotation.w == 1.0 and tf.header.stamp.nanosec == 5
+    tf = transform_msg(1.0, 2.0, 3.0, 5, 'uav1/base_link', parent='uav1/odom')
+    assert (tf.header.frame_id, tf.child_frame_id) == ('uav1/odom', 'uav1/base_link')
 
 
 def test_odometry_and_tf_match_the_pose(drv):
@@ -423,6 +437,53 @@ def test_odometry_and_tf_match_the_pose(drv):
         assert (tf.transform.translation.x, tf.transform.translation.y,
                 tf.transform.translation.z) == (pose.x, pose.y, pose.z)
 
+
+
+def test_odom_frame_publishes_map_odom_base_link():
+    """With odom_frame true (REP 105's chain): every /tf message of the sim is map → odom, the
+    identity, then odom → base_link, the pose, both of the pose's stamp; drone/odom is in
+    odom, child base_link, the pose; drone/pose stays in map. Namespaced (/uav3, so that the
+    module's sim, which may still run, is not driven too), the frames are 'uav3/odom' and
+    'uav3/base_link', map shared; that sim's own map → base_link entries are told apart by
+    their frames."""
+    ns = '/uav3'
+    odom, base = odom_frame(ns), base_frame(ns)
+    assert (odom, base) == ('uav3/odom', 'uav3/base_link')
+    proc = launch_sim('-p', 'odom_frame:=true', '-r', f'__ns:={ns}')
+    drv = Driver(proc, ns)
+    tfs = []
+    drv.node.create_subscription(TFMessage, '/tf', tfs.append, 100)
+    try:
+        drv.spin_until(lambda: drv.poses and drv.odoms, what='a first pose and odometry')
+        drv.send_path([(3.5, 2.0), (3.5, 3.0)])
+        drv.spin_until(lambda: np.linalg.norm(drv.pose[:2] - (3.5, 3.0)) <= ARENA.step / 2
+                       + 1e-9, what='the end of the path')
+        t0 = time.monotonic()
+        drv.spin_until(lambda: time.monotonic() - t0 > 0.3, what='the last messages')
+        poses = {(m.header.stamp.sec, m.header.stamp.nanosec): m.pose for m in drv.pose_msgs}
+        assert len(drv.odoms) >= 10
+        for o in drv.odoms:
+            assert (o.header.frame_id, o.child_frame_id) == (odom, base)
+            assert o.pose.pose == poses[(o.header.stamp.sec, o.header.stamp.nanosec)]
+        ours = [m for m in tfs if any(t.child_frame_id in (odom, base) for t in m.transforms)]
+        assert len(ours) >= 10
+        moved = set()
+        for msg in ours:
+            map_odom, odom_base = msg.transforms
+            assert (map_odom.header.frame_id, map_odom.child_frame_id) == ('map', odom)
+            t, r = map_odom.transform.translation, map_odom.transform.rotation
+            assert (t.x, t.y, t.z, r.x, r.y, r.z, r.w) == (0, 0, 0, 0, 0, 0, 1)
+            assert (odom_base.header.frame_id, odom_base.child_frame_id) == (odom, base)
+            stamp = (odom_base.header.stamp.sec, odom_base.header.stamp.nanosec)
+            assert (map_odom.header.stamp.sec, map_odom.header.stamp.nanosec) == stamp
+            pose, t = poses[stamp], odom_base.transform.translation
+            assert (t.x, t.y, t.z) == (pose.position.x, pose.position.y, pose.position.z)
+            assert odom_base.transform.rotation == pose.orientation
+            moved.add(round(t.y, 6))
+        assert len(moved) >= 5                       # the pose it carries is the flown one
+    finally:
+        drv.close()
+        stop(proc)
 
 def test_a_path_in_another_frame_is_refused(drv):
     """A path whose header.frame_id is not 'map' (or is empty) is refused with a warning."""

@@ -8,3 +8,4 @@ sim:
     gust_prob: 0.0         # chance per step of a lateral gust (0.1-0.3 m push)
     seed: 0
     n_headings: 8          # 8 | 16
+    odom_frame: false      # true: /tf map → odom (identity) → base_link, drone/odom in odom

@@ -7,12 +7,13 @@ built as rclpy profiles on first use (``latched_qos``, ``stream_qos``, ``sensor_
 ``tf_qos``).
 
     drone/pose      geometry_msgs/PoseStamped   the drone, frame ``map`` (sim → all)
-    drone/odom      nav_msgs/Odometry           the same, map → base_link (REP 105; sim)
+    drone/odom      nav_msgs/Odometry           the same, map (or odom) → base_link (REP 105)
     drone/heading   geometry_msgs/Vector3       a heading command (→ sim)
     drone/event     std_msgs/String             'none' | 'goal' | 'obstacle' | ... (latched)
     arena/markers   visualization_msgs/MarkerArray   the layout (latched)
     planner/path    nav_msgs/Path               the adapted plan (latched)
-    /tf             tf2_msgs/TFMessage          map → base_link (sim; make builds tf2_msgs)
+    /tf             tf2_msgs/TFMessage          map → base_link, or map → odom → base_link
+                                                (sim odom_frame; make builds tf2_msgs)
     planner/dense_path  nav_msgs/Path           the plan's 0.1 m path (latched)
     compute_path_to_pose  nav2_msgs/action/ComputePathToPose   plan to a pose (adapt)
     fmu/out/vehicle_odometry, fmu/out/vehicle_local_position   PX4's pose (→ adapt --px4)
@@ -50,11 +51,11 @@ __all__ = ['POSE_TOPIC', 'ODOM_TOPIC', 'HEADING_TOPIC', 'EVENT_TOPIC', 'MARKERS_
            'PATH_TOPIC', 'DENSE_PATH_TOPIC', 'COST_MAP_TOPIC', 'PLAN_ACTION',
            'PX4_ODOMETRY_TOPIC', 'PX4_LOCAL_POSITION_TOPIC', 'PX4_SETPOINT_TOPIC',
            'PX4_OFFBOARD_MODE_TOPIC', 'PX4_COMMAND_TOPIC', 'DEMONSTRATION_TOPIC', 'TF_TOPIC',
-           'DIAGNOSTICS_TOPIC', 'FRAME',
+           'DIAGNOSTICS_TOPIC', 'FRAME', 'ODOM_FRAME',
            'BASE_FRAME', 'MODES', 'DEFAULT_N_HEADINGS', 'SUPPORTED_N_HEADINGS', 'QosSpec',
            'LATCHED', 'STREAM', 'SENSOR', 'TF', 'latched_qos', 'stream_qos', 'sensor_qos',
            'tf_qos', 'POSE_TYPE', 'MARKERS_TYPE', 'PATH_TYPE', 'absolute', 'base_frame',
-           'frame_problem']
+           'odom_frame', 'frame_problem']
 
 #: relative names: resolved under the node's namespace (module docstring)
 POSE_TOPIC = 'drone/pose'
@@ -88,6 +89,8 @@ PATH_TYPE = 'nav_msgs/msg/Path'
 FRAME = 'map'
 #: the drone's body frame (REP 105), prefixed by the namespace (``base_frame``)
 BASE_FRAME = 'base_link'
+#: the drone's odometry frame (REP 105: map → odom → base_link), prefixed like BASE_FRAME
+ODOM_FRAME = 'odom'
 #: simulator modes (sim_config.SimConfig.mode)
 MODES = ('kinematic', 'dynamic')
 
@@ -105,6 +108,13 @@ def base_frame(namespace: str = '/') -> str:
     '/uav1' (the namespace without its leading slash, then '/')."""
     prefix = namespace.strip('/')
     return f'{prefix}/{BASE_FRAME}' if prefix else BASE_FRAME
+
+
+def odom_frame(namespace: str = '/') -> str:
+    """The odometry frame of the vehicle in ``namespace``, prefixed as ``base_frame`` is:
+    'odom', or 'uav1/odom' for '/uav1'."""
+    prefix = namespace.strip('/')
+    return f'{prefix}/{ODOM_FRAME}' if prefix else ODOM_FRAME
 
 
 def frame_problem(frame_id: str) -> str | None:

@@ -31,21 +31,26 @@ def pose_msg(x: float, y: float, z: float, t_ns: int) -> PoseStamped:
 
 
 def odom_msg(x: float, y: float, z: float, t_ns: int, child: str,
-             velocity=(0.0, 0.0, 0.0)) -> Odometry:
-    """nav_msgs/Odometry (REP 105): ``child`` at (x, y, z) in `map`, level attitude; twist
-    ``velocity`` (m/s) in ``child``, whose axes are map's (the hull does not yaw)."""
+             velocity=(0.0, 0.0, 0.0), frame: str = FRAME) -> Odometry:
+    """nav_msgs/Odometry (REP 105): ``child`` at (x, y, z) in ``frame`` (`map`, or an odom
+    frame whose axes are map's), level attitude; twist ``velocity`` (m/s) in ``child``, whose
+    axes are map's too (the hull does not yaw)."""
     msg = Odometry()
     msg.header = pose_msg(x, y, z, t_ns).header
+    msg.header.frame_id = frame
     msg.child_frame_id = child
     msg.pose.pose = pose_msg(x, y, z, t_ns).pose
     msg.twist.twist.linear = heading_msg(velocity)
     return msg
 
 
-def transform_msg(x: float, y: float, z: float, t_ns: int, child: str) -> TransformStamped:
-    """TransformStamped `map` → ``child`` (one /tf entry), level attitude."""
+def transform_msg(x: float, y: float, z: float, t_ns: int, child: str,
+                  parent: str = FRAME) -> TransformStamped:
+    """TransformStamped ``parent`` (default `map`) → ``child`` (one /tf entry): ``child``'s
+    origin at (x, y, z) in ``parent``, level attitude."""
     msg = TransformStamped()
     msg.header = pose_msg(x, y, z, t_ns).header
+    msg.header.frame_id = parent
     msg.child_frame_id = child
     msg.transform.translation = heading_msg((x, y, z))
     msg.transform.rotation.w = 1.0

@@ -7,9 +7,16 @@ to /uav1/...; without a namespace they are the names below):
   on a timer at ``rate`` Hz, and with each pose ``/drone/odom`` (nav_msgs/Odometry, REP 105:
   frame ``map``, child the body frame, twist the finite difference of the last two poses in
   m/s) and the transform map → body frame on ``/tf`` (tf2_msgs/TFMessage; the pip wheels
-  lack tf2_msgs and `make` builds it into the venv; without it the sim says so once at start). The
-  body frame is ``interfaces.base_frame(namespace)``: 'base_link', 'uav1/base_link' under
-  /uav1 (/tf stays absolute: one tree, map shared). Also ``/arena/markers``
+  lack tf2_msgs and `make` builds it into the venv; without it the sim says so once at start).
+  The body frame is ``interfaces.base_frame(namespace)``: 'base_link', 'uav1/base_link' under
+  /uav1 (/tf stays absolute: one tree, map shared). With the parameter ``odom_frame`` true
+  the sim publishes REP 105's chain map → odom → body frame instead, the odom frame being
+  ``interfaces.odom_frame(namespace)`` ('odom', 'uav1/odom'): each /tf message holds map →
+  odom, the identity (the sim has no drift: odom coincides with map), then odom → body
+  frame, the pose, both stamped as the pose; drone/odom's frame is then the odom frame (the
+  same numbers, as odom is map). The tree then has the shape a localiser (map → odom) and
+  an odometry source (odom → body frame) give a real vehicle, the sim standing in for both.
+  ``/drone/pose`` stays in map either way. Also ``/arena/markers``
   (visualization_msgs/MarkerArray, latched: TRANSIENT_LOCAL, depth 1); ``/drone/event``
   (std_msgs/String, an ``Event`` value, latched: 'none' after a start or reset, then the
   terminal event when the flight ends);
@@ -36,7 +43,8 @@ header's frame is the path's, as RViz reads it), with a warning at most once a s
 Parameters (``drone_sim.sim_params.PARAMETERS``, shown by ``sim --help``): goal_x, goal_y,
 obstacle_x, obstacle_y (the layout; when the goal is not given, the layout is sampled from
 layout_seed), start_x, start_y (default: drawn from the start distribution), mode
-(kinematic|dynamic), rate (Hz), gust_prob, seed, n_headings.
+(kinematic|dynamic), rate (Hz), gust_prob, seed, n_headings, odom_frame (bool, default
+false: the frames above).
 """
 
 from __future__ import annotations
@@ -58,6 +66,7 @@ from drone_sim.env import DroneEnv
 from drone_sim.follow import follow_step, join_index
 from drone_sim.interfaces import (
     EVENT_TOPIC,
+    FRAME,
     HEADING_TOPIC,
     MARKERS_TOPIC,
     ODOM_TOPIC,
@@ -67,6 +76,7 @@ from drone_sim.interfaces import (
     base_frame,
     frame_problem,
     latched_qos,
+    odom_frame,
     stream_qos,
     tf_qos,
 )
@@ -81,7 +91,8 @@ LATCHED = latched_qos()
 
 @dataclasses.dataclass(frozen=True)
 class SimNodeConfig:
-    """The node's parameters as plain data: layout, start (x, y) or None, env settings."""
+    """The node's parameters as plain data: layout, start (x, y) or None, env settings, and
+    odom_frame (publish map → odom → base_link rather than map → base_link)."""
 
     layout: Layout
     start: tuple[float, float] | None = None
@@ -90,10 +101,13 @@ class SimNodeConfig:
     gust_prob: float = 0.0
     seed: int = 0
     n_headings: int = DEFAULT_N_HEADINGS
+    odom_frame: bool = False
 
     def __post_init__(self):
         if not (math.isfinite(self.rate) and self.rate >= 20.0):
             raise ValueError(f'rate must be >= 20 Hz, got {self.rate}')
+        if not isinstance(self.odom_frame, bool):
+            raise ValueError(f'odom_frame must be true or false, got {self.odom_frame!r}')
         self.sim_config()  # validates mode, gust_prob, n_headings
 
     def sim_config(self) -> SimConfig:
@@ -103,15 +117,19 @@ class SimNodeConfig:
 def config_from_params(params: dict) -> SimNodeConfig:
     """SimNodeConfig from a parameter dict (NaN = not given); ValueError on bad values."""
     p = {}
-    kinds = {'mode': str, 'seed': int, 'layout_seed': int, 'n_headings': int}
+    kinds = {'mode': str, 'seed': int, 'layout_seed': int, 'n_headings': int,
+             'odom_frame': bool}
     for name, v in params.items():
         kind = kinds.get(name, float)
         try:
             if kind is int and (isinstance(v, bool) or float(v) != int(float(v))):
                 raise ValueError
+            if kind is bool and not isinstance(v, bool):   # bool('false') would be True
+                raise ValueError
             p[name] = kind(int(float(v)) if kind is int else v)
         except (TypeError, ValueError):
-            raise ValueError(f'parameter {name} must be {kind.__name__}, got {v!r}') from None
+            what = 'true or false' if kind is bool else kind.__name__
+            raise ValueError(f'parameter {name} must be {what}, got {v!r}') from None
 
     def given(name):
         v = p.get(name)
@@ -142,7 +160,8 @@ def config_from_params(params: dict) -> SimNodeConfig:
     return SimNodeConfig(layout=layout, start=start, mode=str(p.get('mode', 'kinematic')),
                          rate=float(p.get('rate', 20.0)),
                          gust_prob=float(p.get('gust_prob', 0.0)), seed=int(p.get('seed', 0)),
-                         n_headings=int(p.get('n_headings', DEFAULT_N_HEADINGS)))
+                         n_headings=int(p.get('n_headings', DEFAULT_N_HEADINGS)),
+                         odom_frame=p.get('odom_frame', False))
 
 
 def path_problem(waypoints: np.ndarray) -> str | None:
@@ -172,6 +191,9 @@ class SimNode(Node):
         self.pose_pub = self.create_publisher(PoseStamped, POSE_TOPIC, stream_qos())
         self.odom_pub = self.create_publisher(Odometry, ODOM_TOPIC, stream_qos())
         self.base_frame = base_frame(self.get_namespace())
+        #: the frame of drone/odom and /tf's parent of the body frame: odom or map
+        self.odom_frame = (odom_frame(self.get_namespace()) if self.config.odom_frame
+                           else FRAME)
         self.tf_pub, self._tf_msg = self._tf_publisher()
         self._last_pose: tuple[int, np.ndarray] | None = None   # (t_ns, xyz) last published
         self.markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, LATCHED)
@@ -215,7 +237,8 @@ class SimNode(Node):
         self.publish_pose()
 
     def publish_pose(self) -> None:
-        """The pose, the odometry and the /tf entry, all of one instant."""
+        """The pose, the odometry and the /tf entries (map → odom → body frame with
+        odom_frame, else map → body frame), all of one instant."""
         now, xyz = self._now(), np.array(self.env.pose, dtype=float)
         x, y, z = xyz
         velocity = np.zeros(3)
@@ -223,10 +246,13 @@ class SimNode(Node):
             velocity = (xyz - self._last_pose[1]) / ((now - self._last_pose[0]) * 1e-9)
         self._last_pose = (now, xyz)
         self.pose_pub.publish(pose_msg(x, y, z, now))
-        self.odom_pub.publish(odom_msg(x, y, z, now, self.base_frame, velocity))
+        self.odom_pub.publish(odom_msg(x, y, z, now, self.base_frame, velocity,
+                                       frame=self.odom_frame))
         if self.tf_pub is not None:
-            self.tf_pub.publish(self._tf_msg(
-                transforms=[transform_msg(x, y, z, now, self.base_frame)]))
+            transforms = [transform_msg(x, y, z, now, self.base_frame, parent=self.odom_frame)]
+            if self.config.odom_frame:      # map → odom first: the identity
+                transforms.insert(0, transform_msg(0.0, 0.0, 0.0, now, self.odom_frame))
+            self.tf_pub.publish(self._tf_msg(transforms=transforms))
 
     def fly(self, action) -> None:
         """One step; publishes the pose and, when the flight ends, the event."""

@@ -20,4 +20,5 @@ PARAMETERS = {
     'gust_prob': (0.0, 'chance per step of a lateral gust (0.1-0.3 m push), in [0, 1]'),
     'seed': (0, 'seed of the starts and the gusts (episode k: seeds.node_episode_seed)'),
     'n_headings': (DEFAULT_N_HEADINGS, 'size of the heading set (8 or 16)'),
+    'odom_frame': (False, 'true: /tf map → odom (identity) → base_link, drone/odom in odom'),
 }
