@@ -182,6 +182,10 @@ def test_bad_bag_exits_2_with_one_line(bags, case, words):
     (['--origin-lon', '200'], ['--origin-lon must lie in [-180, 180]']),
     (['--ros-args', '-p', 'origin_yaw:=nan'], ['--origin-yaw must be a finite number']),
     (['--ros-args', '-p', 'replan_distance:=abc'], ['replan_distance must be float']),
+    (['--ros-args', '-p', 'replan_distance:=-1.0'], ['replan_distance must lie in [0, 20]']),
+    (['--ros-args', '-p', 'linger_s:=5'], ['parameter linger_s must be float']),
+    (['--ros-args', '-p', 'px4_rate_hz:=1.0'], ['px4_rate_hz must lie in [2, 100]']),
+    (['--ros-args', '-p', 'n_headings:=12'], ['n_headings must lie in [8, 16]']),
     (['--budget', '3', '--first-budget', '3'], ['first_budget (3) must be below budget (3)']),
 ])
 def test_bad_options_exit_2_with_one_line(bags, args, words):

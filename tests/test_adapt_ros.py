@@ -465,9 +465,10 @@ def test_params_file_takes_effect_and_an_option_wins_over_it(bag, tmp_path):
 
 
 def test_parameters_are_described_read_only_or_applied_live(bag):
-    """A running adapt: every parameter has a description; one read once (seed) refuses a
-    change; a live one (replan_distance) refuses a value that is not a number and takes a
-    good one; a value given on the command line is what the parameter shows."""
+    """A running adapt: every parameter has a description and its type; one read once
+    (seed) refuses a change; a live one (replan_distance) refuses, by its descriptor, a value
+    that is not a number and one out of its range, and takes a good one; a value given on the
+    command line is what the parameter shows."""
     from rcl_interfaces.msg import Parameter as ParameterMsg
     from rcl_interfaces.msg import ParameterType, ParameterValue
     from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
@@ -493,6 +494,11 @@ def test_parameters_are_described_read_only_or_applied_live(bag):
                     DescribeParameters.Request(names=names)).descriptors
         assert [d.read_only for d in desc] == [True, False, True]
         assert all(d.description for d in desc) and 'seed of the adaptation' in desc[0].description
+        assert [d.type for d in desc] == [ParameterType.PARAMETER_INTEGER,
+                                          ParameterType.PARAMETER_DOUBLE,
+                                          ParameterType.PARAMETER_DOUBLE]
+        assert (desc[0].integer_range[0].to_value, desc[1].floating_point_range[0].to_value) \
+            == (2**32 - 1, 20.0)
         got = call(GetParameters, 'get_parameters', GetParameters.Request(names=['seed']))
         assert got.values[0].integer_value == 3                    # the command line's
         results = []
@@ -500,12 +506,15 @@ def test_parameters_are_described_read_only_or_applied_live(bag):
                         ('replan_distance', value(type=ParameterType.PARAMETER_STRING,
                                                   string_value='not a number')),
                         ('replan_distance', value(type=ParameterType.PARAMETER_DOUBLE,
+                                                  double_value=-1.0)),
+                        ('replan_distance', value(type=ParameterType.PARAMETER_DOUBLE,
                                                   double_value=0.8))):
             res = call(SetParameters, 'set_parameters',
                        SetParameters.Request(parameters=[ParameterMsg(name=name, value=v)]))
             results.append(res.results[0])
-        assert [r.successful for r in results] == [False, False, True], results
-        assert 'read' in results[0].reason and 'must be float' in results[1].reason
+        assert [r.successful for r in results] == [False, False, False, True], results
+        assert 'read' in results[0].reason and 'type' in results[1].reason
+        assert 'out of range' in results[2].reason, results[2].reason
         got = call(GetParameters, 'get_parameters',
                    GetParameters.Request(names=['replan_distance']))
         assert got.values[0].double_value == 0.8

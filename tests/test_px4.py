@@ -191,7 +191,8 @@ def test_px4_pose_in_and_the_plan_out_as_ned_setpoints_at_10_hz(px4_run):
     # every setpoint is a point of the plan in NED, in the plan's order, from its start
     idx = np.array([int(np.argmin(np.linalg.norm(want - g, axis=1))) for g in got])
     assert np.linalg.norm(want[idx] - got, axis=1).max() < 1e-4
-    assert np.all(np.diff(idx) >= 0) and idx[0] <= 1
+    assert np.all(np.diff(idx) >= 0) and idx[0] <= 1       # one plan, from its start
+    assert adapt.output.count('plan from') == 1
     yaws = np.array([m.yaw for _, m in peer.setpoints])
     assert np.allclose(yaws, path_yaws(dense, PLACEMENT)[idx], atol=1e-5)
     assert all(math.isnan(v) for _, m in peer.setpoints for v in m.velocity)

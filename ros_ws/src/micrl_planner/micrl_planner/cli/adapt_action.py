@@ -1,6 +1,7 @@
 """The `adapt` node's nav2_msgs/action/ComputePathToPose server (drone_sim.interfaces
 .PLAN_ACTION, Nav2's planner-server name), what a Nav2 client or behaviour tree calls.
 
+    server = serve(node)                           # the ActionServer, or None (logged)
     result = compute_path(node, request, Result)   # a filled Result, never an exception
 
 It plans as the node does and sends nothing to the sinks. The path is the plan's 0.1 m
@@ -25,7 +26,7 @@ import time
 import numpy as np
 
 from drone_sim.arena import ARENA
-from drone_sim.interfaces import frame_problem
+from drone_sim.interfaces import PLAN_ACTION, frame_problem
 from micrl_planner.planning.plan import (
     AdaptError,
     check_clear_of,
@@ -111,3 +112,25 @@ def _stamped(xyz):
     from drone_sim.ros_msgs import pose_msg
 
     return pose_msg(float(xyz[0]), float(xyz[1]), float(xyz[2]), 0)
+
+
+def serve(node):
+    """The ComputePathToPose action server of ``node`` (an AdaptNode), or None where
+    nav2_msgs is not installed (logged)."""
+    try:
+        from nav2_msgs.action import ComputePathToPose
+    except ImportError:
+        node.get_logger().warning(f'no {PLAN_ACTION} action: nav2_msgs is not installed')
+        return None
+    from rclpy.action import ActionServer
+
+    def execute(handle):
+        result = compute_path(node, handle.request, ComputePathToPose.Result)
+        if result.error_code == ComputePathToPose.Result.NONE:
+            handle.succeed()
+        else:
+            node.get_logger().warning(f'{PLAN_ACTION}: error {result.error_code}, '
+                                      f'{result.error_msg}')
+            handle.abort()
+        return result
+    return ActionServer(node, ComputePathToPose, PLAN_ACTION, execute)

@@ -7,14 +7,15 @@ micrl_planner.cli.adapt_config: its parameters).
     node.linger()                          # --once: keep the latched plan up, then exit
     rclpy.spin(node)                       # otherwise: re-plan from /drone/pose
 
-The config is read once, at construction (adapt_config.read_config: each AdaptConfig field a
-described ROS parameter whose default is the CLI option's value, else the field's; an option
-given on the command line wins over a params file or ``-p``, and the parameter shows it). All
-parameters are then read-only but adapt_config.LIVE (the re-planning rule), which a set
-changes at once (adapt_config.live_update). Every plan is logged and handed to the plan sinks
-(micrl_planner.vehicle.sinks) in order: /planner/path, then MAVLink when asked. ``failed`` is
-true once a sink could not deliver a plan. Besides: the adapted cost on planner/cost_map (a
-latched OccupancyGrid), the status on /diagnostics once a second
+The config is read once, at construction (adapt_config.read_config): each AdaptConfig field
+is a typed, described ROS parameter (micrl_planner.cli.adapt_params; ranged where
+adapt_config.RANGES says) whose default is the CLI option's value, else the field's; an
+option given on the command line wins over a params file or ``-p``, and the parameter shows
+it. All parameters are then read-only but adapt_config.LIVE (the re-planning rule), which a
+set changes at once (adapt_config.live_update). Every plan is logged and handed to the plan
+sinks (micrl_planner.vehicle.sinks) in order: /planner/path, then MAVLink or PX4 when asked.
+``failed`` is true once a sink could not deliver a plan. Besides: the adapted cost on
+planner/cost_map (a latched OccupancyGrid), the status on /diagnostics once a second
 (micrl_planner.cli.adapt_diagnostics), the service ~/replan (std_srvs/Trigger) and the action
 compute_path_to_pose (nav2_msgs ComputePathToPose: micrl_planner.cli.adapt_action).
 
@@ -44,7 +45,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
@@ -55,16 +56,16 @@ from drone_sim.interfaces import (
     DIAGNOSTICS_TOPIC,
     FRAME,
     MARKERS_TOPIC,
-    PLAN_ACTION,
     POSE_TOPIC,
     absolute,
     frame_problem,
     latched_qos,
     sensor_qos,
 )
-from micrl_planner.cli import adapt_diagnostics
-from micrl_planner.cli.adapt_config import LIVE, describe, live_update, read_config
+from micrl_planner.cli import adapt_action, adapt_diagnostics
+from micrl_planner.cli.adapt_config import live_update, read_config
 from micrl_planner.cli.adapt_inputs import demonstration_of_path, load_demo, load_prior
+from micrl_planner.cli.adapt_params import declare
 from micrl_planner.planning.plan import (
     AdaptError,
     Plan,
@@ -90,18 +91,14 @@ class AdaptNode(Node):
     def __init__(self, options: dict, sink_kinds=SINKS):
         super().__init__('adapt')
 
-        def declare(name, default):
-            # a value given on the command line wins: the parameter shows what is in use
-            desc = ParameterDescriptor(description=describe(name), dynamic_typing=True,
-                                       read_only=name not in LIVE)
-            return self.declare_parameter(name, default, desc,
-                                          ignore_override=name in options).value
-
-        self.config = read_config(options, declare)
+        self.config = read_config(options, lambda name, default: declare(
+            self, name, default, from_command_line=name in options))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.sinks = make_sinks(self.config, self, sink_kinds)
         if self.config.px4:
-            sub = self._subscribe_px4()
+            from micrl_planner.vehicle.px4 import subscribe_pose
+
+            sub = subscribe_pose(self, self.config.px4_config(), self.take_pose)
         else:
             sub = self.create_subscription(PoseStamped, POSE_TOPIC, self.on_pose, sensor_qos())
         self.pose_topic = sub.topic_name    # resolved: '/drone/pose', '/uav1/drone/pose'
@@ -122,47 +119,7 @@ class AdaptNode(Node):
         self._refining = None          # the models still to come of the adaptation, or None
         self._refine_timer = None
         self.create_timer(1.0, self.publish_diagnostics)
-        self._plan_server = self._serve_plans()
-
-    def _subscribe_px4(self):
-        """The PX4 pose subscription (micrl_planner.vehicle.px4.pose_reader), best effort."""
-        from micrl_planner.vehicle.px4 import Px4PoseError, pose_reader
-
-        msg_type, topic, convert = pose_reader(self.config.px4_config())
-        placement = self.config.placement()
-
-        def on_px4(msg):
-            try:
-                pose = convert(msg, placement)
-            except Px4PoseError as err:
-                self.get_logger().warning(f'ignoring a {self.pose_topic} pose: {err}',
-                                          throttle_duration_sec=1.0)
-                return
-            self.take_pose(pose)
-        return self.create_subscription(msg_type, topic, on_px4, sensor_qos())
-
-    def _serve_plans(self):
-        """The ComputePathToPose action server (micrl_planner.cli.adapt_action), or None
-        where nav2_msgs is not installed (logged)."""
-        try:
-            from nav2_msgs.action import ComputePathToPose
-        except ImportError:
-            self.get_logger().warning(f'no {PLAN_ACTION} action: nav2_msgs is not installed')
-            return None
-        from rclpy.action import ActionServer
-
-        from micrl_planner.cli.adapt_action import compute_path
-
-        def execute(handle):
-            result = compute_path(self, handle.request, ComputePathToPose.Result)
-            if result.error_code == ComputePathToPose.Result.NONE:
-                handle.succeed()
-            else:
-                self.get_logger().warning(f'{PLAN_ACTION}: error {result.error_code}, '
-                                          f'{result.error_msg}')
-                handle.abort()
-            return result
-        return ActionServer(self, ComputePathToPose, PLAN_ACTION, execute)
+        self._plan_server = adapt_action.serve(self)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """A LIVE parameter set on the running node takes effect at the next pose; any other,
@@ -401,8 +358,8 @@ class AdaptNode(Node):
         """A pose (3,) in map to plan from; re-plans where ``replan_due``."""
         self.pose, self._pose_t = pose, time.monotonic()
         cfg = self.config
-        if cfg.once or self.model is None or self.goal is None:
-            return
+        if cfg.once or self.model is None or self._last_plan_t == -math.inf:
+            return              # the first plan is first_start's (a pose waited for)
         off = replan_due(pose, self.plan, self.goal, time.monotonic() - self._last_plan_t,
                          cfg.replan_rule())
         if off is not None:

@@ -5,6 +5,7 @@ VehicleCommands that switch PX4 to offboard and arm it).
 
     config = Px4Config(placement=LocalPlacement(north=2.0, east=-1.0, yaw=30.0))
     xyz = pose_of_odometry(msg, config.placement)       # map (3,); Px4PoseError where unusable
+    sub = subscribe_pose(node, config, on_pose)         # on_pose(xyz) for each usable pose
     stream = Px4Stream(node, config)    # publishers on the node's fmu/in topics
     stream.start()
     stream.follow(path)                 # (N, 3) in map, vehicle.stream.PathStream's schedule
@@ -105,6 +106,26 @@ def pose_reader(config: Px4Config):
     if config.pose == 'odometry':
         return VehicleOdometry, PX4_ODOMETRY_TOPIC, pose_of_odometry
     return VehicleLocalPosition, PX4_LOCAL_POSITION_TOPIC, pose_of_local_position
+
+
+def subscribe_pose(node, config: Px4Config, on_pose):
+    """Subscribe ``node`` to the configured PX4 pose (best effort); ``on_pose(xyz)`` gets each
+    usable one in map, the others are logged (at most once a second) and dropped."""
+    from drone_sim.interfaces import sensor_qos
+
+    msg_type, topic, convert = pose_reader(config)
+    sub = None
+
+    def on_msg(msg):
+        try:
+            pose = convert(msg, config.placement)
+        except Px4PoseError as err:
+            node.get_logger().warning(f'ignoring a {sub.topic_name} pose: {err}',
+                                      throttle_duration_sec=1.0)
+            return
+        on_pose(pose)
+    sub = node.create_subscription(msg_type, topic, on_msg, sensor_qos())
+    return sub
 
 
 class Px4Stream(PathStream):
