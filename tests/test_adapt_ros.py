@@ -278,6 +278,37 @@ def test_replans_when_the_drone_is_far_from_the_plan(bag):
         sim.kill()
 
 
+def test_replanning_runs_on_sim_time_under_use_sim_time(bag):
+    """use_sim_time:=true: the re-planning period is counted on /clock. A pose 2 m off the
+    plan, with /clock held still, is not planned from however long it lasts (wall time);
+    once /clock moves past replan_period_s it is."""
+    from rosgraph_msgs.msg import Clock
+
+    listener = Listener()
+    clock = listener.node.create_publisher(Clock, '/clock', 10)
+    pose = listener.node.create_publisher(PoseStamped, '/drone/pose', 10)
+    sim_s = [100.0]
+
+    def tick():
+        clock.publish(Clock(clock=rclpy.time.Time(seconds=sim_s[0]).to_msg()))
+        pose.publish(pose_msg(4.0, 8.0, 1.0, int(sim_s[0] * 1e9)))
+    listener.node.create_timer(0.05, tick)
+    adapt = Proc(adapt_cmd(bag, '--start', '3.5,1.0', '--ros-args', '-p', 'use_sim_time:=true',
+                           '-p', 'replan_period_s:=1.0', '-p', 'replan_distance:=0.5'))
+    try:
+        listener.spin_until(lambda: listener.paths, DEADLINE, 'the first plan', [adapt])
+        held = time.monotonic() + 3.0
+        listener.spin_until(lambda: time.monotonic() > held, 10.0, 'three seconds')
+        assert adapt.output.count('plan from') == 1, adapt.output[-2000:]
+        sim_s[0] += 1.5
+        listener.spin_until(lambda: 'm off the plan' in adapt.output, 20.0,
+                            'a re-plan once /clock moved', [adapt])
+    finally:
+        listener.close()
+        adapt.kill()
+    assert 'plan from /drone/pose' in adapt.output
+
+
 def test_once_with_mavlink_uploads_the_published_waypoints(bag):
     """--once --start --mavlink over TCP to a vehicle in ArduPilot's manner: the fence and
     the global-frame mission from the --origin-* given convert back to the plan (0.05 m)."""

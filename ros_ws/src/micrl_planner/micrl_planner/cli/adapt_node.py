@@ -150,7 +150,7 @@ class AdaptNode(Node):
 
     def publish_diagnostics(self) -> None:
         """One DiagnosticArray on /diagnostics (micrl_planner.cli.adapt_diagnostics)."""
-        now = time.monotonic()
+        now = self.clock_s()
         ages = [a for a in (s.heartbeat_age() for s in self.sinks) if a is not None]
         level, message, values = adapt_diagnostics.status(adapt_diagnostics.PlannerState(
             method=self.config.method, solver_calls=getattr(self.model, 'solver_calls', 0),
@@ -167,6 +167,11 @@ class AdaptNode(Node):
                                        message=message, hardware_id=self.get_name(),
                                        values=[KeyValue(key=k, value=v) for k, v in values])]
         self._diagnostics.publish(msg)
+
+    def clock_s(self) -> float:
+        """The node's clock in seconds: ROS time, so /clock under ``use_sim_time`` (the
+        re-planning period and the pose age run in the flight's time, not the wall's)."""
+        return self.get_clock().now().nanoseconds * 1e-9
 
     @property
     def failed(self) -> bool:
@@ -283,7 +288,7 @@ class AdaptNode(Node):
         if plan is None:
             plan = make_plan(self.model.policy, start, self.goal, cfg.n_headings,
                              cfg.tolerance, self.demo.layout)
-        self._last_plan_t, self._start = time.monotonic(), start
+        self._last_plan_t, self._start = self.clock_s(), start
         log = self.get_logger()
         text = (f'plan from {why} at ({start[0]:.2f}, {start[1]:.2f}): {len(plan.path) - 1} '
                 f'steps, {len(plan.waypoints)} waypoints, '
@@ -356,11 +361,11 @@ class AdaptNode(Node):
 
     def take_pose(self, pose: np.ndarray) -> None:
         """A pose (3,) in map to plan from; re-plans where ``replan_due``."""
-        self.pose, self._pose_t = pose, time.monotonic()
+        self.pose, self._pose_t = pose, self.clock_s()
         cfg = self.config
         if cfg.once or self.model is None or self._last_plan_t == -math.inf:
             return              # the first plan is first_start's (a pose waited for)
-        off = replan_due(pose, self.plan, self.goal, time.monotonic() - self._last_plan_t,
+        off = replan_due(pose, self.plan, self.goal, self.clock_s() - self._last_plan_t,
                          cfg.replan_rule())
         if off is not None:
             try:
