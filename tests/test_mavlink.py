@@ -57,7 +57,10 @@ class Autopilot(threading.Thread):
     'other-type' (every count answered by a stream of requests of the other mission type),
     'wrong-seq'
     (every read-back request answered with item 0), all without end; refuse_arm: arming
-    requests answered MAV_RESULT_TEMPORARILY_REJECTED first; ``commands``: the COMMAND_LONGs
+    requests answered MAV_RESULT_TEMPORARILY_REJECTED first; gps_origin: its EKF origin (lat,
+    lon, alt AMSL), answered to MAV_CMD_REQUEST_MESSAGE 49 as GPS_GLOBAL_ORIGIN, None for none
+    (then MAV_RESULT_FAILED); ``origin_sets``: the SET_GPS_GLOBAL_ORIGINs received, each
+    becoming its origin; ``commands``: the other COMMAND_LONGs
     received, as (command, param1, param2), each answered ACCEPTED; ``mode``: the custom mode
     set last.
     """
@@ -66,7 +69,9 @@ class Autopilot(threading.Thread):
                  not_ready_s: float = 0.0, drop_counts: int = 0,
                  ack: int = mv.MAV_MISSION_ACCEPTED, silent: bool = False,
                  deadline_s: float = 20.0, conn=None, use_int: bool | None = None,
-                 restarts: int = 0, hostile: str = '', refuse_arm: int = 0):
+                 restarts: int = 0, hostile: str = '', refuse_arm: int = 0,
+                 gps_origin: tuple[float, float, float] | None = (ORIGIN.lat, ORIGIN.lon,
+                                                                  ORIGIN.alt)):
         super().__init__(daemon=True)
         mavutil = _mavutil()
         self.conn = conn or mavutil.mavlink_connection(url, source_system=1,
@@ -76,6 +81,7 @@ class Autopilot(threading.Thread):
         self.drop_counts, self.ack, self.silent = drop_counts, ack, silent
         self.restarts, self.hostile, self.refuse_arm = restarts, hostile, refuse_arm
         self.commands: list[tuple[int, float, float]] = []
+        self.gps_origin, self.origin_sets = gps_origin, []
         self.mode = 0
         self.t0 = time.monotonic()
         self.deadline = self.t0 + deadline_s
@@ -155,6 +161,16 @@ class Autopilot(threading.Thread):
         elif kind == 'SET_POSITION_TARGET_LOCAL_NED':
             self.setpoints.append(msg)
             self.setpoint_times.append(time.monotonic())
+        elif kind == 'COMMAND_LONG' and msg.command == 512:       # MAV_CMD_REQUEST_MESSAGE
+            if int(msg.param1) == 49 and self.gps_origin is not None:
+                lat, lon, alt = self.gps_origin
+                mav.gps_global_origin_send(round(lat * 1e7), round(lon * 1e7), round(alt * 1e3))
+                mav.command_ack_send(msg.command, mv.MAV_RESULT_ACCEPTED)
+            else:
+                mav.command_ack_send(msg.command, 4)                  # MAV_RESULT_FAILED
+        elif kind == 'SET_GPS_GLOBAL_ORIGIN':
+            self.origin_sets.append(msg)
+            self.gps_origin = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         elif kind == 'COMMAND_LONG':
             result = mv.MAV_RESULT_ACCEPTED
             if msg.command == mv.MAV_CMD_COMPONENT_ARM_DISARM and self.refuse_arm > 0:

@@ -15,7 +15,7 @@ import pytest
 import rclpy
 from nav_msgs.msg import Path
 from rclpy.executors import SingleThreadedExecutor
-from test_mavlink import Autopilot, free_port, received_positions, run_with
+from test_mavlink import ORIGIN, Autopilot, free_port, received_positions, run_with
 
 from demo_recorder.bag import write_episode_bag
 from drone_sim.arena import Layout
@@ -199,6 +199,50 @@ def test_setpoint_sink_streams_holds_and_replans_without_a_gap(ros):
     starts = [k for k in range(held, len(sp)) if np.allclose(sp[k], others[0].path[0])]
     assert starts and np.allclose(sp[starts[0]:starts[0] + 5], others[0].path[:5], atol=1e-5)
     assert closing < 1.0 and len(ap.setpoints) - after <= 1 and not failed
+
+
+def test_setpoints_agree_with_missions_about_the_vehicle_s_ekf_origin(ros):
+    """A vehicle whose EKF origin lies 4 m south and 3 m west of the arena corner (its
+    GPS_GLOBAL_ORIGIN): a setpoint at the map origin is N 4, E 3 of it, where a mission item
+    at the map origin (the arena's GeoOrigin) is too; arena_* do not apply then."""
+    ekf_lat, ekf_lon, _ = geo.enu_to_geodetic([[-3.0, -4.0, 0.0]], ORIGIN)
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', deadline_s=DEADLINE,
+                   gps_origin=(float(ekf_lat[0]), float(ekf_lon[0]), ORIGIN.alt))
+
+    def run():
+        sink = SetpointSink(mavlink_config(port, mavlink_mode='setpoints', arena_north=9.0),
+                            ros.node)
+        sink.open()
+        sink.send(plan_along([[0.0, 0.0, 1.0], [0.0, 0.5, 1.0]]))
+        sink.wait()
+        sink.close()
+        return sink.failed
+    assert not run_with(ap, run)
+    first = ap.setpoints[0]
+    assert np.allclose([first.x, first.y, first.z], [4.0, 3.0, -1.0], atol=0.01)
+    assert not ap.origin_sets
+
+
+def test_a_vehicle_without_an_origin_is_given_the_arena_s(ros):
+    """No GPS_GLOBAL_ORIGIN (indoors): SET_GPS_GLOBAL_ORIGIN with the arena's GeoOrigin, and
+    the setpoints keep arena_north/east/down."""
+    port = free_port()
+    ap = Autopilot(f'udpin:127.0.0.1:{port}', deadline_s=DEADLINE, gps_origin=None)
+
+    def run():
+        sink = SetpointSink(mavlink_config(port, mavlink_mode='setpoints', arena_north=2.0,
+                                           arena_east=-1.0), ros.node)
+        sink.open()
+        sink.send(plan_along([[0.0, 0.0, 1.0], [0.0, 0.5, 1.0]]))
+        sink.wait()
+        sink.close()
+    run_with(ap, run)
+    (got,) = ap.origin_sets
+    assert (got.latitude, got.longitude, got.altitude) == (
+        round(ORIGIN.lat * 1e7), round(ORIGIN.lon * 1e7), round(ORIGIN.alt * 1e3))
+    first = ap.setpoints[0]
+    assert np.allclose([first.x, first.y, first.z], [2.0, -1.0, -1.0], atol=1e-5)
 
 
 class Recorder(PlanSink):

@@ -422,6 +422,58 @@ def test_setpoints_across_three_replans_leave_no_gap(sitl, bag):
         mon.close()
 
 
+def test_guided_setpoints_agree_with_the_mission_about_the_origin(sitl_in_arena):
+    """SITL's EKF origin is its home, START, not the arena corner: the SetpointStream reads it
+    (GPS_GLOBAL_ORIGIN) and the vehicle flies to the map points themselves, 1.5 m up the y
+    axis from START and back, where a LOCAL_NED stream about the arena corner would send it
+    2.5 m off. It lands back at START (the next test arms there)."""
+    from micrl_planner.vehicle.stream import SetpointStream
+
+    port, monitor_port = sitl_in_arena
+    mon = Monitor(monitor_port)
+    stream = SetpointStream(cfg(port, setpoint_rate_hz=10.0))
+    try:
+        mon.command(511, 32, 50_000)                  # LOCAL_POSITION_NED at 20 Hz
+        t_boot = time.monotonic()
+        while mon.position() is None:                 # its EKF has an origin and a position
+            if time.monotonic() - t_boot > DEADLINE:
+                pytest.fail(f'no LOCAL_POSITION_NED from SITL: {mon.texts[-5:]}')
+            mon.command(511, 32, 50_000)
+            time.sleep(0.5)
+        assert mon.command(176, 1, 4) == 0            # GUIDED
+        while mon.command(400, 1) != 0:               # arm
+            if time.monotonic() - t_boot > DEADLINE:
+                pytest.fail(f'SITL would not arm: {mon.texts[-5:]}')
+            time.sleep(0.5)
+        while mon.command(22, 0, 0, 0, 0, 0, 0, ARENA.altitude) != 0:    # take off at START
+            if time.monotonic() - t_boot > DEADLINE:
+                pytest.fail(f'SITL would not take off: {mon.texts[-5:]}')
+            mon.command(400, 1)                       # armed again if it disarmed meanwhile
+            time.sleep(0.5)
+        mon.wait_near(np.array([0.0, 0.0, -ARENA.altitude]), 0.3, 60.0, 'the take-off')
+        stream.start()
+        leg = np.column_stack([np.full(16, START[0]), START[1] + np.linspace(0.0, 1.5, 16),
+                               np.full(16, ARENA.altitude)])
+        stream.follow(leg)
+        # about home (START), map point p is NED map_to_ned(p − START), by construction
+        far = geo.map_to_ned(leg[-1:] - [*START, 0.0])[0]
+        took = mon.wait_near(far, 0.3, 30.0, 'the leg end, 1.5 m north of home')
+        stream.follow(leg[::-1])
+        mon.wait_near(np.array([0.0, 0.0, -ARENA.altitude]), 0.3, 30.0, 'back at START')
+        FIGURES['GUIDED about the EKF origin'] = (
+            f'{stream.origin_note}; leg end reached {took:.1f} s after its stream began')
+        # the corner's place about the EKF origin (SITL's first GPS fix at home: cm off)
+        assert np.allclose(stream.placement.offset, [-2.0, -1.5, 0.0], atol=0.15), \
+            stream.origin_note
+    finally:
+        stream.close()
+        mon.command(176, 1, 9)                        # LAND where it is (START)
+        deadline = time.monotonic() + 60.0
+        while not any('Disarming' in m for m in mon.texts) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        mon.close()
+
+
 def test_mission_flown_in_auto_from_take_off_to_landing(sitl_in_arena, bag):
     """`adapt --once --mavlink … -p mavlink_start:=true`: the fence (the free arena, the
     obstacle excluded) enabled, the mission (take-off, 1 m/s, the waypoints, land) flown in

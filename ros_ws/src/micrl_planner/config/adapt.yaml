@@ -36,6 +36,7 @@
     mavlink_start: false     # mission mode: arm and fly the mission once uploaded (AUTO)
     mavlink_rate_hz: 10.0    # setpoint rate; 10 Hz x 0.1 m steps = 1 m/s
     fence: true              # mission mode: upload the free arena as an inclusion fence
+    mavlink_set_origin: true # SET_GPS_GLOBAL_ORIGIN to the arena origin where the vehicle has none
     # -- geodetic origin: the arena's lower-left floor corner on Earth (WGS-84)
     origin_lat: 47.3977      # degrees north (default: ArduPilot SITL's home)
     origin_lon: 8.5456       # degrees east
@@ -46,8 +47,9 @@
     px4_pose: odometry       # odometry (VehicleOdometry) | local_position (VehicleLocalPosition)
     px4_offboard: false      # switch PX4 to offboard and arm it once the setpoints stream
     px4_rate_hz: 10.0        # setpoint rate, over 2 Hz (PX4's offboard loss); x 0.1 m = 1 m/s
-    # -- the arena in the vehicle's local NED frame (PX4, MAVLink LOCAL_NED setpoints), with
-    #    origin_yaw: the arena corner about the vehicle's EKF origin, in metres
+    # -- the arena in the vehicle's local NED frame, with origin_yaw: the arena corner about
+    #    the vehicle's EKF origin, in metres (PX4 over uXRCE-DDS; MAVLink LOCAL_NED setpoints
+    #    only where the vehicle reports no GPS_GLOBAL_ORIGIN, which places it otherwise)
     arena_north: 0.0
     arena_east: 0.0
     arena_down: 0.0

@@ -40,10 +40,11 @@ class AdaptConfig:
     the walls (``methods.plan_margin``), −1 for the method's validated one; mavlink_timeout_s /
     mavlink_exchange_s / mavlink_rate_hz: 0 for MavlinkConfig's defaults; mavlink_takeoff,
     mavlink_speed, mavlink_end, mavlink_start: MavlinkConfig's takeoff, mission_speed,
-    mission_end and start; px4, px4_pose, px4_offboard, px4_rate_hz: PX4 over uXRCE-DDS
-    (Px4Config's pose, offboard, rate_hz); arena_north / arena_east / arena_down: the arena
-    corner in the vehicle's local NED frame about its EKF origin (LocalPlacement, with
-    origin_yaw), for PX4's poses and setpoints and MAVLink's LOCAL_NED setpoints.
+    mission_end and start; mavlink_set_origin: MavlinkConfig's set_origin; px4, px4_pose,
+    px4_offboard, px4_rate_hz: PX4 over uXRCE-DDS (Px4Config's pose, offboard, rate_hz);
+    arena_north / arena_east / arena_down: the arena corner in the vehicle's local NED frame
+    about its EKF origin (LocalPlacement, with origin_yaw), for PX4's poses and setpoints and
+    for MAVLink's LOCAL_NED setpoints where the vehicle reports no GPS_GLOBAL_ORIGIN.
     """
 
     bag: str = ''
@@ -65,6 +66,7 @@ class AdaptConfig:
     mavlink_end: str = MavlinkConfig.mission_end
     mavlink_start: bool = MavlinkConfig.start
     mavlink_rate_hz: float = MavlinkConfig.setpoint_rate_hz
+    mavlink_set_origin: bool = MavlinkConfig.set_origin
     px4: bool = False
     px4_pose: str = Px4Config.pose                   # the defaults are Px4Config's
     px4_offboard: bool = Px4Config.offboard
@@ -165,7 +167,8 @@ class AdaptConfig:
             takeoff=self.mavlink_takeoff, mission_speed=self.mavlink_speed,
             mission_end=self.mavlink_end, start=self.mavlink_start,
             setpoint_rate_hz=self.mavlink_rate_hz or MavlinkConfig.setpoint_rate_hz,
-            local_offset=(self.arena_north, self.arena_east, self.arena_down))
+            local_offset=(self.arena_north, self.arena_east, self.arena_down),
+            set_origin=self.mavlink_set_origin)
 
 
 #: The closed range of each numeric parameter that has one: its ROS parameter descriptor's
@@ -217,6 +220,8 @@ TUNABLES = {
     'mavlink_end': 'mission mode: land, rtl, loiter or none after the last waypoint',
     'mavlink_start': 'mission mode: arm and fly the mission once uploaded',
     'mavlink_rate_hz': 'setpoint rate (Hz)',
+    'mavlink_set_origin': 'send the arena origin (SET_GPS_GLOBAL_ORIGIN) to an autopilot '
+                          'that reports no GPS_GLOBAL_ORIGIN',
     'px4_pose': f'--px4: the pose from {" or ".join(POSE_SOURCES)} (VehicleOdometry or '
                 'VehicleLocalPosition)',
     'px4_rate_hz': '--px4: setpoint rate (Hz), over 2',
@@ -358,7 +363,8 @@ replan_period_s ({_C.replan_period_s:g} s)  linger_s ({_C.linger_s:g} s)
 mavlink_exchange_s ({_C.mavlink_exchange_s:g} s)
   mavlink_takeoff (true)  mavlink_speed ({_C.mavlink_speed:g} m/s)  mavlink_end \
 ({_C.mavlink_end}: land, rtl, loiter or none)  mavlink_start (false)
-  mavlink_rate_hz ({_C.mavlink_rate_hz:g} Hz)  n_headings ({_C.n_headings})
+  mavlink_rate_hz ({_C.mavlink_rate_hz:g} Hz)  mavlink_set_origin (true)  \
+n_headings ({_C.n_headings})
   px4_pose ({_C.px4_pose}: odometry or local_position)  px4_rate_hz ({_C.px4_rate_hz:g} Hz)
   arena_north, arena_east, arena_down (0 m: the EKF origin is the arena corner)
 Set them with --ros-args -p NAME:=VALUE or --params-file (the shipped

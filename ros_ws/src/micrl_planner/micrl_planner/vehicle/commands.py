@@ -1,10 +1,21 @@
 """Commands to a MAVLink autopilot (COMMAND_LONG → COMMAND_ACK) on a link past its HEARTBEAT:
-enable the fence, and fly the uploaded mission.
+enable the fence, fly the uploaded mission, and agree on the origin.
 
     enable_fence(link)     MAV_CMD_DO_FENCE_ENABLE 1
     start_mission(link)    arm, then the mission: ArduPilot GUIDED → arm → AUTO →
                            MAV_CMD_MISSION_START; PX4 arm → MAV_CMD_MISSION_START (it switches
                            to its mission mode itself)
+    global_origin(link)    the vehicle's EKF origin (GPS_GLOBAL_ORIGIN), or None
+    agree_origin(link)     (the arena corner's NED about that origin, or None; what was done):
+                           where the vehicle has no origin, SET_GPS_GLOBAL_ORIGIN to the arena's
+
+The origin: missions are global (the arena's GeoOrigin) and LOCAL_NED setpoints are about the
+vehicle's EKF origin, so the two agree only where the arena corner's place about that origin
+is known. ``agree_origin`` asks for GPS_GLOBAL_ORIGIN (MAV_CMD_REQUEST_MESSAGE 49, again every
+``item_timeout_s`` for ``origin_timeout_s``) and, where one comes, gives the arena corner in
+its local NED (geodesy of micrl_planner.vehicle.geo, eq. M2); where none comes (indoors, no
+GPS) and ``set_origin``, it sends SET_GPS_GLOBAL_ORIGIN with the arena's GeoOrigin so that a
+global mission and fence have a place, and the setpoints keep ``local_offset``.
 
 Each command is sent again every ``item_timeout_s`` until its COMMAND_ACK (IN_PROGRESS is
 waited out), for at most ``exchange_timeout_s``; a result other than ACCEPTED is MavlinkError
@@ -18,6 +29,9 @@ from __future__ import annotations
 import logging
 import time
 
+import numpy as np
+
+from micrl_planner.vehicle.geo import GeoOrigin, geodetic_to_enu
 from micrl_planner.vehicle.mavlink import (
     MAV_AUTOPILOT_ARDUPILOTMEGA,
     MAV_CMD_COMPONENT_ARM_DISARM,
@@ -33,6 +47,9 @@ from micrl_planner.vehicle.mavlink import (
 
 log = logging.getLogger(__name__)
 
+#: MAV_CMD_REQUEST_MESSAGE and the message id it asks for here (GPS_GLOBAL_ORIGIN).
+MAV_CMD_REQUEST_MESSAGE = 512
+GPS_GLOBAL_ORIGIN_ID = 49
 #: ArduCopter's custom modes (its HEARTBEAT custom_mode).
 ARDUCOPTER_AUTO = 3
 ARDUCOPTER_GUIDED = 4
@@ -106,3 +123,43 @@ def start_mission(link: Link) -> None:
         _accepted(link, MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUCOPTER_AUTO)
     _accepted(link, MAV_CMD_MISSION_START, 0, 0)
     log.info('%s: armed after %.1f s; mission started', link.config.url, took)
+
+
+def global_origin(link: Link) -> GeoOrigin | None:
+    """The vehicle's EKF origin as a GeoOrigin (lat, lon, alt AMSL; yaw 0) from its
+    GPS_GLOBAL_ORIGIN, asked for until ``origin_timeout_s``; None where none comes."""
+    cfg = link.config
+    end = time.monotonic() + cfg.origin_timeout_s
+    while (left := end - time.monotonic()) > 0:
+        link.conn.mav.command_long_send(link.target_system, link.target_component,
+                                        MAV_CMD_REQUEST_MESSAGE, 0, GPS_GLOBAL_ORIGIN_ID,
+                                        0, 0, 0, 0, 0, 0)
+        msg = link.recv(('GPS_GLOBAL_ORIGIN',), min(left, cfg.item_timeout_s))
+        if msg is not None:
+            return GeoOrigin(lat=msg.latitude * 1e-7, lon=msg.longitude * 1e-7,
+                             alt=msg.altitude * 1e-3)
+    return None
+
+
+def set_global_origin(link: Link, origin: GeoOrigin) -> None:
+    """SET_GPS_GLOBAL_ORIGIN to ``origin`` (lat, lon, alt AMSL)."""
+    link.conn.mav.set_gps_global_origin_send(
+        link.target_system, round(origin.lat * 1e7), round(origin.lon * 1e7),
+        round(origin.alt * 1e3), int(time.time() * 1e6))
+
+
+def agree_origin(link: Link) -> tuple[np.ndarray | None, str]:
+    """(the arena corner's (north, east, down) about the vehicle's EKF origin, or None where
+    the vehicle reports none; what was found or done, for the log): module docstring."""
+    cfg = link.config
+    ekf = global_origin(link)
+    if ekf is not None:
+        arena = cfg.origin
+        e, n, u = geodetic_to_enu([arena.lat], [arena.lon], [arena.alt], ekf)[0]
+        return (np.array([n, e, -u]), f'its EKF origin ({ekf.lat:.7f}, {ekf.lon:.7f}, '
+                f'{ekf.alt:.2f} m) puts the arena corner at N {n:.2f}, E {e:.2f}, D {-u:.2f} m')
+    if cfg.set_origin:
+        set_global_origin(link, cfg.origin)
+        return None, ('it has no EKF origin: set it to the arena corner '
+                      f'({cfg.origin.lat:.7f}, {cfg.origin.lon:.7f}, {cfg.origin.alt:.2f} m)')
+    return None, 'it has no EKF origin (not set: set_origin is off)'

@@ -105,7 +105,9 @@ class MavlinkConfig:
     for the autopilot to accept the arming; acceptance_radius:
     MAV_CMD_NAV_WAYPOINT param2 (m); setpoint_rate_hz: setpoint stream rate; local_offset:
     the arena corner's (north, east, down) about the autopilot's EKF origin, where LOCAL_NED
-    setpoints are (``placement``); source_system /
+    setpoints are (``placement``), where the vehicle reports no GPS_GLOBAL_ORIGIN within
+    origin_timeout_s (micrl_planner.vehicle.commands.agree_origin); set_origin: send the
+    arena's origin to a vehicle that has none; source_system /
     source_component: our MAVLink ids (255 / 190 = a GCS).
     """
 
@@ -126,6 +128,8 @@ class MavlinkConfig:
     acceptance_radius: float = 0.1
     setpoint_rate_hz: float = 10.0
     local_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    origin_timeout_s: float = 2.0
+    set_origin: bool = True
     source_system: int = 255
     source_component: int = 190
 
@@ -134,6 +138,7 @@ class MavlinkConfig:
         if not isinstance(self.origin, GeoOrigin):
             raise MavlinkError(f'{self.url}: origin must be a GeoOrigin')
         for name in ('heartbeat_timeout_s', 'item_timeout_s', 'setpoint_rate_hz',
+                     'origin_timeout_s',
                      'storage_retry_s', 'exchange_timeout_s', 'arm_timeout_s'):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):

@@ -20,8 +20,8 @@ Kinds:
   global-frame mission from the configured geodetic origin (take-off, speed, the waypoints,
   the end action), after the free arena as an inclusion fence with the known obstacle as an
   exclusion zone, enabled (micrl_planner.vehicle.mission.upload_mission); with
-  ``mavlink_start`` the autopilot is armed and flies it; ``open`` probes for the autopilot's
-  HEARTBEAT.
+  ``mavlink_start`` the autopilot is armed and flies it; ``open`` waits for the autopilot's
+  HEARTBEAT and agrees on the origin (micrl_planner.vehicle.commands.agree_origin).
 - SetpointSink (``--mavlink``, mode 'setpoints'): the 0.1 m path streamed as setpoints at
   ``mavlink_rate_hz`` on one link kept open from ``open`` to ``close``
   (micrl_planner.vehicle.stream.SetpointStream): a new plan takes over at the next tick, the
@@ -41,6 +41,7 @@ from drone_sim.ros_msgs import pose_msg
 from micrl_planner.planning.plan import Plan
 from micrl_planner.vehicle import mavlink as mv
 from micrl_planner.vehicle import mission as ms
+from micrl_planner.vehicle.commands import agree_origin
 from micrl_planner.vehicle.stream import SetpointStream
 
 LATCHED = latched_qos()
@@ -134,11 +135,14 @@ class MavlinkSink(PlanSink):
         self.mavlink = config.mavlink_config()
 
     def open(self) -> None:
+        """The autopilot's HEARTBEAT, and its origin agreed (vehicle.commands.agree_origin)."""
         try:
-            system, component = mv.probe(self.mavlink)
+            with mv.Link(self.mavlink) as link:
+                system, component = link.wait_heartbeat()
+                _, origin = agree_origin(link)
         except mv.MavlinkError as err:
             raise SinkError(str(err)) from None
-        self.log.info(f'{self.mavlink.url}: autopilot {system}/{component} is up')
+        self.log.info(f'{self.mavlink.url}: autopilot {system}/{component} is up; {origin}')
 
 
 class MissionSink(MavlinkSink):
@@ -215,8 +219,8 @@ class SetpointSink(StreamSink, MavlinkSink):
             raise SinkError(str(err)) from None
         self.target = self.mavlink.url
         system, component = stream.target
-        self.log.info(f'{self.mavlink.url}: autopilot {system}/{component} is up; streaming '
-                      'setpoints')
+        self.log.info(f'{self.mavlink.url}: autopilot {system}/{component} is up; '
+                      f'{stream.origin_note}; streaming setpoints')
         return stream
 
     def heartbeat_age(self) -> float | None:

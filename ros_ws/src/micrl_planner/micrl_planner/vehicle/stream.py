@@ -4,7 +4,8 @@ tick. ``PathStream`` is the schedule; its subclasses send each point: ``Setpoint
 MAVLink on one persistent link, micrl_planner.vehicle.px4.Px4Stream as PX4 offboard topics.
 
     stream = SetpointStream(config)     # micrl_planner.vehicle.mavlink.MavlinkConfig
-    stream.start()                      # the link and its HEARTBEAT (MavlinkError), the thread
+    stream.start()                      # the link, its HEARTBEAT and origin (MavlinkError), the
+                                        # thread
     stream.follow(points)               # (N, 3) in map; replaces the current path at once
     stream.wait_path(timeout)           # until the current path's last point has been sent
     stream.close()                      # stops the thread, closes the link
@@ -12,7 +13,9 @@ MAVLink on one persistent link, micrl_planner.vehicle.px4.Px4Stream as PX4 offbo
 PX4 leaves offboard when setpoints stop for COM_OF_LOSS_T and ArduPilot's GUIDED holds the
 last one: a re-plan must not open a new link (and wait for a HEARTBEAT) or leave a gap, and
 the end of a path must not end the stream. Points are sent in the vehicle's local NED
-(micrl_planner.vehicle.geo.LocalPlacement.to_ned), each with the NED yaw of its path's
+(micrl_planner.vehicle.geo.LocalPlacement.to_ned; for MAVLink, the arena corner's place about
+the vehicle's EKF origin is read from it where it reports one:
+micrl_planner.vehicle.commands.agree_origin), each with the NED yaw of its path's
 direction there (the last point keeps the one before; a path of one point: NaN). MAVLink
 setpoints are position only (POSITION_ONLY_MASK) in MAV_FRAME_LOCAL_NED; time_boot_ms counts
 from ``start``. ``error``: the error that ended the stream (a lost link), or None; ``times``:
@@ -28,6 +31,7 @@ import time
 
 import numpy as np
 
+from micrl_planner.vehicle.commands import agree_origin
 from micrl_planner.vehicle.geo import LocalPlacement
 from micrl_planner.vehicle.mavlink import Link, MavlinkConfig, MavlinkError, send_setpoint
 
@@ -135,15 +139,19 @@ class SetpointStream(PathStream):
         self.config = config
         self._link: Link | None = None
         self._last_heartbeat: float | None = None
+        self.origin_note = ''
 
     def start(self) -> None:
         """Open the link and wait for the autopilot's HEARTBEAT (MavlinkError), then stream."""
         link = Link(self.config)
         try:
             link.wait_heartbeat()
+            offset, self.origin_note = agree_origin(link)
         except BaseException:
             link.close()
             raise
+        if offset is not None:
+            self.placement = LocalPlacement(*offset, yaw=self.config.origin.yaw)
         self._link = link
         self._last_heartbeat = time.monotonic()
         self.start_thread()
