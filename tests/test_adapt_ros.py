@@ -593,7 +593,8 @@ def test_diagnostics_report_a_dead_autopilot_link_within_its_timeout(bag):
 
 def test_the_learned_cost_is_a_latched_occupancy_grid_of_the_lattice(bag):
     """planner/cost_map: nav_msgs/OccupancyGrid in map, the policy lattice's cells and
-    resolution, 0…100; the cells in the bag's obstacle cost more than the free ones."""
+    resolution, 0…100; the cells in the bag's obstacle cost more than the free ones.
+    planner/reward_map: the same lattice, 0…100, the goal's cells more rewarded on average."""
     from nav_msgs.msg import OccupancyGrid
 
     from micrl_planner.cli.adapt_config import AdaptConfig
@@ -602,11 +603,15 @@ def test_the_learned_cost_is_a_latched_occupancy_grid_of_the_lattice(bag):
 
     listener = Listener()
     grids: list = []
+    rewards: list = []
     listener.node.create_subscription(OccupancyGrid, '/planner/cost_map', grids.append,
+                                      LATCHED)
+    listener.node.create_subscription(OccupancyGrid, '/planner/reward_map', rewards.append,
                                       LATCHED)
     adapt = Proc(adapt_cmd(bag, '--once', '--start', '3.5,1.0'))
     try:
-        listener.spin_until(lambda: grids, DEADLINE, '/planner/cost_map', [adapt])
+        listener.spin_until(lambda: grids and rewards, DEADLINE, 'the cost and reward maps',
+                            [adapt])
         assert adapt.p.wait(timeout=DEADLINE) == 0, adapt.output
     finally:
         listener.close()
@@ -624,6 +629,13 @@ def test_the_learned_cost_is_a_latched_occupancy_grid_of_the_lattice(bag):
     inside = np.outer((ys > y0) & (ys < y1), (xs > x0) & (xs < x1))
     far = np.outer(ys > y1 + 2.0, np.ones_like(xs, dtype=bool))
     assert data[inside].mean() > data[far].mean() + 20
+    r = rewards[0]
+    assert r.header.frame_id == 'map' and (r.info.height, r.info.width) == lat.shape
+    reward = np.array(r.data, dtype=int).reshape(lat.shape)
+    assert reward.max() == 100 and reward[reward >= 0].min() == 0
+    gx0, gx1, gy0, gy1 = demo.layout.goal_box()
+    goal = np.outer((ys > gy0) & (ys < gy1), (xs > gx0) & (xs < gx1))
+    assert reward[goal].mean() > reward[~goal & (reward >= 0)].mean() + 10
 
 
 def test_the_replan_service_plans_and_sends_now(bag):

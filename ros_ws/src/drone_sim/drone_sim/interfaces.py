@@ -15,6 +15,7 @@ built as rclpy profiles on first use (``latched_qos``, ``stream_qos``, ``sensor_
     /tf             tf2_msgs/TFMessage          map → base_link, or map → odom → base_link
                                                 (sim odom_frame; make builds tf2_msgs)
     planner/dense_path  nav_msgs/Path           the plan's 0.1 m path (latched)
+    planner/cost_map, planner/reward_map  nav_msgs/OccupancyGrid  the adapted model (latched)
     compute_path_to_pose  nav2_msgs/action/ComputePathToPose   plan to a pose (adapt)
     fmu/out/vehicle_odometry, fmu/out/vehicle_local_position   PX4's pose (→ adapt --px4)
     fmu/in/trajectory_setpoint, fmu/in/offboard_control_mode, fmu/in/vehicle_command
@@ -48,7 +49,8 @@ import dataclasses
 from drone_sim.arena import DEFAULT_N_HEADINGS, SUPPORTED_N_HEADINGS
 
 __all__ = ['POSE_TOPIC', 'ODOM_TOPIC', 'HEADING_TOPIC', 'EVENT_TOPIC', 'MARKERS_TOPIC',
-           'PATH_TOPIC', 'DENSE_PATH_TOPIC', 'COST_MAP_TOPIC', 'PLAN_ACTION',
+           'PATH_TOPIC', 'DENSE_PATH_TOPIC', 'COST_MAP_TOPIC', 'REWARD_MAP_TOPIC',
+           'PLAN_ACTION',
            'PX4_ODOMETRY_TOPIC', 'PX4_LOCAL_POSITION_TOPIC', 'PX4_SETPOINT_TOPIC',
            'PX4_OFFBOARD_MODE_TOPIC', 'PX4_COMMAND_TOPIC', 'DEMONSTRATION_TOPIC', 'TF_TOPIC',
            'DIAGNOSTICS_TOPIC', 'FRAME', 'ODOM_FRAME',
@@ -75,6 +77,8 @@ PX4_SETPOINT_TOPIC = 'fmu/in/trajectory_setpoint'
 PX4_OFFBOARD_MODE_TOPIC = 'fmu/in/offboard_control_mode'
 PX4_COMMAND_TOPIC = 'fmu/in/vehicle_command'
 COST_MAP_TOPIC = 'planner/cost_map'
+#: nav_msgs/OccupancyGrid: the adapted reward over the lattice, 0 (least) … 100 (most)
+REWARD_MAP_TOPIC = 'planner/reward_map'
 #: nav_msgs/Path: a new demonstration for a running `adapt` (poses in map, in time order)
 DEMONSTRATION_TOPIC = 'planner/demonstration'
 #: absolute: one transform tree for all vehicles (their frames are prefixed instead)

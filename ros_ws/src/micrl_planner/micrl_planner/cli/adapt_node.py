@@ -14,10 +14,11 @@ option given on the command line wins over a params file or ``-p``, and the para
 it. All parameters are then read-only but adapt_config.LIVE (the re-planning rule), which a
 set changes at once (adapt_config.live_update). Every plan is logged and handed to the plan
 sinks (micrl_planner.vehicle.sinks) in order: /planner/path, then MAVLink or PX4 when asked.
-``failed`` is true once a sink could not deliver a plan. Besides: the adapted cost on
-planner/cost_map (a latched OccupancyGrid), the status on /diagnostics once a second
-(micrl_planner.cli.adapt_diagnostics), the service ~/replan (std_srvs/Trigger) and the action
-compute_path_to_pose (nav2_msgs ComputePathToPose: micrl_planner.cli.adapt_action).
+``failed`` is true once a sink could not deliver a plan. Besides: the adapted cost and
+reward on planner/cost_map and planner/reward_map (latched OccupancyGrids), the status on
+/diagnostics once a second (micrl_planner.cli.adapt_diagnostics), the service ~/replan
+(std_srvs/Trigger) and the action compute_path_to_pose (nav2_msgs ComputePathToPose:
+micrl_planner.cli.adapt_action).
 
 Anytime: with ``first_budget`` (not with ``once``) the first plan is sent after that many
 solver calls and the adaptation then goes on to ``budget`` (``methods.adapt_anytime``), one
@@ -57,6 +58,7 @@ from drone_sim.interfaces import (
     FRAME,
     MARKERS_TOPIC,
     POSE_TOPIC,
+    REWARD_MAP_TOPIC,
     absolute,
     frame_problem,
     latched_qos,
@@ -76,6 +78,7 @@ from micrl_planner.planning.plan import (
     make_plan,
     occupancy,
     replan_due,
+    reward_grid,
 )
 from micrl_planner.vehicle.sinks import SINKS, make_sinks
 
@@ -112,6 +115,7 @@ class AdaptNode(Node):
         self._verdict = 'none'
         self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self._cost_map = self.create_publisher(OccupancyGrid, COST_MAP_TOPIC, latched_qos())
+        self._reward_map = self.create_publisher(OccupancyGrid, REWARD_MAP_TOPIC, latched_qos())
         self.create_service(Trigger, '~/replan', self.on_replan)
         demo_sub = self.create_subscription(Path, DEMONSTRATION_TOPIC, self.on_demonstration, 1)
         self._demo_topic = demo_sub.topic_name
@@ -134,19 +138,22 @@ class AdaptNode(Node):
         return SetParametersResult(successful=True)
 
     def publish_cost_map(self) -> None:
-        """The adapted cost over the policy's lattice as a latched nav_msgs/OccupancyGrid in
-        map (``planning.plan.occupancy``: 100 is the map's largest learned cost)."""
+        """The adapted cost and reward over the policy's lattice as latched
+        nav_msgs/OccupancyGrids in map (``planning.plan.occupancy``: 100 is the map's largest
+        learned cost; ``reward_grid``: 0 … 100 its least … most reward)."""
         lat = self.model.model.lattice
         x0, _, y0, _ = self.model.map_extent()
-        msg = OccupancyGrid()
-        msg.header.frame_id = FRAME
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.info.resolution = float(lat.resolution)
-        msg.info.height, msg.info.width = (int(n) for n in lat.shape)
-        msg.info.origin.position.x, msg.info.origin.position.y = float(x0), float(y0)
-        msg.info.origin.orientation.w = 1.0
-        msg.data = occupancy(self.model.cost_map('max')).tolist()
-        self._cost_map.publish(msg)
+        for pub, data in ((self._cost_map, occupancy(self.model.cost_map('max'))),
+                          (self._reward_map, reward_grid(self.model.reward_map('max')))):
+            msg = OccupancyGrid()
+            msg.header.frame_id = FRAME
+            msg.header.stamp = self.get_clock().now().to_msg()
+            msg.info.resolution = float(lat.resolution)
+            msg.info.height, msg.info.width = (int(n) for n in lat.shape)
+            msg.info.origin.position.x, msg.info.origin.position.y = float(x0), float(y0)
+            msg.info.origin.orientation.w = 1.0
+            msg.data = data.tolist()
+            pub.publish(msg)
 
     def publish_diagnostics(self) -> None:
         """One DiagnosticArray on /diagnostics (micrl_planner.cli.adapt_diagnostics)."""

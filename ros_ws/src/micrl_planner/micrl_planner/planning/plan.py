@@ -5,6 +5,7 @@
                                          the markerless rule of drone_sim.episode.goal_box_of)
     replan_due(pose, plan, goal, ...)    the re-plan rule of the node and of the closed loop
     check_start / check_clear_of         a start the hull fits at, clear of a known obstacle
+    occupancy / reward_grid              a learned cost / reward map as OccupancyGrid data
 
 Pure functions and frozen dataclasses: no ROS, no I/O. docs/design.md ("The plan") says
 how a plan is made and refused.
@@ -178,3 +179,14 @@ def occupancy(cost: np.ndarray) -> np.ndarray:
                       100.0)
     return np.round(scaled).astype(np.int8).ravel()
 
+
+
+def reward_grid(reward: np.ndarray) -> np.ndarray:
+    """A learned reward map (ny, nx) (NaN where every move is blocked) as OccupancyGrid data:
+    int8 (ny · nx,), row-major from the lower-left cell, 0 for the map's least reward, 100 for
+    its most, −1 (unknown) for blocked cells."""
+    r = np.asarray(reward, dtype=float)
+    ok = np.isfinite(r)
+    lo, hi = (np.min(r[ok]), np.max(r[ok])) if ok.any() else (0.0, 0.0)
+    scaled = np.where(ok, 100.0 * (r - lo) / (hi - lo) if hi > lo else 0.0, -1.0)
+    return np.round(scaled).astype(np.int8).ravel()
