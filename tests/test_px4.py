@@ -262,3 +262,32 @@ def test_a_nav2_client_gets_a_path_inside_the_goal_region_and_error_codes_outsid
         assert (res.error_code, text in res.error_msg) == (code, True), (what, res.error_msg)
         assert not res.path.poses, what
     assert x0 < LAYOUT.goal[0] < x1 and y0 < LAYOUT.goal[1] < y1
+
+
+@pytest.mark.ros
+def test_a_mavros_local_pose_is_placed_through_the_arena_placement(bag):  # noqa: F811
+    """MAVROS's local_position/pose is ENU about the EKF origin: with local_frame naming its
+    frame, adapt plans from the pose placed into map, not from the raw numbers."""
+    from geometry_msgs.msg import PoseStamped
+    from test_adapt_ros import Listener, path_points
+
+    listener = Listener()      # in a namespace of its own: the module's adapt runs beside it
+    paths: list[Path] = []
+    listener.node.create_subscription(Path, '/mavros/planner/path', paths.append, LATCHED)
+    pub = listener.node.create_publisher(PoseStamped, '/mavros/drone/pose', PX4_OUT)
+    n, e, d = PLACEMENT.to_ned([[*START, ARENA.altitude]])[0]
+    local = pose_msg(e, n, -d, 0)              # the same point as ENU about the EKF origin
+    local.header.frame_id = 'local_enu'
+    adapt = Proc(adapt_cmd(bag, *PLACEMENT_ARGS, '-p', 'local_frame:=local_enu',
+                           '-p', 'pose_timeout_s:=30.0', '-r', '__ns:=/mavros'))
+
+    def planned():
+        pub.publish(local)
+        return paths
+    try:
+        listener.spin_until(planned, DEADLINE, '/mavros/planner/path', [adapt])
+    finally:
+        listener.close()
+        adapt.kill()
+    assert np.allclose(path_points(paths[-1])[0, :2], START, atol=1e-4), adapt.output
+    assert 'plan from /mavros/drone/pose at (3.50, 1.00)' in adapt.output

@@ -53,3 +53,4 @@
     arena_north: 0.0
     arena_east: 0.0
     arena_down: 0.0
+    local_frame: ''          # frame_id of poses in that local frame, as ENU (MAVROS's); '' = none

@@ -44,7 +44,9 @@ class AdaptConfig:
     px4_offboard, px4_rate_hz: PX4 over uXRCE-DDS (Px4Config's pose, offboard, rate_hz);
     arena_north / arena_east / arena_down: the arena corner in the vehicle's local NED frame
     about its EKF origin (LocalPlacement, with origin_yaw), for PX4's poses and setpoints and
-    for MAVLink's LOCAL_NED setpoints where the vehicle reports no GPS_GLOBAL_ORIGIN.
+    for MAVLink's LOCAL_NED setpoints where the vehicle reports no GPS_GLOBAL_ORIGIN;
+    local_frame: the frame_id of poses in the vehicle's local ENU about the same origin
+    (MAVROS's local position), placed through it; '' for none.
     """
 
     bag: str = ''
@@ -74,6 +76,7 @@ class AdaptConfig:
     arena_north: float = LocalPlacement.north        # the defaults are LocalPlacement's
     arena_east: float = LocalPlacement.east
     arena_down: float = LocalPlacement.down
+    local_frame: str = ''
     once: bool = False
     pose_timeout_s: float = 2.0
     replan_distance: float = ReplanRule.distance     # the defaults are ReplanRule's
@@ -229,6 +232,8 @@ TUNABLES = {
                    'setpoints, MAVLink LOCAL_NED setpoints)',
     'arena_east': "the arena corner's east (m) about the vehicle's EKF origin",
     'arena_down': "the arena corner's down (m) about the vehicle's EKF origin",
+    'local_frame': "frame_id of poses in the vehicle's local ENU about its EKF origin "
+                   "(MAVROS's local_position/pose), placed by arena_* and origin_yaw; '' none",
     'n_headings': 'heading set of the lattice: 8 or 16',
 }
 
@@ -367,6 +372,7 @@ mavlink_exchange_s ({_C.mavlink_exchange_s:g} s)
 n_headings ({_C.n_headings})
   px4_pose ({_C.px4_pose}: odometry or local_position)  px4_rate_hz ({_C.px4_rate_hz:g} Hz)
   arena_north, arena_east, arena_down (0 m: the EKF origin is the arena corner)
+  local_frame ('': none; poses in it are the vehicle's local ENU, placed as above)
 Set them with --ros-args -p NAME:=VALUE or --params-file (the shipped
 share/micrl_planner/config/adapt.yaml lists them all); an option given on the command
 line wins over the same parameter.

@@ -31,7 +31,8 @@ The pose subscription (drone_sim.interfaces.POSE_TOPIC, relative: /uav1/drone/po
 ``-r __ns:=/uav1``; logs name the resolved topic) is best effort (interfaces.sensor_qos), so
 it matches a best-effort publisher (MAVROS, the uXRCE-DDS bridge, a mocap driver) as well as
 the sim's reliable one. A pose whose header.frame_id is not ``map`` (empty included), or
-that is NaN, is ignored with a warning at most once a second: never planned from. With
+that is NaN, is ignored with a warning at most once a second: never planned from; but a pose
+in ``local_frame`` is the vehicle's local ENU, placed through the arena's placement. With
 ``px4`` the pose comes from PX4 instead (micrl_planner.vehicle.px4: fmu/out/vehicle_odometry
 or vehicle_local_position, through the arena's placement), refused the same way.
 """
@@ -353,7 +354,8 @@ class AdaptNode(Node):
         self.schedule_refinement()
 
     def on_pose(self, msg) -> None:
-        wrong_frame = frame_problem(msg.header.frame_id)
+        local = bool(self.config.local_frame) and msg.header.frame_id == self.config.local_frame
+        wrong_frame = None if local else frame_problem(msg.header.frame_id)
         if wrong_frame is not None:
             self.get_logger().warning(f'ignoring a {self.pose_topic} pose: {wrong_frame}',
                                       throttle_duration_sec=1.0)
@@ -364,7 +366,7 @@ class AdaptNode(Node):
             self.get_logger().warning(f'ignoring a NaN {self.pose_topic}',
                                       throttle_duration_sec=1.0)
             return
-        self.take_pose(pose)
+        self.take_pose(self.config.placement().from_enu(pose)[0] if local else pose)
 
     def take_pose(self, pose: np.ndarray) -> None:
         """A pose (3,) in map to plan from; re-plans where ``replan_due``."""

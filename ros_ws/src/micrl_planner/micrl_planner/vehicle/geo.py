@@ -85,6 +85,12 @@ class LocalPlacement:
         """The vehicle's local NED (K, 3) → map (K, 3), the inverse of eq. M3."""
         return ned_to_map(np.asarray(ned, dtype=float).reshape(-1, 3) - self.offset, self.yaw)
 
+    def from_enu(self, enu) -> np.ndarray:
+        """The vehicle's local ENU (K, 3) about the same origin (MAVROS's local position) →
+        map (K, 3)."""
+        e = np.asarray(enu, dtype=float).reshape(-1, 3)
+        return self.from_ned(np.stack([e[:, 1], e[:, 0], -e[:, 2]], axis=1))
+
     def yaw_ned(self, heading) -> np.ndarray:
         """A heading in map (rad, counter-clockwise from x) as a NED yaw (rad, clockwise from
         north, in [−π, π))."""
