@@ -116,3 +116,61 @@ def test_adapt_sim_shuts_down_when_adapt_exits_and_reads_adapt_yaml():
     assert [ast.unparse(c.func) for c in _calls(kw['on_exit'], 'Shutdown')] == ['Shutdown']
     assert "'micrl_planner'), 'config'" in text and "'adapt.yaml'" in text
     assert (ROOT / 'ros_ws/src/micrl_planner/config/adapt.yaml').is_file()   # installed there
+
+
+# ------------------------------------------------------------- adapt.launch.py (a real vehicle)
+REAL_LAUNCH = ROOT / 'ros_ws/src/micrl_planner/launch/adapt.launch.py'
+
+
+def test_adapt_launch_declares_what_adapt_node_args_takes_and_shuts_down_with_adapt():
+    import inspect
+
+    from micrl_planner.cli.launch_args import adapt_node_args
+
+    tree = ast.parse(REAL_LAUNCH.read_text())
+    (table,) = [n.value for n in ast.walk(tree) if isinstance(n, ast.Assign)
+                and getattr(n.targets[0], 'id', '') == 'ARGUMENTS']
+    names = [e.elts[0].value for e in table.elts]
+    assert names == list(inspect.signature(adapt_node_args).parameters)
+    (handler,) = _calls(tree, 'OnProcessExit')
+    assert ast.unparse({k.arg: k.value for k in handler.keywords}['target_action']) == 'adapt'
+
+
+def test_adapt_node_args_for_a_mocap_vehicle_px4_and_mavlink():
+    from micrl_planner.cli.launch_args import adapt_node_args, ros_args
+
+    a = adapt_node_args('demo', namespace='/uav1/', pose_topic='/mocap/uav1/pose',
+                        params_file='my.yaml')
+    assert a.namespace == 'uav1' and a.remappings == [('drone/pose', '/mocap/uav1/pose')]
+    assert a.parameters == ['my.yaml', {'bag': 'demo', 'method': 'micrl',
+                                        'use_sim_time': False, 'px4': False}]
+    assert ros_args(a) == ['--ros-args', '-r', '__ns:=/uav1', '-r',
+                           'drone/pose:=/mocap/uav1/pose', '--params-file', 'my.yaml',
+                           '-p', 'bag:=demo', '-p', 'method:=micrl', '-p', 'use_sim_time:=false',
+                           '-p', 'px4:=false']
+    assert adapt_node_args('demo', sink='px4', use_sim_time='True').parameters[-1] == {
+        'bag': 'demo', 'method': 'micrl', 'use_sim_time': True, 'px4': True}
+    m = adapt_node_args('demo', sink='mavlink', mavlink='udpin:0.0.0.0:14550',
+                        mavlink_mode='setpoints', prior='p.pt').parameters[-1]
+    assert (m['mavlink'], m['mavlink_mode'], m['prior']) == ('udpin:0.0.0.0:14550',
+                                                            'setpoints', 'p.pt')
+
+
+@pytest.mark.parametrize(('kwargs', 'words'), [
+    ({'bag': ''}, 'bag:= is required'),
+    ({'sink': 'ros'}, "sink:='ros': expected one of path, px4, mavlink"),
+    ({'sink': 'mavlink'}, 'sink:=mavlink needs mavlink:=URL'),
+    ({'mavlink': 'tcp:127.0.0.1:5760'}, 'only for sink:=mavlink'),
+    ({'sink': 'mavlink', 'mavlink': 'x', 'mavlink_mode': 'guided'}, "mavlink_mode:='guided'"),
+    ({'sink': 'px4', 'pose_topic': '/p'}, 'pose_topic:= is not for sink:=px4'),
+    ({'namespace': 'uav 1'}, "namespace:='uav 1': expected a ROS name"),
+    ({'use_sim_time': 'yes'}, "use_sim_time:='yes': expected true or false"),
+    ({'method': 'bc'}, "method:='bc': expected one of"),
+])
+def test_bad_adapt_launch_arguments_are_one_line(kwargs, words):
+    from micrl_planner.cli.launch_args import adapt_node_args
+
+    args = {'bag': 'demo', **kwargs}
+    with pytest.raises(LaunchArgumentError) as err:
+        adapt_node_args(**args)
+    assert words in str(err.value) and '\n' not in str(err.value)

@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
+from conftest import INSTALL
 from nav_msgs.msg import Path
 from px4_msgs.msg import (
     OffboardControlMode,
@@ -291,3 +292,34 @@ def test_a_mavros_local_pose_is_placed_through_the_arena_placement(bag):  # noqa
         adapt.kill()
     assert np.allclose(path_points(paths[-1])[0, :2], START, atol=1e-4), adapt.output
     assert 'plan from /mavros/drone/pose at (3.50, 1.00)' in adapt.output
+
+
+@pytest.mark.ros
+def test_adapt_launch_arguments_run_the_installed_adapt_for_a_mocap_vehicle(bag):  # noqa: F811
+    """What adapt.launch.py hands launch_ros (bag as a parameter, the shipped adapt.yaml, a
+    namespace, a mocap pose topic), run as the installed executable's --ros-args."""
+    from geometry_msgs.msg import PoseStamped
+    from test_adapt_ros import Listener, executable, path_points
+
+    from micrl_planner.cli.launch_args import adapt_node_args, ros_args
+
+    shipped = INSTALL / 'micrl_planner/share/micrl_planner/config/adapt.yaml'
+    args = adapt_node_args(str(bag), namespace='uav1', pose_topic='/mocap/uav1/pose',
+                           params_file=str(shipped))
+    listener = Listener()
+    paths: list[Path] = []
+    listener.node.create_subscription(Path, '/uav1/planner/path', paths.append, LATCHED)
+    pub = listener.node.create_publisher(PoseStamped, '/mocap/uav1/pose', PX4_OUT)
+    adapt = Proc([executable('micrl_planner', 'adapt'), *ros_args(args),
+                  '-p', 'linger_s:=5.0', '-p', 'pose_timeout_s:=30.0'])
+
+    def planned():
+        pub.publish(pose_msg(*START, ARENA.altitude, 0))
+        return paths
+    try:
+        listener.spin_until(planned, DEADLINE, '/uav1/planner/path', [adapt])
+    finally:
+        listener.close()
+        adapt.kill()
+    assert np.allclose(path_points(paths[-1])[0, :2], START, atol=1e-4), adapt.output
+    assert 'plan from /mocap/uav1/pose at (3.50, 1.00)' in adapt.output
