@@ -299,3 +299,26 @@ def test_episode_bags_store_the_qos_the_sim_offers():
     out = subprocess.run([sys.executable, '-c', code], env=ros_env(), capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0 and out.stdout.strip() == 'False', out.stderr
+
+
+def test_installed_message_types_are_learnt_with_what_they_nest(tmp_path, monkeypatch):
+    """A lab's own package (a type nesting another of its own and a Jazzy one) is learnt from
+    its installed .msg files; a type that is not installed is one line naming the file."""
+    from demo_recorder.bag import typestore
+    from demo_recorder.msgtypes import learn
+
+    share = tmp_path / 'share'
+    (share / 'ament_index/resource_index/packages').mkdir(parents=True)
+    (share / 'ament_index/resource_index/packages/lab_msgs').touch()
+    (share / 'lab_msgs/msg').mkdir(parents=True)
+    (share / 'lab_msgs/msg/Track.msg').write_text('std_msgs/Header header\nFix[] fixes\n')
+    (share / 'lab_msgs/msg/Fix.msg').write_text('float64[3] xyz\nuint8 quality\n')
+    monkeypatch.setenv('AMENT_PREFIX_PATH', str(tmp_path))
+    assert learn('lab_msgs/msg/Track') is None and learn('lab_msgs/msg/Track') is None
+    ts = typestore()
+    assert {'lab_msgs/msg/Track', 'lab_msgs/msg/Fix'} <= set(ts.fielddefs)
+    assert ts.hash_rihs01('lab_msgs/msg/Track').startswith('RIHS01_')
+    assert learn('lab_msgs/msg/Missing') == (
+        f'lab_msgs/msg/Missing: {share}/lab_msgs/msg/Missing.msg is not installed')
+    assert 'package nosuch_msgs is not in the ament index' in learn('nosuch_msgs/msg/X')
+    assert learn('lab_msgs/srv/Do') == 'lab_msgs/srv/Do is not a message type (pkg/msg/Name)'

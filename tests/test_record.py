@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import pathlib
 import signal
 import subprocess
 import sys
@@ -331,3 +332,55 @@ def test_record_under_a_namespace_stores_the_namespaced_names(tmp_path):
     assert len(demo) == 19 and demo.layout is not None
     np.testing.assert_allclose(demo.layout.goal + demo.layout.obstacle,
                                LAYOUT.goal + LAYOUT.obstacle, atol=1e-9)
+
+
+def test_record_writes_px4_odometry_with_its_schema_read_back_by_independent_readers(tmp_path):
+    """px4_msgs/VehicleOdometry is outside rosbags' Jazzy store: the recorder learns it from
+    the installed .msg, so the bag carries its schema and rosidl's type hash; rosbags'
+    AnyReader (types from the bag alone) and mcap's decoder both read the poses back."""
+    import json
+
+    import rclpy
+    from px4_msgs.msg import VehicleOdometry
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rosbags.highlevel import AnyReader
+
+    topic = '/fmu/out/vehicle_odometry'
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('test_record_px4', context=ctx)
+    pub = node.create_publisher(VehicleOdometry, topic, QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    out = tmp_path / 'px4'
+    proc = start_recorder(out, '--topics', topic, 'drone/pose')
+    try:
+        lines = read_log(proc)
+        wait_line(lines, f']: recording {topic}', proc)
+        for k in range(30):
+            msg = VehicleOdometry(timestamp=1000 * k, pose_frame=VehicleOdometry.POSE_FRAME_NED)
+            msg.position = [0.1 * k, -0.2, -1.0]
+            msg.q = [1.0, 0.0, 0.0, 0.0]
+            pub.publish(msg)
+            time.sleep(0.02)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert proc.returncode == 0, lines
+    with AnyReader([out]) as r:
+        (conn,) = r.connections
+        got = [r.deserialize(d, c.msgtype) for c, _, d in r.messages()]
+    from ament_index_python.packages import get_package_share_directory
+
+    share = json.loads((pathlib.Path(get_package_share_directory('px4_msgs'))
+                        / 'msg/VehicleOdometry.json').read_text())
+    assert conn.digest == share['type_hashes'][0]['hash_string']
+    assert len(got) >= 25 and all(m.pose_frame == 1 for m in got)
+    assert [round(float(m.position[0]), 3) for m in got[:3]] == [0.0, 0.1, 0.2]
+    decoded = read_mcap(out)[topic]
+    assert [int(m.timestamp) for m in decoded] == [int(m.timestamp) for m in got]

@@ -14,6 +14,7 @@
        No rosdep key exists for `mcap` or `rerun-sdk`: pip installs them from
        requirements.txt (mcap also comes with mcap-ros2-support's pip package, below). -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <!-- message types recorded by default (imported by name) and written by generate -->
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>

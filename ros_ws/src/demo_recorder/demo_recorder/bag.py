@@ -90,7 +90,8 @@ _TYPESTORE = None
 
 
 def typestore():
-    """rosbags' Jazzy type store (message definitions and RIHS01 hashes), loaded once."""
+    """rosbags' Jazzy type store (message definitions and RIHS01 hashes), loaded once;
+    demo_recorder.msgtypes.learn adds installed types outside it."""
     global _TYPESTORE
     if _TYPESTORE is None:
         _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)

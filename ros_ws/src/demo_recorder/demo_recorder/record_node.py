@@ -36,7 +36,8 @@ import rclpy.logging
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from demo_recorder.bag import BagWriter, WriteError, recover_bag, to_bag_qos, typestore
+from demo_recorder.bag import BagWriter, WriteError, recover_bag, to_bag_qos
+from demo_recorder.msgtypes import learn
 from demo_recorder.record_config import RecordConfig
 from drone_sim.nodes import run_node
 
@@ -119,9 +120,10 @@ class Recorder(Node):
             if topic not in types:
                 continue
             msgtype = types[topic][0]
-            if msgtype not in typestore().fielddefs:
-                self.get_logger().error(f'{topic}: type {msgtype} unknown to the bag writer; '
-                                        'not recorded')
+            unknown = learn(msgtype)
+            if unknown:
+                self.get_logger().error(f'{topic}: type {msgtype} unknown to the bag writer '
+                                        f'({unknown}); not recorded')
                 self._skipped.add(topic)
                 continue
             offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
