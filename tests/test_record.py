@@ -334,7 +334,8 @@ def test_record_under_a_namespace_stores_the_namespaced_names(tmp_path):
                                LAYOUT.goal + LAYOUT.obstacle, atol=1e-9)
 
 
-def test_record_writes_px4_odometry_with_its_schema_read_back_by_independent_readers(tmp_path):
+def test_record_writes_px4_odometry_with_its_schema_read_back_by_independent_readers(
+        tmp_path, monkeypatch):
     """px4_msgs/VehicleOdometry is outside rosbags' Jazzy store: the recorder learns it from
     the installed .msg, so the bag carries its schema and rosidl's type hash; rosbags'
     AnyReader (types from the bag alone) and mcap's decoder both read the poses back."""
@@ -377,6 +378,7 @@ def test_record_writes_px4_odometry_with_its_schema_read_back_by_independent_rea
         got = [r.deserialize(d, c.msgtype) for c, _, d in r.messages()]
     from ament_index_python.packages import get_package_share_directory
 
+    monkeypatch.setenv('AMENT_PREFIX_PATH', ros_env()['AMENT_PREFIX_PATH'])
     share = json.loads((pathlib.Path(get_package_share_directory('px4_msgs'))
                         / 'msg/VehicleOdometry.json').read_text())
     assert conn.digest == share['type_hashes'][0]['hash_string']
