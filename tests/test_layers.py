@@ -27,7 +27,7 @@ FLAT = {
         'cli': ('cli', 'sim_cli', 'fly', 'launch_args'),
     },
     'demo_recorder': {
-        'data': ('bag', 'clean', 'loader', 'manifest', 'mcap_read', 'record_config'),
+        'data': ('bag', 'clean', 'loader', 'manifest', 'mcap_read', 'msgtypes', 'record_config'),
         'node': ('record_node',),
         'cli': ('record_cli', 'generate', 'replay', 'replay_results'),
     },

@@ -9,7 +9,7 @@ micrl_planner.cli.adapt_config: its parameters).
 
 The config is read once, at construction (adapt_config.read_config): each AdaptConfig field
 is a typed, described ROS parameter (micrl_planner.cli.adapt_params; ranged where
-adapt_config.RANGES says) whose default is the CLI option's value, else the field's; an
+adapt_ranges.RANGES says) whose default is the CLI option's value, else the field's; an
 option given on the command line wins over a params file or ``-p``, and the parameter shows
 it. All parameters are then read-only but adapt_config.LIVE (the re-planning rule), which a
 set changes at once (adapt_config.live_update). Every plan is logged and handed to the plan

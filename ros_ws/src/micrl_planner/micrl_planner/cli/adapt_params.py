@@ -1,5 +1,5 @@
 """The `adapt` node's ROS parameters as declared: typed, described, read-only unless
-adapt_config.LIVE, ranged where adapt_config.RANGES says, so that ROS itself refuses a value
+adapt_config.LIVE, ranged where adapt_ranges.RANGES says, so that ROS itself refuses a value
 of the wrong type or out of range (on the command line, in a params file, or set live).
 """
 
@@ -8,13 +8,14 @@ from __future__ import annotations
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-from micrl_planner.cli.adapt_config import LIVE, RANGES, describe, range_text
+from micrl_planner.cli.adapt_config import LIVE, describe
+from micrl_planner.cli.adapt_ranges import RANGES, range_text
 from micrl_planner.planning.plan import AdaptError
 
 
 def descriptor(name: str, default) -> ParameterDescriptor:
     """The typed ParameterDescriptor of parameter ``name``: the type of its default, its
-    description, read-only unless LIVE, and its range where adapt_config.RANGES has one."""
+    description, read-only unless LIVE, and its range where adapt_ranges.RANGES has one."""
     kind = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
             float: ParameterType.PARAMETER_DOUBLE}.get(type(default),
                                                       ParameterType.PARAMETER_STRING)
