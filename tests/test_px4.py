@@ -112,9 +112,9 @@ def test_px4_config_refuses_what_px4_would_fail_safe_on():
 # ----------------------------------------------------------------- the PX4-shaped peer
 class Px4Peer:
     """The vehicle side: odometry out at 50 Hz (a hovering drone at ``at``, map), setpoints,
-    offboard modes and commands in, each kept with its arrival time."""
+    offboard modes and commands in, each kept with its arrival time; topics under ``ns``."""
 
-    def __init__(self, at):
+    def __init__(self, at, ns=''):
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.node = rclpy.create_node('px4_peer', context=self.ctx)
@@ -126,15 +126,15 @@ class Px4Peer:
         self.paths: list[Path] = []
         self.dense: list[Path] = []
         n = self.node
-        n.create_subscription(TrajectorySetpoint, '/fmu/in/trajectory_setpoint',
+        n.create_subscription(TrajectorySetpoint, f'{ns}/fmu/in/trajectory_setpoint',
                               lambda m: self.setpoints.append((time.monotonic(), m)), PX4_IN)
-        n.create_subscription(OffboardControlMode, '/fmu/in/offboard_control_mode',
+        n.create_subscription(OffboardControlMode, f'{ns}/fmu/in/offboard_control_mode',
                               self.modes.append, PX4_IN)
-        n.create_subscription(VehicleCommand, '/fmu/in/vehicle_command',
+        n.create_subscription(VehicleCommand, f'{ns}/fmu/in/vehicle_command',
                               lambda m: self.commands.append((len(self.setpoints), m)), PX4_IN)
-        n.create_subscription(Path, '/planner/path', self.paths.append, LATCHED)
-        n.create_subscription(Path, '/planner/dense_path', self.dense.append, LATCHED)
-        self.odometry = n.create_publisher(VehicleOdometry, '/fmu/out/vehicle_odometry',
+        n.create_subscription(Path, f'{ns}/planner/path', self.paths.append, LATCHED)
+        n.create_subscription(Path, f'{ns}/planner/dense_path', self.dense.append, LATCHED)
+        self.odometry = n.create_publisher(VehicleOdometry, f'{ns}/fmu/out/vehicle_odometry',
                                            PX4_OUT)
         self._ned = PLACEMENT.to_ned([[*at, ARENA.altitude]])[0]
         n.create_timer(0.02, self._publish)

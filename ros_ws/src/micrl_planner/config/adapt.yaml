@@ -24,6 +24,8 @@
     replan_distance: 0.5     # re-plan when the drone is this far off the plan (m)
     replan_period_s: 1.0     # ... at most once per this many seconds
     once: false              # publish one plan, linger, exit
+    lifecycle: false         # true: a managed node (configure: adapt; activate: plan, send;
+                             #   deactivate: stop commanding; shutdown: exit); not with once
     linger_s: 2.0            # --once: keep the latched plan up this long (s)
     # -- MAVLink (only with mavlink set)
     mavlink: ''              # udpin:/udpout:/tcp:/tcpin:HOST:PORT or DEVICE[,BAUD]; '' = none

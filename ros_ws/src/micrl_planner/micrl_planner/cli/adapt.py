@@ -43,9 +43,14 @@ def main(argv=None) -> int:
     def start():
         node = AdaptNode(options)
         try:
+            if node.config.lifecycle:       # a managed node: a launch system configures it
+                node.get_logger().info('unconfigured: waiting for configure')
+                return node
             node.prepare()
             node.first_plan = node.replan(*node.first_start())
             node.schedule_refinement()
+            node.trigger_configure()        # the lifecycle state says what the node does
+            node.trigger_activate()
         except BaseException:
             node.destroy_node()
             raise

@@ -47,7 +47,8 @@ class AdaptConfig:
     about its EKF origin (LocalPlacement, with origin_yaw), for PX4's poses and setpoints and
     for MAVLink's LOCAL_NED setpoints where the vehicle reports no GPS_GLOBAL_ORIGIN;
     local_frame: the frame_id of poses in the vehicle's local ENU about the same origin
-    (MAVROS's local position), placed through it; '' for none.
+    (MAVROS's local position), placed through it; '' for none; lifecycle: a managed node
+    (micrl_planner.cli.adapt_lifecycle), not with once.
     """
 
     bag: str = ''
@@ -79,6 +80,7 @@ class AdaptConfig:
     arena_down: float = LocalPlacement.down
     local_frame: str = ''
     once: bool = False
+    lifecycle: bool = False
     pose_timeout_s: float = 2.0
     replan_distance: float = ReplanRule.distance     # the defaults are ReplanRule's
     replan_period_s: float = ReplanRule.period_s
@@ -115,6 +117,9 @@ class AdaptConfig:
         if not 0 <= self.first_budget <= MAX_BUDGET:
             raise AdaptError(f'adapt: first_budget must lie in [0, {MAX_BUDGET}] solver '
                              f'calls, got {self.first_budget}')
+        if self.lifecycle and self.once:
+            raise AdaptError('adapt: lifecycle and once exclude each other (a managed node '
+                             'plans when activated and runs until shut down)')
         if self.budget and self.first_budget >= self.budget:
             raise AdaptError(f'adapt: first_budget ({self.first_budget}) must be below '
                              f'budget ({self.budget})')
@@ -184,6 +189,8 @@ TUNABLES = {
     'replan_distance': 're-plan when the drone is this far (m) off the plan',
     'replan_period_s': 'at most one re-plan per this many seconds',
     'linger_s': '--once: keep the latched plan up this long (s)',
+    'lifecycle': 'a managed node: adapt on configure, plan and send on activate, stop '
+                 'commanding on deactivate (a launch system or `ros2 lifecycle set` drives it)',
     'tolerance': 'waypoint thinning of the 0.1 m path (m)',
     'mavlink_timeout_s': "deadline (s) for the autopilot's first HEARTBEAT",
     'mavlink_exchange_s': 'deadline (s) of each whole mission or fence upload and command',
@@ -342,6 +349,7 @@ n_headings ({_C.n_headings})
   px4_pose ({_C.px4_pose}: odometry or local_position)  px4_rate_hz ({_C.px4_rate_hz:g} Hz)
   arena_north, arena_east, arena_down (0 m: the EKF origin is the arena corner)
   local_frame ('': none; poses in it are the vehicle's local ENU, placed as above)
+  lifecycle (false; true: a managed node, configured and activated by a launch system)
 Set them with --ros-args -p NAME:=VALUE or --params-file (the shipped
 share/micrl_planner/config/adapt.yaml lists them all); an option given on the command
 line wins over the same parameter.

@@ -18,7 +18,9 @@ sinks (micrl_planner.vehicle.sinks) in order: /planner/path, then MAVLink or PX4
 reward on planner/cost_map and planner/reward_map (latched OccupancyGrids), the status on
 /diagnostics once a second (micrl_planner.cli.adapt_diagnostics), the service ~/replan
 (std_srvs/Trigger) and the action compute_path_to_pose (nav2_msgs ComputePathToPose:
-micrl_planner.cli.adapt_action).
+micrl_planner.cli.adapt_action). With ``lifecycle`` a managed node: nothing is loaded or
+sent before configure and activate (micrl_planner.cli.adapt_lifecycle); ``active`` gates
+every plan sent.
 
 Anytime: with ``first_budget`` (not with ``once``) the first plan is sent after that many
 solver calls and the adaptation then goes on to ``budget`` (``methods.adapt_anytime``), one
@@ -68,6 +70,7 @@ from drone_sim.interfaces import (
 from micrl_planner.cli import adapt_action, adapt_diagnostics
 from micrl_planner.cli.adapt_config import live_update, read_config
 from micrl_planner.cli.adapt_inputs import demonstration_of_path, load_demo, load_prior
+from micrl_planner.cli.adapt_lifecycle import AdaptLifecycle, LifecycleNodeMixin
 from micrl_planner.cli.adapt_params import declare
 from micrl_planner.planning.plan import (
     AdaptError,
@@ -89,11 +92,12 @@ def _same_waypoints(a: Plan, b: Plan) -> bool:
             and bool(np.allclose(a.waypoints, b.waypoints, atol=1e-6)))
 
 
-class AdaptNode(Node):
-    """Node 'adapt' (docs/design.md, "adapt"); ``sink_kinds``: vehicle.sinks.SINKS."""
+class AdaptNode(AdaptLifecycle, Node):
+    """Node 'adapt' (docs/design.md, "adapt"); ``sink_kinds``: vehicle.sinks.SINKS; a
+    lifecycle node (micrl_planner.cli.adapt_lifecycle)."""
 
     def __init__(self, options: dict, sink_kinds=SINKS):
-        super().__init__('adapt')
+        Node.__init__(self, 'adapt')
 
         self.config = read_config(options, lambda name, default: declare(
             self, name, default, from_command_line=name in options))
@@ -125,6 +129,8 @@ class AdaptNode(Node):
         self._refine_timer = None
         self.create_timer(1.0, self.publish_diagnostics)
         self._plan_server = adapt_action.serve(self)
+        self.active = not self.config.lifecycle
+        LifecycleNodeMixin.__init__(self)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """A LIVE parameter set on the running node takes effect at the next pose; any other,
@@ -263,7 +269,7 @@ class AdaptNode(Node):
             return
         plan = make_plan(self.model.policy, start, self.goal, self.config.n_headings,
                          self.config.tolerance, self.demo.layout)
-        if before is None or not _same_waypoints(plan, before):
+        if self.active and (before is None or not _same_waypoints(plan, before)):
             self.replan(start, why, plan)
 
     def _plan_start(self, what: str) -> tuple[np.ndarray, str]:
@@ -320,8 +326,9 @@ class AdaptNode(Node):
     def on_replan(self, request, response):
         """std_srvs/Trigger ~/replan: plan now from the latest pose (else the demonstration
         start) and send it; success when the plan reaches the goal and was sent."""
-        if self.model is None:
-            response.success, response.message = False, 'not adapted yet'
+        if self.model is None or not self.active:
+            response.success = False
+            response.message = 'not active' if self.model is not None else 'not adapted yet'
             return response
         try:
             start, why = self._plan_start('~/replan')
@@ -350,7 +357,8 @@ class AdaptNode(Node):
         log.info(f'{self.config.method} adapted to a new demonstration on {self._demo_topic} '
                  f'({len(demo)} steps, poses only) in {time.perf_counter() - t0:.2f} s, '
                  f'{self.model.solver_calls} solver calls')
-        self.replan(start, why)
+        if self.active:
+            self.replan(start, why)
         self.schedule_refinement()
 
     def on_pose(self, msg) -> None:
@@ -372,7 +380,7 @@ class AdaptNode(Node):
         """A pose (3,) in map to plan from; re-plans where ``replan_due``."""
         self.pose, self._pose_t = pose, self.clock_s()
         cfg = self.config
-        if cfg.once or self.model is None or self._last_plan_t == -math.inf:
+        if cfg.once or self.model is None or not self.active or self._last_plan_t == -math.inf:
             return              # the first plan is first_start's (a pose waited for)
         off = replan_due(pose, self.plan, self.goal, self.clock_s() - self._last_plan_t,
                          cfg.replan_rule())

@@ -4,6 +4,7 @@
     sink.open()                 # before adapting: fail fast with SinkError (a silent autopilot)
     sink.send(plan)             # every plan, in order; a failure is logged and sets sink.failed
     sink.wait()                 # --once: until the plans sent are delivered (bounded)
+    sink.pause()                # the node deactivated: stop commanding until the next send
     sink.close()                # at the node's end
 
 ``make_sinks`` builds the kinds in ``SINKS`` whose ``wanted(config)`` is true, in that order
@@ -86,6 +87,10 @@ class PlanSink:
 
     def close(self) -> None:
         """Stop what is still running; the sink takes no plan after this."""
+
+    def pause(self) -> None:
+        """Stop commanding the vehicle until the next plan (the node deactivated); a sink
+        that sends each plan once has nothing to stop."""
 
     def fail(self, err: Exception) -> None:
         self.failed = True
@@ -204,6 +209,11 @@ class StreamSink(PlanSink):
         if self._stream is not None:
             self._stream.close()
             self._stream = None
+
+    def pause(self) -> None:
+        """The stream stops (no setpoint is held: the vehicle's own loss-of-offboard rule
+        takes over, PX4's failsafe, ArduPilot's GUIDED hold); the next plan opens it again."""
+        self.close()
 
 
 class SetpointSink(StreamSink, MavlinkSink):
