@@ -281,7 +281,8 @@ def test_replans_when_the_drone_is_far_from_the_plan(bag):
 def test_replanning_runs_on_sim_time_under_use_sim_time(bag):
     """use_sim_time:=true: the re-planning period is counted on /clock. A pose 2 m off the
     plan, with /clock held still, is not planned from however long it lasts (wall time);
-    once /clock moves past replan_period_s it is."""
+    once /clock moves past replan_period_s it is. /clock starts only after the first plan,
+    made at ROS time 0: the period counts from /clock's first reading, not from 0."""
     from rosgraph_msgs.msg import Clock
 
     listener = Listener()
@@ -290,6 +291,8 @@ def test_replanning_runs_on_sim_time_under_use_sim_time(bag):
     sim_s = [100.0]
 
     def tick():
+        if not listener.paths:
+            return
         clock.publish(Clock(clock=rclpy.time.Time(seconds=sim_s[0]).to_msg()))
         pose.publish(pose_msg(4.0, 8.0, 1.0, int(sim_s[0] * 1e9)))
     listener.node.create_timer(0.05, tick)
@@ -397,7 +400,7 @@ def test_markerless_bag_plans_to_the_last_pose_and_streams_setpoints(vicon_bag):
     try:
         adapt = Proc(adapt_cmd(vicon_bag, '--once', '--mavlink', f'udpout:127.0.0.1:{port}',
                                '--mavlink-mode', 'setpoints', '--ros-args',
-                               '-p', 'pose_timeout_s:=0.2', '-p', 'mavlink_rate_hz:=200.0'))
+                               '-p', 'pose_timeout_s:=0.2', '-p', 'mavlink_rate_hz:=100.0'))
         listener.spin_until(lambda: listener.paths, DEADLINE, '/planner/path', [adapt])
         pts = path_points(listener.paths[0])
         assert np.allclose(pts[0], demo.states[0], atol=1e-9)

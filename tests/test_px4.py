@@ -265,32 +265,43 @@ def test_a_nav2_client_gets_a_path_inside_the_goal_region_and_error_codes_outsid
     assert x0 < LAYOUT.goal[0] < x1 and y0 < LAYOUT.goal[1] < y1
 
 
+def _first_path(cmd, pose_topic: str, path_topic: str, pose) -> tuple[Path, Proc]:
+    """Run ``cmd`` (an installed adapt), publish ``pose`` (PoseStamped, best effort) on
+    ``pose_topic`` until a path comes on ``path_topic``; (that path, the finished Proc)."""
+    from geometry_msgs.msg import PoseStamped
+    from test_adapt_ros import Listener
+
+    listener = Listener()      # in a namespace of its own: the module's adapt runs beside it
+    paths: list[Path] = []
+    listener.node.create_subscription(Path, path_topic, paths.append, LATCHED)
+    pub = listener.node.create_publisher(PoseStamped, pose_topic, PX4_OUT)
+    adapt = Proc(cmd)
+
+    def planned():
+        pub.publish(pose)
+        return paths
+    try:
+        listener.spin_until(planned, DEADLINE, path_topic, [adapt])
+    finally:
+        listener.close()
+        adapt.kill()
+    return paths[-1], adapt
+
+
 @pytest.mark.ros
 def test_a_mavros_local_pose_is_placed_through_the_arena_placement(bag):  # noqa: F811
     """MAVROS's local_position/pose is ENU about the EKF origin: with local_frame naming its
     frame, adapt plans from the pose placed into map, not from the raw numbers."""
-    from geometry_msgs.msg import PoseStamped
-    from test_adapt_ros import Listener, path_points
+    from test_adapt_ros import path_points
 
-    listener = Listener()      # in a namespace of its own: the module's adapt runs beside it
-    paths: list[Path] = []
-    listener.node.create_subscription(Path, '/mavros/planner/path', paths.append, LATCHED)
-    pub = listener.node.create_publisher(PoseStamped, '/mavros/drone/pose', PX4_OUT)
     n, e, d = PLACEMENT.to_ned([[*START, ARENA.altitude]])[0]
     local = pose_msg(e, n, -d, 0)              # the same point as ENU about the EKF origin
     local.header.frame_id = 'local_enu'
-    adapt = Proc(adapt_cmd(bag, *PLACEMENT_ARGS, '-p', 'local_frame:=local_enu',
-                           '-p', 'pose_timeout_s:=30.0', '-r', '__ns:=/mavros'))
-
-    def planned():
-        pub.publish(local)
-        return paths
-    try:
-        listener.spin_until(planned, DEADLINE, '/mavros/planner/path', [adapt])
-    finally:
-        listener.close()
-        adapt.kill()
-    assert np.allclose(path_points(paths[-1])[0, :2], START, atol=1e-4), adapt.output
+    path, adapt = _first_path(
+        adapt_cmd(bag, *PLACEMENT_ARGS, '-p', 'local_frame:=local_enu',
+                  '-p', 'pose_timeout_s:=30.0', '-r', '__ns:=/mavros'),
+        '/mavros/drone/pose', '/mavros/planner/path', local)
+    assert np.allclose(path_points(path)[0, :2], START, atol=1e-4), adapt.output
     assert 'plan from /mavros/drone/pose at (3.50, 1.00)' in adapt.output
 
 
@@ -298,28 +309,16 @@ def test_a_mavros_local_pose_is_placed_through_the_arena_placement(bag):  # noqa
 def test_adapt_launch_arguments_run_the_installed_adapt_for_a_mocap_vehicle(bag):  # noqa: F811
     """What adapt.launch.py hands launch_ros (bag as a parameter, the shipped adapt.yaml, a
     namespace, a mocap pose topic), run as the installed executable's --ros-args."""
-    from geometry_msgs.msg import PoseStamped
-    from test_adapt_ros import Listener, executable, path_points
+    from test_adapt_ros import executable, path_points
 
     from micrl_planner.cli.launch_args import adapt_node_args, ros_args
 
     shipped = INSTALL / 'micrl_planner/share/micrl_planner/config/adapt.yaml'
     args = adapt_node_args(str(bag), namespace='uav1', pose_topic='/mocap/uav1/pose',
                            params_file=str(shipped))
-    listener = Listener()
-    paths: list[Path] = []
-    listener.node.create_subscription(Path, '/uav1/planner/path', paths.append, LATCHED)
-    pub = listener.node.create_publisher(PoseStamped, '/mocap/uav1/pose', PX4_OUT)
-    adapt = Proc([executable('micrl_planner', 'adapt'), *ros_args(args),
-                  '-p', 'linger_s:=5.0', '-p', 'pose_timeout_s:=30.0'])
-
-    def planned():
-        pub.publish(pose_msg(*START, ARENA.altitude, 0))
-        return paths
-    try:
-        listener.spin_until(planned, DEADLINE, '/uav1/planner/path', [adapt])
-    finally:
-        listener.close()
-        adapt.kill()
-    assert np.allclose(path_points(paths[-1])[0, :2], START, atol=1e-4), adapt.output
+    path, adapt = _first_path(
+        [executable('micrl_planner', 'adapt'), *ros_args(args), '-p', 'linger_s:=5.0',
+         '-p', 'pose_timeout_s:=30.0'],
+        '/mocap/uav1/pose', '/uav1/planner/path', pose_msg(*START, ARENA.altitude, 0))
+    assert np.allclose(path_points(path)[0, :2], START, atol=1e-4), adapt.output
     assert 'plan from /mocap/uav1/pose at (3.50, 1.00)' in adapt.output

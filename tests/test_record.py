@@ -231,6 +231,23 @@ def wait_line(lines, phrase, proc, deadline_s=20.0) -> int:
         time.sleep(0.001)
 
 
+def record_while(out, args, topics, publish):
+    """Start the recorder with ``args``, wait until it records each of ``topics``, call
+    ``publish()``, then end it with SIGINT; (the ended process, its log lines)."""
+    proc = start_recorder(out, *args)
+    try:
+        lines = read_log(proc)
+        for topic in topics:
+            wait_line(lines, f']: recording {topic}', proc)
+        publish()
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return proc, lines
+
 def test_recording_line_means_the_next_message_is_kept(tmp_path, publisher):
     """'recording /drone/pose' comes only once the subscription matched the publisher: the
     very first pose published right after that line is in the bag."""
@@ -308,20 +325,13 @@ def test_record_under_a_namespace_stores_the_namespaced_names(tmp_path):
         pub = node.create_publisher(PoseStamped, interfaces.POSE_TOPIC,
                                     QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
         out = tmp_path / 'uav1'
-        proc = start_recorder(out, '--ros-args', '-r', '__ns:=/uav1')
-        try:
-            lines = read_log(proc)
-            wait_line(lines, ']: recording /uav1/arena/markers', proc)
-            wait_line(lines, ']: recording /uav1/drone/pose', proc)
+
+        def publish():
             for k in range(20):
                 pub.publish(pose_msg(3.5, 1.0 + 0.1 * k, 1.0, k))
                 time.sleep(0.01)
-            time.sleep(0.5)
-            proc.send_signal(signal.SIGINT)
-            proc.wait(timeout=20)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
+        proc, lines = record_while(out, ('--ros-args', '-r', '__ns:=/uav1'),
+                                   ('/uav1/arena/markers', '/uav1/drone/pose'), publish)
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
@@ -354,22 +364,17 @@ def test_record_writes_px4_odometry_with_its_schema_read_back_by_independent_rea
         depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL))
     out = tmp_path / 'px4'
-    proc = start_recorder(out, '--topics', topic, 'drone/pose')
-    try:
-        lines = read_log(proc)
-        wait_line(lines, f']: recording {topic}', proc)
+
+    def publish():
         for k in range(30):
             msg = VehicleOdometry(timestamp=1000 * k, pose_frame=VehicleOdometry.POSE_FRAME_NED)
             msg.position = [0.1 * k, -0.2, -1.0]
             msg.q = [1.0, 0.0, 0.0, 0.0]
             pub.publish(msg)
             time.sleep(0.02)
-        time.sleep(0.5)
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=20)
+    try:
+        proc, lines = record_while(out, ('--topics', topic, 'drone/pose'), (topic,), publish)
     finally:
-        if proc.poll() is None:
-            proc.kill()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
     assert proc.returncode == 0, lines

@@ -378,11 +378,14 @@ class AdaptNode(AdaptLifecycle, Node):
 
     def take_pose(self, pose: np.ndarray) -> None:
         """A pose (3,) in map to plan from; re-plans where ``replan_due``."""
-        self.pose, self._pose_t = pose, self.clock_s()
+        now = self.clock_s()
+        self.pose, self._pose_t = pose, now
         cfg = self.config
         if cfg.once or self.model is None or not self.active or self._last_plan_t == -math.inf:
             return              # the first plan is first_start's (a pose waited for)
-        off = replan_due(pose, self.plan, self.goal, self.clock_s() - self._last_plan_t,
+        if self._last_plan_t == 0.0 < now:  # planned before /clock's first message (sim time)
+            self._last_plan_t = now
+        off = replan_due(pose, self.plan, self.goal, now - self._last_plan_t,
                          cfg.replan_rule())
         if off is not None:
             try:
