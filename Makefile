@@ -114,7 +114,7 @@ lint: $(VENV)/.installed
 	$(VENV)/bin/hadolint docker/Dockerfile
 
 test: build lint
-	$(VENV)/bin/pytest -q -m 'not expensive' tests
+	$(VENV)/bin/pytest -q --durations=20 -m 'not expensive' tests
 
 test-all: build lint
 	$(VENV)/bin/pytest -q tests
