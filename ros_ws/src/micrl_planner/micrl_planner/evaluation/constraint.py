@@ -32,15 +32,15 @@ FORBID_SHARE = 0.5
 
 
 def roc_auc(pos: np.ndarray, neg: np.ndarray) -> float:
-    """P(score of a positive > score of a negative) + ½ P(tie), exactly (rank statistic)."""
-    from scipy.stats import rankdata
-
-    pos, neg = np.asarray(pos, dtype=float), np.asarray(neg, dtype=float)
+    """P(score of a positive > score of a negative) + ½ P(tie), exactly (the Mann–Whitney
+    U statistic over n_pos · n_neg, counted by binary search in the sorted negatives)."""
+    pos, neg = np.asarray(pos, dtype=float).ravel(), np.asarray(neg, dtype=float).ravel()
     if pos.size == 0 or neg.size == 0:
         return float('nan')
-    ranks = rankdata(np.concatenate([pos, neg]))          # ties: average ranks
-    u = ranks[:pos.size].sum() - pos.size * (pos.size + 1) / 2.0
-    return float(u / (pos.size * neg.size))
+    neg = np.sort(neg)
+    below = np.searchsorted(neg, pos, side='left')          # negatives strictly below
+    tied = np.searchsorted(neg, pos, side='right') - below  # negatives equal
+    return float((below + 0.5 * tied).sum() / (pos.size * neg.size))
 
 
 def constrained_cells(xs: np.ndarray, ys: np.ndarray, layout: Layout) -> np.ndarray:

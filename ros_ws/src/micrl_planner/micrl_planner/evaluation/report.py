@@ -15,13 +15,13 @@ from micrl_planner.evaluation.tasks import TestTask
 def paired(a, b) -> tuple[float, float, float]:
     """Mean of a − b over paired layouts and its 95 % t-interval (lo, hi); "a beats b" means
     the whole interval lies above 0."""
-    from scipy import stats
+    from scipy.special import stdtrit     # the t quantile (scipy.stats.t.ppf's own)
 
     d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
     m = float(d.mean())
     if len(d) < 2 or d.std(ddof=1) == 0:
         return m, m, m
-    h = float(stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d)))
+    h = float(stdtrit(len(d) - 1, 0.975) * d.std(ddof=1) / np.sqrt(len(d)))
     return m, m - h, m + h
 
 
