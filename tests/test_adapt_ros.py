@@ -159,10 +159,11 @@ def path_points(msg: Path) -> np.ndarray:
                      for ps in msg.poses])
 
 
-def adapt_cmd(bag, *extra):
-    """The installed adapt; a ``--once`` plan stays latched 5 s (discovery on a loaded CI box)."""
+def adapt_cmd(bag, *extra, linger_s: float = 5.0):
+    """The installed adapt; a ``--once`` plan stays latched ``linger_s`` (5 s: discovery on a
+    loaded CI box; 0 where no subscriber waits for it)."""
     return [executable('micrl_planner', 'adapt'), bag, *METHOD_ARGS, *extra,
-            '--ros-args', '-p', 'linger_s:=5.0']
+            '--ros-args', '-p', f'linger_s:={linger_s}']
 
 
 def start_sim(demo, rate: float, *params: str) -> 'Proc':
@@ -374,7 +375,7 @@ def test_a_talkative_autopilot_cannot_keep_adapt_alive(bag):
     ap.start()
     adapt = Proc(adapt_cmd(bag, '--once', '--start', '3.5,1.0',
                            '--mavlink', f'udpout:127.0.0.1:{port}',
-                           '--ros-args', '-p', 'mavlink_exchange_s:=2.0'))
+                           '--ros-args', '-p', 'mavlink_exchange_s:=2.0', linger_s=0.0))
     try:
         rc = adapt.p.wait(timeout=DEADLINE)
         assert rc == 1, adapt.output

@@ -255,12 +255,18 @@ def test_prior_option(tmp_path):
 def test_bad_prior_refused_before_use(tmp_path):
     """A prior with bad tensors or another heading set (the simulator flies 8) is refused in
     one line with exit 2, as adapt refuses it, instead of being flown and scored."""
-    for path, words in bad_priors(tmp_path):
-        bad = run_evaluate(tmp_path, '--methods', 'micrl', '--tasks', '1', '--rollouts', '1',
-                           '--prior', f'micrl={path}')
+    from concurrent.futures import ThreadPoolExecutor
+
+    cases = bad_priors(tmp_path)
+    folders = [tmp_path / f'case{k}' for k in range(len(cases))]
+    with ThreadPoolExecutor(2) as pool:     # two processes at a time: the two cores
+        runs = list(pool.map(lambda case, out: run_evaluate(
+            out, '--methods', 'micrl', '--tasks', '1', '--rollouts', '1', '--prior',
+            f'micrl={case[0]}'), cases, [f.mkdir() or f for f in folders]))
+    for (path, words), bad, out in zip(cases, runs, folders, strict=True):
         assert bad.returncode == 2 and words in bad.stderr, (path, bad.stderr)
         assert len(bad.stderr.strip().splitlines()) == 1 and 'Traceback' not in bad.stderr
-        assert not (tmp_path / 'results.json').exists()
+        assert not (out / 'results.json').exists()
 
 
 def test_outputs_checked_before_work(tmp_path):
