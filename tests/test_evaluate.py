@@ -118,7 +118,8 @@ def test_ci_gate_micrl_no_worse_at_equal_budget(tmp_path):
     falls below ICRL's or its CVR exceeds ICRL's (``--check``), or when its SR falls below the
     pooled prior's (ICRL(pre) within the same budget)."""
     proc = run_evaluate(tmp_path, '--methods', 'micrl,icrl,icrl-pre', '--budget', '10',
-                        '--tasks', '5', '--rollouts', '10', '--check', '--plots', '')
+                        '--tasks', '5', '--rollouts', '10', '--kinds', 'rollout', '--check',
+                        '--plots', '')       # the gate reads the rollouts (sr_mean, cvr_mean)
     print(proc.stdout)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert 'check PASS' in proc.stdout
