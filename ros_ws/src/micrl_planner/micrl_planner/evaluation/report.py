@@ -15,7 +15,7 @@ from micrl_planner.evaluation.tasks import TestTask
 def paired(a, b) -> tuple[float, float, float]:
     """Mean of a − b over paired layouts and its 95 % t-interval (lo, hi); "a beats b" means
     the whole interval lies above 0."""
-    from scipy.special import stdtrit     # the t quantile (scipy.stats.t.ppf's own)
+    from scipy.special import stdtrit  # the t quantile (scipy.stats.t.ppf's own)
 
     d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
     m = float(d.mean())
