@@ -248,22 +248,17 @@ def record_while(out, args, topics, publish):
             proc.kill()
     return proc, lines
 
+
 def test_recording_line_means_the_next_message_is_kept(tmp_path, publisher):
     """'recording /drone/pose' comes only once the subscription matched the publisher: the
     very first pose published right after that line is in the bag."""
     node, pub = publisher
     out = tmp_path / 'ready'
-    proc = start_recorder(out, '--topics', POSE_TOPIC)
-    try:
-        lines = read_log(proc)
-        at = wait_line(lines, f']: recording {POSE_TOPIC}', proc)
-        n = publish_for(pub, 0.5)                   # pose 0 at once, no settling wait
-        time.sleep(0.5)
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=20)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    sent = []
+    proc, lines = record_while(out, ('--topics', POSE_TOPIC), (POSE_TOPIC,),
+                               lambda: sent.append(publish_for(pub, 0.5)))  # no settling wait
+    n = sent[0]
+    at = wait_line(lines, f']: recording {POSE_TOPIC}', proc)
     assert proc.returncode == 0, lines
     _, stamps, _ = read_rosbags_topics(out)
     assert stamps == list(range(n))
