@@ -225,14 +225,16 @@ def _main(argv=None) -> int:
         if args.plots:
             check_output(args.plots, '--plots', directory=True)
         priors = load_priors(args.prior, cfg.n_headings)
-        lock = lock_output(out, 'evaluate')       # two runs on one --out: the second refused
+        # two runs on one --out: the second refused (under torchrun rank 0 holds the lock)
+        lock = lock_output(out, 'evaluate') if distributed.writes_outputs() else None
     except (MicrlError, OSError, ValueError) as exc:
         return report('evaluate', exc)
     try:
         return distributed.run(_evaluate, args.workers, args, cfg, out, priors,
                                interrupted=INTERRUPTED)
     finally:
-        os.close(lock)
+        if lock is not None:
+            os.close(lock)
 
 
 def _tasks(args, cfg: EvalConfig, tmp: pathlib.Path, only: list[int]):

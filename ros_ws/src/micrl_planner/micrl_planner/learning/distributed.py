@@ -117,6 +117,12 @@ def launched_by_torchrun() -> bool:
     return all(k in os.environ for k in TORCHRUN_ENV)
 
 
+def writes_outputs() -> bool:
+    """Whether this process writes the run's outputs (and so takes their lock): a process
+    on its own or starting ``--workers``, and under torchrun rank 0 only."""
+    return not launched_by_torchrun() or os.environ['RANK'] == '0'
+
+
 def check_workers(workers: int) -> None:
     """ValueError (one line) for a ``--workers`` that cannot be honoured."""
     if workers < 1:

@@ -220,14 +220,16 @@ def _main(args) -> int:
         return _fail(f'{out} exists (an earlier run?): continue it with --resume {out}, or '
                      f'pass --overwrite to replace it')
     try:
-        lock = lock_output(out, 'train')          # two runs on one --out: the second refused
+        # two runs on one --out: the second refused (under torchrun rank 0 holds the lock)
+        lock = lock_output(out, 'train') if distributed.writes_outputs() else None
     except OutputError as exc:
         return _fail(str(exc))
     try:
         return distributed.run(_train, args.workers, args, mcfg, adapt, out,
                                interrupted=INTERRUPTED)
     finally:
-        os.close(lock)
+        if lock is not None:
+            os.close(lock)
 
 
 def prior_config(args, mcfg: MetaConfig, adapt: dict) -> dict:
