@@ -50,6 +50,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.lifecycle import LifecycleNodeMixin
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
@@ -70,7 +71,7 @@ from drone_sim.interfaces import (
 from micrl_planner.cli import adapt_action, adapt_diagnostics
 from micrl_planner.cli.adapt_config import live_update, read_config
 from micrl_planner.cli.adapt_inputs import demonstration_of_path, load_demo, load_prior
-from micrl_planner.cli.adapt_lifecycle import AdaptLifecycle, LifecycleNodeMixin
+from micrl_planner.cli.adapt_lifecycle import AdaptLifecycle
 from micrl_planner.cli.adapt_params import declare
 from micrl_planner.planning.plan import (
     AdaptError,

@@ -30,6 +30,14 @@ class GeoError(MicrlError, ValueError):
     """A GeoOrigin that cannot be: str() is one line naming the field."""
 
 
+def _check_finite(obj, what: str) -> None:
+    """GeoError (one line) unless every field of the dataclass ``obj`` is a finite number."""
+    for field in dataclasses.fields(obj):
+        v = getattr(obj, field.name)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise GeoError(f'{what}: {field.name} must be a finite number, got {v!r}')
+
+
 @dataclasses.dataclass(frozen=True)
 class GeoOrigin:
     """Where the arena's map origin (lower-left floor corner) is on Earth (module docstring).
@@ -45,10 +53,7 @@ class GeoOrigin:
     yaw: float = 0.0
 
     def __post_init__(self):
-        for name in ('lat', 'lon', 'alt', 'yaw'):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise GeoError(f'origin: {name} must be a finite number, got {v!r}')
+        _check_finite(self, 'origin')
         if not -89.0 <= self.lat <= 89.0:
             raise GeoError(f'origin: lat must lie in [-89, 89] degrees, got {self.lat:g}')
         if not -180.0 <= self.lon <= 180.0:
@@ -68,10 +73,7 @@ class LocalPlacement:
     yaw: float = 0.0
 
     def __post_init__(self):
-        for name in ('north', 'east', 'down', 'yaw'):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise GeoError(f'arena placement: {name} must be a finite number, got {v!r}')
+        _check_finite(self, 'arena placement')
 
     @property
     def offset(self) -> np.ndarray:
