@@ -113,8 +113,12 @@ lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/hadolint docker/Dockerfile
 
+# TEST_WORKERS: pytest-xdist processes for `make test`, each with a file at a time (a module's
+# fixtures are made once) and its own DDS domain (tests/conftest.py); 1 runs it in one process.
+TEST_WORKERS ?= 2
 test: build lint
-	$(VENV)/bin/pytest -q --durations=20 -m 'not expensive' tests
+	$(VENV)/bin/pytest -q --durations=20 -m 'not expensive' \
+	  $(if $(filter-out 1,$(TEST_WORKERS)),-n $(TEST_WORKERS) --dist loadfile) tests
 
 test-all: build lint
 	$(VENV)/bin/pytest -q tests

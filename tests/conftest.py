@@ -13,9 +13,16 @@ INSTALL = ROOT / 'ros_ws' / 'install'
 PKGS = ('drone_sim', 'demo_recorder', 'micrl_planner')
 SITE = f'lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages'
 
-# One DDS domain per test session, so parallel sessions on one machine never hear each other;
-# discovery stays on this host (127.0.0.1).
-os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 200))
+# One DDS domain per test process, so parallel sessions on one machine never hear each other:
+# a session takes the four domains from 4k + 1 (k from its pid), each of its pytest-xdist
+# workers one of them (`make test` runs two); discovery stays on this host (127.0.0.1).
+_BASE = int(os.environ.setdefault('ROS_DOMAIN_ID', str(1 + 4 * (os.getpid() % 57))))
+_WORKER = os.environ.get('PYTEST_XDIST_WORKER', '')
+if _WORKER.startswith('gw'):
+    os.environ['ROS_DOMAIN_ID'] = str((_BASE + int(_WORKER[2:])) % 233)
+    # one torch thread per worker and per command it starts: two workers on two cores with
+    # two threads each oversubscribe the cores (the CI gate's evaluate: 32 s alone, 83 s so)
+    os.environ.setdefault('OMP_NUM_THREADS', '1')
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
 os.environ.setdefault('MPLBACKEND', 'Agg')
