@@ -127,8 +127,11 @@ test-all: build lint
 test-sitl: build
 	$(VENV)/bin/pytest -q tests/test_sitl.py
 
+# The systems benches of docs/reproducing.md §15 that need no dataset, each with its defaults
+# (the others take a dataset, results or a cache: their commands are in docs/reproducing.md).
+BENCH := sim_throughput recorder solver adapt_process adapt_latency cli_help scaling
 bench: build
-	for b in bench/*.py; do $(PY) $$b || exit 1; done
+	for b in $(BENCH); do $(PY) bench/$$b.py || exit 1; done
 
 clean:
 	rm -rf $(WS)/build $(WS)/install $(WS)/log $(WS)/colcon-build.log build-interfaces
