@@ -2,6 +2,7 @@
 
     python bench/make_prior.py --from PRIOR.pt --out OUT.pt --steps N (--tau A | --steps-of P.pt)
     python bench/make_prior.py --from PRIOR.pt --out OUT.pt --icrl-lr A
+    python bench/make_prior.py --from init --seed 2 --out OUT.pt --icrl-lr A --plan 1,0
 
 Writes an M-ICRL prior file whose reward and cost priors are those of ``--from`` (e.g. the
 pooled ICRL(pre) prior, or ``init`` for the networks' initialisation) and whose procedure is
@@ -12,7 +13,11 @@ micrl=OUT.pt`` then flies it exactly as it flies the shipped prior.
 
 ``--icrl-lr A`` instead writes an ICRL(pre) prior (``evaluate --prior icrl-pre=OUT.pt``) with
 the same (θ, ω) whose ICRL fine-tuning on a new task takes Adam steps of A (θ and η): the
-baselines' test-time step size, tuned on the validation split like M-ICRL's.
+baselines' test-time step size, tuned on the validation split like M-ICRL's. From
+``init --seed S`` it is ICRL's own start under ``evaluate --seed S`` (``methods.Icrl`` adapts
+from ``default_config(seed=S)``'s networks), so the file flies ICRL with another step size.
+``--plan KAPPA,MARGIN`` stores the planning weight κ and margin (m) the file is planned with
+(``config['plan']``), e.g. ``1,0`` for the paper's policy.
 """
 
 from __future__ import annotations
@@ -32,17 +37,26 @@ def main(argv=None) -> int:
     p.add_argument('--from', dest='src', required=True, help="prior file, or 'init'")
     p.add_argument('--out', required=True)
     p.add_argument('--steps', type=int)
+    p.add_argument('--seed', type=int, default=0,
+                   help="with --from init: the seed of the networks' initialisation")
+    p.add_argument('--plan', help='KAPPA,MARGIN: plan with cost weight KAPPA and margin (m)')
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument('--icrl-lr', type=float)
     g.add_argument('--tau', type=float)
     g.add_argument('--steps-of', help='msgd prior whose learned step sizes are used')
     args = p.parse_args(argv)
     if args.src == 'init':
-        config = M.default_config()
+        config = M.default_config(seed=args.seed)
         theta, omega = M.build_model(config).initial()
     else:
         src = M.Prior.load(args.src)
         config, theta, omega = copy.deepcopy(src.config), src.theta, src.omega
+    if args.plan is not None:
+        try:
+            kappa, margin = (float(v) for v in args.plan.split(','))
+        except ValueError:
+            p.error(f'--plan: KAPPA,MARGIN, got {args.plan!r}')
+        config['plan'] = {'cost_weight': kappa, 'margin': margin}
     if args.icrl_lr is not None:
         config['icrl'] = dict(config['icrl'], lr_theta=args.icrl_lr, tau=args.icrl_lr)
         kept = {} if args.src == 'init' else {
