@@ -234,3 +234,27 @@ def test_the_shipped_anytime_prior_is_trained_for_every_step(demo):
     models = list(M.adapt_anytime('micrl', demo, p, (1, 3, None)))
     assert [m.solver_calls for m in models] == [1 + 1, 3 + 1, 10 + 1]
     assert not torch.equal(models[0].eta, models[2].eta)
+
+
+def test_an_icrl_pre_file_from_the_initialisation_flies_icrl(demo, tmp_path):
+    """`bench/make_prior.py --from init --seed S --icrl-lr A --plan K,M` writes ICRL's own start
+    under seed S: at ICRL's step the adaptation is ICRL's, bit for bit, planned with (K, M);
+    the start of another seed is another adaptation."""
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / 'bench' / 'make_prior.py'
+    spec = importlib.util.spec_from_file_location('make_prior', path)
+    make_prior = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(make_prior)
+    files = {}
+    for seed in (2, 0):
+        files[seed] = tmp_path / f'init{seed}.pt'
+        assert make_prior.main(['--from', 'init', '--seed', str(seed), '--out',
+                                str(files[seed]), '--icrl-lr', '5e-3', '--plan', '1,0']) == 0
+    icrl = M.adapt('icrl', demo, None, budget=3, seed=2)
+    same = M.adapt('icrl-pre', demo, M.load_prior(files[2]), budget=3, seed=2)
+    other = M.adapt('icrl-pre', demo, M.load_prior(files[0]), budget=3, seed=2)
+    assert torch.equal(icrl.theta, same.theta) and torch.equal(icrl.eta, same.eta)
+    assert (same.cost_weight, same.margin) == (1.0, 0.0)
+    assert not torch.equal(icrl.eta, other.eta)
