@@ -311,6 +311,48 @@ def test_the_fair_table(row):
         agree(diff, [] if row == 'micrl' else delta(ref[col], r))
 
 
+STEPS = ('1e-3', '5e-3', '2e-2', '5e-2')
+SWEEPS = {'ICRL, from its initialisation (default 5·10⁻³)': ('icrl', '5e-3'),
+          'ICRL(pre), from its pooled prior (shipped 2·10⁻²)': ('icrl-pre', '2e-2')}
+
+
+def step_by_the_rule(rows: dict, default: str) -> str:
+    """§18's rule for the baselines' step: the highest SR; within 0.02 of it, the lower CVR,
+    then the default."""
+    best = max(r['sr_mean'] for r in rows.values())
+    near = [k for k, r in rows.items() if r['sr_mean'] >= best - 0.02 - 1e-12]
+    low = min(rows[k]['cvr_mean'] for k in near)
+    near = [k for k in near if rows[k]['cvr_mean'] <= low + 1e-12]
+    return default if default in near else near[0]
+
+
+@pytest.mark.parametrize('label', list(SWEEPS))
+def test_the_baselines_step_sweep_at_their_budget(label):
+    """§18's step sweep at B = 100: SR / CVR per step from step-sweep-<method>.json (20
+    validation layouts, the paper's policy), and the bold cell is the rule's choice."""
+    head, rows = table(18, 'Adam step at B = 100, κ = 1, margin 0 (20 layouts × 5)')
+    assert head[1:] == ['10⁻³', '5·10⁻³', '2·10⁻²', '5·10⁻²']
+    method, default = SWEEPS[label]
+    run = load(f'step-sweep-{method}')
+    assert run['tasks'] == 20 and run['ref'] == f'{method}@{default}'
+    sweep = {a: run['rows'][f'{method}@{a}']['paper'] for a in STEPS}
+    cells = next(r[1:] for r in rows if r[0] == label)
+    for a, cell in zip(STEPS, cells, strict=True):
+        agree(cell, [sweep[a]['sr_mean'], sweep[a]['cvr_mean']])
+    line = next(t for t in section(18).splitlines() if t.startswith(f'| {label} |'))
+    bold = [i for i, c in enumerate(line.strip().strip('|').split('|')[1:]) if '**' in c]
+    chosen = STEPS[bold[0]] if len(bold) == 1 else bold
+    assert chosen == step_by_the_rule(sweep, default) == '5e-3'
+
+
+def test_the_step_sweep_prose():
+    """ICRL(pre)'s chosen step against its shipped one, paired on the 20 layouts."""
+    rows = load('step-sweep-icrl-pre')['rows']
+    new, old = rows['icrl-pre@5e-3']['paper'], rows['icrl-pre@2e-2']['paper']
+    assert round(new['sr_mean'] - old['sr_mean'], 2) == 0.04
+    quoted(18, [f'(paired on the 20 layouts: {ci(delta(new, old))}, within the interval)'])
+
+
 def test_the_anytime_curve_of_the_papers_micrl_and_the_control():
     """§18's anytime paragraph and reading: anytime.json's rows and their paired differences,
     heldout-fair.json's columns, the paper's Table 1 from the registry."""
