@@ -6,7 +6,8 @@
 POLICY is ``paper`` (the paper's policy: κ = 1, margin 0) or ``rules`` (the method's planning
 rules, κ and margin chosen on validation). FILE is an ``evaluate`` results file (its episodes),
 or a results file of ``docs/results/`` that keeps per-layout rates (``per_layout``, ``rows`` or
-``heldout``); METHOD names the method inside it (default NAME). Every row must cover the same
+``heldout``); METHOD names the method inside it (default NAME), and in a file this script
+wrote, ``METHOD/POLICY`` one of its columns. Every row must cover the same
 layouts (checked by their ids where the file has them, by their count otherwise). Prints, per
 column, SR / CVR (mean ± std over layouts), SPL where known, the solver calls, and the
 reference row minus each other row: the paired mean difference of the per-layout SR with its
@@ -44,10 +45,11 @@ def read_row(path: pathlib.Path, method: str) -> dict:
         return {'sr': r['sr'], 'cvr': r['cvr'], 'spl': s.get('spl_mean'),
                 'solver_calls': s.get('solver_calls'), 'task_ids': ids}
     if 'rows' in data:
-        r = data['rows'][method]
+        name, _, policy = method.partition('/')             # this script's own files
+        r = data['rows'][name][policy] if policy else data['rows'][method]
         s = r.get('summary', {})
-        return {'sr': r['sr'], 'cvr': r['cvr'], 'spl': s.get('spl_mean'),
-                'solver_calls': s.get('solver_calls'), 'task_ids': ids}
+        return {'sr': r['sr'], 'cvr': r['cvr'], 'spl': s.get('spl_mean', r.get('spl')),
+                'solver_calls': s.get('solver_calls', r.get('solver_calls')), 'task_ids': ids}
     if 'heldout' in data:                                   # heldout-kappa1-demos.json
         r = data['heldout'][method]
         return {'sr': r['sr'], 'cvr': r['cvr'], 'spl': None, 'solver_calls': None,

@@ -353,6 +353,26 @@ def test_the_step_sweep_prose():
     quoted(18, [f'(paired on the 20 layouts: {ci(delta(new, old))}, within the interval)'])
 
 
+def test_icrl_pre_at_its_chosen_step_on_the_held_out_layouts():
+    """§18's paragraph on ICRL(pre) at 5·10⁻³: heldout-icrl-pre-step.json, whose shipped and
+    M-ICRL (Meta-SGD) rows are heldout-fair.json's, paired with them."""
+    rows, fair = load('heldout-icrl-pre-step')['rows'], load('heldout-fair')['rows']
+    for col in ('paper', 'rules'):
+        for k in ('micrl', 'icrl-pre'):
+            assert rows[k][col]['sr'] == fair[k][col]['sr']
+    new, old, ref = (rows[k] for k in ('icrl-pre@5e-3', 'icrl-pre', 'micrl'))
+    quoted(18, [f"5·10⁻³ flies {num(new['paper']['sr_mean'])} / {num(new['paper']['cvr_mean'])} "
+                f"with the paper's policy and {num(new['rules']['sr_mean'])} / "
+                f"{num(new['rules']['cvr_mean'])} / {num(new['rules']['spl'], 2)}",
+                f"against the shipped step's {num(old['paper']['sr_mean'])} / "
+                f"{num(old['paper']['cvr_mean'])} and {num(old['rules']['sr_mean'])} / "
+                f"{num(old['rules']['cvr_mean'])}",
+                f"(5·10⁻³ − 2·10⁻²: {ci(delta(new['paper'], old['paper']))} and "
+                f"{ci(delta(new['rules'], old['rules']))})",
+                f"{ci(delta(ref['paper'], new['paper']))} with the paper's policy, "
+                f"{ci(delta(ref['rules'], new['rules']))} with the planning rules"])
+
+
 def test_the_anytime_curve_of_the_papers_micrl_and_the_control():
     """§18's anytime paragraph and reading: anytime.json's rows and their paired differences,
     heldout-fair.json's columns, the paper's Table 1 from the registry."""
