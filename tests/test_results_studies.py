@@ -345,6 +345,21 @@ def test_the_baselines_step_sweep_at_their_budget(label):
     assert chosen == step_by_the_rule(sweep, default) == '5e-3'
 
 
+def test_meta_irls_alpha_sweep():
+    """§18's α sweep from alpha-sweep-meta-irl.json; the bold cell is the rule's choice."""
+    head, rows = table(18, 'Meta-IRL, reward step α, 150 iterations each (20 layouts × 5, '
+                           'one policy)')
+    run = load('alpha-sweep-meta-irl')['rows']
+    keys = ['meta-irl@5e-3', 'meta-irl@2e-2', 'meta-irl@5e-2', 'meta-irl (shipped)']
+    for k, cell in zip(keys, rows[0][1:], strict=True):
+        agree(cell, [run[k]['paper']['sr_mean'], run[k]['paper']['cvr_mean']])
+    swept = {a: run[f'meta-irl@{a}']['paper'] for a in ('5e-3', '2e-2', '5e-2')}
+    line = next(t for t in section(18).splitlines() if t.startswith('| SR / CVR | 0.73'))
+    assert '**' in line.split('|')[3] and step_by_the_rule(swept, '2e-2') == '2e-2'
+    quoted(18, [f"({ci(delta(run['meta-irl (shipped)']['paper'], swept['2e-2']))}, shipped − "
+                'retrained, paired)'])
+
+
 def test_the_step_sweep_prose():
     """ICRL(pre)'s chosen step against its shipped one, paired on the 20 layouts."""
     rows = load('step-sweep-icrl-pre')['rows']
