@@ -15,7 +15,8 @@ micrl=OUT.pt`` then flies it exactly as it flies the shipped prior.
 the same (θ, ω) whose ICRL fine-tuning on a new task takes Adam steps of A (θ and η): the
 baselines' test-time step size, tuned on the validation split like M-ICRL's. From
 ``init --seed S`` it is ICRL's own start under ``evaluate --seed S`` (``methods.Icrl`` adapts
-from ``default_config(seed=S)``'s networks), so the file flies ICRL with another step size.
+from ``default_config(seed=S)``'s networks), so the file flies ICRL with another step size
+(``--fourier N``: ICRL on networks with the variant's encoding of N octaves instead).
 ``--plan KAPPA,MARGIN`` stores the planning weight κ and margin (m) the file is planned with
 (``config['plan']``), e.g. ``1,0`` for the paper's policy.
 """
@@ -39,6 +40,8 @@ def main(argv=None) -> int:
     p.add_argument('--steps', type=int)
     p.add_argument('--seed', type=int, default=0,
                    help="with --from init: the seed of the networks' initialisation")
+    p.add_argument('--fourier', type=int, default=0,
+                   help="with --from init: octaves of the networks' encoding of (x, y)")
     p.add_argument('--plan', help='KAPPA,MARGIN: plan with cost weight KAPPA and margin (m)')
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument('--icrl-lr', type=float)
@@ -46,7 +49,7 @@ def main(argv=None) -> int:
     g.add_argument('--steps-of', help='msgd prior whose learned step sizes are used')
     args = p.parse_args(argv)
     if args.src == 'init':
-        config = M.default_config(seed=args.seed)
+        config = M.default_config(seed=args.seed, fourier=args.fourier)
         theta, omega = M.build_model(config).initial()
     else:
         src = M.Prior.load(args.src)
