@@ -102,8 +102,11 @@ def test_the_caveats_are_the_results_files():
               f"{anytime['micrl-anytime']['3']['sr_mean']:.3f} at 3 and "
               f"{anytime['micrl-anytime']['10']['sr_mean']:.3f} at 10"]
     step = load('heldout-icrl-pre-step.json')['rows']
-    quoted.append(f"flies {step['icrl-pre@5e-3']['rules']['sr_mean']:.3f} against "
+    quoted.append(f"ICRL(pre) at 5·10⁻³ {step['icrl-pre@5e-3']['rules']['sr_mean']:.3f} against "
                   f"{heldout['icrl-pre']['sr_mean']:.3f}")
+    fourier = load('heldout-meta-irl-fourier.json')['rows']['meta-irl-fourier']['rules']
+    quoted.append(f"Meta-IRL on Fourier networks {fourier['sr_mean']:.3f} against "
+                  f"{heldout['meta-irl']['sr_mean']:.3f}")
     best = max(anytime['pooled-tuned'], key=lambda b: anytime['pooled-tuned'][b]['sr_mean'])
     assert best == '3'
     d, lo, hi = paired(loop['micrl']['closed-loop']['sr'], loop['icrl']['closed-loop']['sr'])

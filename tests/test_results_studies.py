@@ -360,6 +360,33 @@ def test_meta_irls_alpha_sweep():
                 'retrained, paired)'])
 
 
+def test_the_baselines_on_the_fourier_networks():
+    """§18's Fourier table from fourier-baselines.json; its plain column is the chosen plain
+    run of each sweep file; the prose's gaps and Meta-IRL's paired gain."""
+    _, rows = table(18, 'on the Fourier networks (`--fourier 4`), κ = 1, margin 0 '
+                        '(20 layouts × 5)')
+    run = {k: r['paper'] for k, r in load('fourier-baselines')['rows'].items()}
+    plain = {'icrl': 'icrl@5e-3', 'icrl-pre': 'icrl-pre@5e-3', 'meta-irl': 'meta-irl@2e-2'}
+    sweeps = {'icrl': 'step-sweep-icrl', 'icrl-pre': 'step-sweep-icrl-pre',
+              'meta-irl': 'alpha-sweep-meta-irl'}
+    gaps = []
+    for (method, key), cells in zip(plain.items(), (r[1:] for r in rows), strict=True):
+        assert run[key]['sr'] == load(sweeps[method])['rows'][key]['paper']['sr']
+        steps = STEPS if method != 'meta-irl' else ('2e-2',)
+        fourier = {a: run[f'{method}-fourier@{a}'] for a in steps}
+        shown = [c for c in cells[:-1] if c != '—']
+        for a, cell in zip(steps, shown, strict=True):
+            agree(cell, [fourier[a]['sr_mean'], fourier[a]['cvr_mean']])
+        agree(cells[-1], [run[key]['sr_mean'], run[key]['cvr_mean']])
+        gaps.append(run[key]['sr_mean'] - max(r['sr_mean'] for r in fourier.values()))
+    assert gaps[0] > 0.02 and gaps[1] > 0.02 and gaps[2] < -0.02     # the rule's outcome
+    new, old = run['meta-irl-fourier@2e-2'], run['meta-irl@2e-2']
+    quoted(18, [f'their best runs fly {gaps[0]:.2f} and {gaps[1]:.2f} lower',
+                f"{num(new['sr_mean'], 2)} / {num(new['cvr_mean'], 2)} against "
+                f"{num(old['sr_mean'], 2)} / {num(old['cvr_mean'], 2)} "
+                f'({ci(delta(new, old))}, paired'])
+
+
 def test_the_step_sweep_prose():
     """ICRL(pre)'s chosen step against its shipped one, paired on the 20 layouts."""
     rows = load('step-sweep-icrl-pre')['rows']
@@ -385,6 +412,25 @@ def test_icrl_pre_at_its_chosen_step_on_the_held_out_layouts():
                 f"(5·10⁻³ − 2·10⁻²: {ci(delta(new['paper'], old['paper']))} and "
                 f"{ci(delta(new['rules'], old['rules']))})",
                 f"{ci(delta(ref['paper'], new['paper']))} with the paper's policy, "
+                f"{ci(delta(ref['rules'], new['rules']))} with the planning rules"])
+
+
+def test_meta_irl_on_the_fourier_networks_on_the_held_out_layouts():
+    """§18's paragraph on Meta-IRL on the Fourier networks: heldout-meta-irl-fourier.json,
+    whose shipped and M-ICRL (Meta-SGD) rows are heldout-fair.json's, paired with them."""
+    rows, fair = load('heldout-meta-irl-fourier')['rows'], load('heldout-fair')['rows']
+    for col in ('paper', 'rules'):
+        for k in ('micrl', 'meta-irl'):
+            assert rows[k][col]['sr'] == fair[k][col]['sr']
+    assert rows['meta-irl-fourier']['paper']['sr'] == rows['meta-irl-fourier']['rules']['sr']
+    new, old, ref = (rows[k] for k in ('meta-irl-fourier', 'meta-irl', 'micrl'))
+    n, o = new['paper'], old['paper']
+    quoted(18, [f"{num(n['sr_mean'])} / {num(n['cvr_mean'])} / {num(n['spl'], 2)} against the "
+                f"shipped plain prior's {num(o['sr_mean'])} / {num(o['cvr_mean'])} / "
+                f"{num(o['spl'], 2)}",
+                f"(ΔCVR {ci(delta(n, o, 'cvr'))}, Fourier − plain, paired)",
+                f'(ΔSR {ci(delta(n, o))})',
+                f"{ci(delta(ref['paper'], n))} with the paper's policy, "
                 f"{ci(delta(ref['rules'], new['rules']))} with the planning rules"])
 
 
