@@ -21,7 +21,7 @@ _WORKER = os.environ.get('PYTEST_XDIST_WORKER', '')
 if _WORKER.startswith('gw'):
     os.environ['ROS_DOMAIN_ID'] = str((_BASE + int(_WORKER[2:])) % 233)
     # one torch thread per worker and per command it starts: two workers on two cores with
-    # two threads each oversubscribe the cores (the CI gate's evaluate: 32 s alone, 83 s so)
+    # two threads each oversubscribe the cores (CONTRIBUTING.md, "Run the tests")
     os.environ.setdefault('OMP_NUM_THREADS', '1')
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
