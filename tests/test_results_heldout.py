@@ -5,30 +5,22 @@ file its section names (means, std, SPL, counts, constraint scores, paired diffe
 
 from __future__ import annotations
 
-import json
-import pathlib
 import re
 
 import numpy as np
 import pytest
+import results_doc
+from results_doc import load
 
 from micrl_planner.evaluation.report import paired
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-RESULTS = ROOT / 'docs' / 'results'
 COLS = ('micrl', 'icrl', 'icrl-pre', 'meta-irl', 'expert')   # the columns of §4, §6–§9
 KEYS = ('sr', 'cvr', 'spl')
 
 
-def load(name: str) -> dict:
-    return json.loads((RESULTS / f'{name}.json').read_text())
-
-
 def section(n: int) -> str:
     """Section n of docs/results.md, '−' read as '-'."""
-    text = (ROOT / 'docs' / 'results.md').read_text().replace('−', '-')
-    start = text.index(f'\n## {n}. ')
-    return text[start:text.index('\n## ', start + 1)]
+    return results_doc.section(n).replace('−', '-')
 
 
 def rows(n: int, key: int = 1) -> dict[str, list[str]]:

@@ -4,17 +4,14 @@ closed loop), and the paper's column from the registry's published row."""
 
 from __future__ import annotations
 
-import json
-import pathlib
 import re
 
 import pytest
+from results_doc import ROOT, load
 
 from micrl_planner.evaluation.report import paired
 from micrl_planner.learning.methods import get
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-RESULTS = ROOT / 'docs' / 'results'
 ROWS = {'M-ICRL (Meta-SGD)': 'micrl', 'M-ICRL (paper)': 'micrl-paper',
         'control: pooled prior, its own steps and κ': 'pooled-tuned', 'ICRL': 'icrl',
         'ICRL(pre)': 'icrl-pre', 'Meta-IRL (no cost)': 'meta-irl', 'Expert': 'expert'}
@@ -34,10 +31,6 @@ def table() -> dict[str, list[str]]:
     return out
 
 
-def load(name: str) -> dict:
-    return json.loads((RESULTS / name).read_text())
-
-
 def numbers(cell: str) -> list[float]:
     return [float(v.replace('−', '-')) for v in re.findall(r'[−+-]?\d+\.\d+|\b\d+\b', cell)]
 
@@ -51,7 +44,7 @@ def test_each_cell_is_the_results_files(row):
     """Both policy columns from docs/results/heldout-fair.json (bench/fair_table.py), the closed
     loop from heldout-closed-loop-gusts.json, the paper's column from the registry."""
     cells = table()[row]
-    fair = load('heldout-fair.json')['rows'][row]
+    fair = load('heldout-fair')['rows'][row]
     paper, rules = fair['paper'], fair['rules']
     # the budget column counts adaptation solves; the files, the final 0.1 m solve too
     assert numbers(cells[0]) == [max(0, round(rules['solver_calls']) - 1)]
@@ -61,7 +54,7 @@ def test_each_cell_is_the_results_files(row):
     for cell, col in ((cells[2], paper), (cells[4], rules)):
         assert numbers(cell) == ([] if col['d_sr'] is None or row == 'expert'
                                  else [round(v, 3) for v in col['d_sr']])
-    loop = load('heldout-closed-loop-gusts.json')['methods'].get(row)
+    loop = load('heldout-closed-loop-gusts')['methods'].get(row)
     if loop is not None and loop['closed_sr'] is not None:
         assert numbers(cells[5]) == [round(loop['closed_sr'], 3), round(loop['closed_cvr'], 3),
                                      round(loop['closed_spl'], 2)]
@@ -77,13 +70,13 @@ def test_each_cell_is_the_results_files(row):
 def test_the_fair_rows_pair_the_same_layouts():
     """Every row of heldout-fair.json holds the 100 held-out layouts in both columns, and the
     reference's own rows are those of the files it quotes."""
-    fair = load('heldout-fair.json')
+    fair = load('heldout-fair')
     assert fair['ref'] == 'micrl' and fair['tasks'] == 100
     for by in fair['rows'].values():
         assert set(by) == {'paper', 'rules'}
         assert all(len(r['sr']) == len(r['cvr']) == 100 for r in by.values())
-    heldout = load('heldout-generalize.json')
-    kappa1 = load('heldout-kappa1-demos.json')['heldout']['1']
+    heldout = load('heldout-generalize')
+    kappa1 = load('heldout-kappa1-demos')['heldout']['1']
     assert fair['rows']['micrl']['rules']['sr'] == heldout['per_layout']['micrl']['rollout']['sr']
     assert fair['rows']['micrl']['paper']['sr'] == kappa1['sr']
 
@@ -91,9 +84,9 @@ def test_the_fair_rows_pair_the_same_layouts():
 def test_the_caveats_are_the_results_files():
     """The figures the README's caveats quote, each from its file."""
     text = ' '.join((ROOT / 'README.md').read_text().split())
-    anytime = load('anytime.json')['rows']
-    heldout = {n: r['rules'] for n, r in load('heldout-fair.json')['rows'].items()}
-    loop = load('heldout-closed-loop-gusts.json')['per_layout']
+    anytime = load('anytime')['rows']
+    heldout = {n: r['rules'] for n, r in load('heldout-fair')['rows'].items()}
+    loop = load('heldout-closed-loop-gusts')['per_layout']
     quoted = [f"control flies {anytime['pooled-tuned']['3']['sr_mean']:.3f} at B = 3",
               f"the variant only {anytime['micrl']['1']['sr_mean']:.2f} and "
               f"{anytime['micrl']['3']['sr_mean']:.2f} at 1 and 3 solver calls",
@@ -101,10 +94,10 @@ def test_the_caveats_are_the_results_files():
               f"flies {anytime['micrl-anytime']['1']['sr_mean']:.3f} at 1 call, "
               f"{anytime['micrl-anytime']['3']['sr_mean']:.3f} at 3 and "
               f"{anytime['micrl-anytime']['10']['sr_mean']:.3f} at 10"]
-    step = load('heldout-icrl-pre-step.json')['rows']
+    step = load('heldout-icrl-pre-step')['rows']
     quoted.append(f"ICRL(pre) at 5·10⁻³ {step['icrl-pre@5e-3']['rules']['sr_mean']:.3f} against "
                   f"{heldout['icrl-pre']['sr_mean']:.3f}")
-    fourier = load('heldout-meta-irl-fourier.json')['rows']['meta-irl-fourier']['rules']
+    fourier = load('heldout-meta-irl-fourier')['rows']['meta-irl-fourier']['rules']
     quoted.append(f"Meta-IRL on Fourier networks {fourier['sr_mean']:.3f} against "
                   f"{heldout['meta-irl']['sr_mean']:.3f}")
     best = max(anytime['pooled-tuned'], key=lambda b: anytime['pooled-tuned'][b]['sr_mean'])

@@ -7,38 +7,19 @@ and seed tree 1, which no results file holds; they are not checked here."""
 
 from __future__ import annotations
 
-import functools
 import itertools
-import json
 import math
-import pathlib
 import re
 
 import numpy as np
 import pytest
+from results_doc import load, section
 
 from micrl_planner.evaluation.config import published
 from micrl_planner.evaluation.report import paired
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-RESULTS = ROOT / 'docs' / 'results'
 TOKEN = re.compile(r'[−+-]?\d+(?:\.\d+)?')
 BUDGETS = ('1', '3', '10')
-
-
-@functools.cache
-def load(name: str) -> dict:
-    """docs/results/NAME.json."""
-    return json.loads((RESULTS / f'{name}.json').read_text())
-
-
-@functools.cache
-def section(n: int) -> str:
-    """The text of docs/results.md's section n, heading to the next heading."""
-    text = (ROOT / 'docs' / 'results.md').read_text()
-    start = text.index(f'\n## {n}. ')
-    end = text.find('\n## ', start + 1)
-    return text[start:end if end > 0 else None]
 
 
 def table(n: int, head: str) -> tuple[list[str], list[list[str]]]:
