@@ -238,3 +238,34 @@ def test_per_step_sizes_and_every_step_loss_match_autograd(outer):
     p_tr.reset(), p_ev.reset()
     meta.unrolled_hyper_gradient(p_tr, p_ev, theta, omega, log_step, steps, outer)
     assert p_tr.counter.calls + p_ev.counter.calls - calls == steps + 1
+
+
+# ------------------------------------------------- bench/hypergrad_check.py on the small case
+def _bench(name):
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / 'bench' / f'{name}.py'
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_descent_check_agrees_where_the_lower_level_is_solved(setup):
+    """`bench/hypergrad_check.py`'s measurement: with (3) solved (the residual of its
+    gradient a millionth of its value at ω) the slope of F along Algorithm 2's direction,
+    measured by finite differences, is the predicted ‖g‖ within the δ-term's error; one
+    step leaves most of the residual (on this small, well-conditioned case the slope stays
+    close even then: the arena's networks are where it is not, docs/results.md §18)."""
+    check = _bench('hypergrad_check')
+    _, p_tr, p_ev, theta, omega = setup
+    solved = meta.MetaConfig(alpha=ALPHA, lam=LAM, K=N_EXACT + 1, tau=TAU, beta=TAU,
+                             delta=1e-4)
+    r = check.check_task(p_tr, p_ev, theta, omega, solved, [1e-4])
+    assert r['residual'] < 1e-6 * r['residual_at_omega']
+    assert abs(r['measured'][0] / r['predicted'] - 1) < 0.02, r
+    assert abs(r['phi_measured'][0] / r['phi_predicted'] - 1) < 0.02, r
+    short = check.parse_set('K=2', solved)
+    r = check.check_task(p_tr, p_ev, theta, omega, short, [1e-4])
+    assert r['residual'] > 0.1 * r['residual_at_omega']
