@@ -100,6 +100,11 @@ def test_the_caveats_are_the_results_files():
     fourier = load('heldout-meta-irl-fourier')['rows']['meta-irl-fourier']['rules']
     quoted.append(f"Meta-IRL on Fourier networks {fourier['sr_mean']:.3f} against "
                   f"{heldout['meta-irl']['sr_mean']:.3f}")
+    check = {k: v['tasks'] for k, v in load('hypergrad-check').items()}
+    fails = {k: sum(not all(s > 0 for s in r['measured']) for r in t) for k, t in check.items()}
+    quoted.append(f"fails to descend it on {fails['shipped']} of {len(check['shipped'])} tasks "
+                  f"(on {'none' if fails['K=51,lam=100'] == 0 else fails['K=51,lam=100']} "
+                  'once solved)')
     best = max(anytime['pooled-tuned'], key=lambda b: anytime['pooled-tuned'][b]['sr_mean'])
     assert best == '3'
     d, lo, hi = paired(loop['micrl']['closed-loop']['sr'], loop['icrl']['closed-loop']['sr'])

@@ -341,6 +341,25 @@ def test_meta_irls_alpha_sweep():
                 'retrained, paired)'])
 
 
+def test_the_hyper_gradient_check():
+    """§18's descent check from hypergrad-check.json: the residual ratio's median and the
+    tasks where it grew, the tasks where F falls along −g at every ε, the median ratio of the
+    measured slope (smallest ε) to the predicted, the tasks where ∂F/∂φ has the wrong sign."""
+    _, rows = table(18, 'lower level')
+    check = load('hypergrad-check')
+    assert len(rows) == len(check) == 2
+    for row, t in zip(rows, (c['tasks'] for c in check.values()), strict=True):
+        ratio = [r['residual'] / r['residual_at_omega'] for r in t]
+        grew = sum(r['residual'] > r['residual_at_omega'] for r in t)
+        falls = sum(all(s > 0 for s in r['measured']) for r in t)
+        slope = [r['measured'][0] / r['predicted'] for r in t]
+        wrong = sum(all(s < 0 for s in r['phi_measured']) for r in t)
+        agree(row[1], [np.median(ratio), grew, len(t)])
+        agree(row[2], [falls, len(t)])
+        agree(row[3], [np.median(slope)])
+        agree(row[4], [wrong, len(t)])
+
+
 def test_the_baselines_on_the_fourier_networks():
     """§18's Fourier table from fourier-baselines.json; its plain column is the chosen plain
     run of each sweep file; the prose's gaps and Meta-IRL's paired gain."""
