@@ -4,7 +4,7 @@
         [--methods micrl,icrl,icrl-pre,meta-irl] [--variant NAME=PRIOR.pt ...]
         [--rollouts 10] [--protocol generalize] [--cache DIR] [--out anytime.json]
         [--plot docs/results/anytime.png] [--merge EARLIER.json ...] [--policy rules|paper]
-        [--add NAME@B=RESULTS.json[#METHOD] ...] [--quiet]
+        [--add NAME@B[:CALLS]=RESULTS.json[#METHOD] ...] [--quiet]
 
 For every budget B (solver calls: a soft solve with its occupancy, or a Hessian–vector product,
 each count; ``evaluate --budget B``), every method adapts within B on the same test layouts
@@ -19,7 +19,8 @@ mean paired difference of the per-layout SR (and CVR) with its 95 % t-interval o
 row with the paper's policy (r − c: κ = 1, margin 0) instead of its planning rules (the same
 adaptations: the cache serves both). ``--add`` takes a row at one budget from an `evaluate`
 results file (or a docs/results file with per-layout rates; ``bench/fair_table.read_row``)
-flown on the same layouts, e.g. a method at its own budget.
+flown on the same layouts, e.g. a method at its own budget; its solver calls are the file's
+(less the final 0.1 m solve that `evaluate` counts), or ``:CALLS`` where the file has none.
 """
 
 from __future__ import annotations
@@ -191,7 +192,9 @@ def main(argv=None) -> int:
                    help='earlier --out files whose rows are added (same layouts and seed)')
     p.add_argument('--policy', choices=('rules', 'paper'), default='rules',
                    help="rules: each method's planning rules (κ, margin); paper: κ = 1, margin 0")
-    p.add_argument('--add', action='append', default=[], metavar='NAME@B=FILE[#METHOD]')
+    p.add_argument('--add', action='append', default=[], metavar='NAME@B[:CALLS]=FILE[#METHOD]',
+                   help="a row at budget B from a results file; CALLS: the solver calls it spent "
+                        "where the file does not say (default: the file's, else B)")
     p.add_argument('--ref', default='micrl', help='the row the others are paired with')
     p.add_argument('--quiet', action='store_true')
     args = p.parse_args(argv)
@@ -222,16 +225,24 @@ def main(argv=None) -> int:
 
         where, _, path = spec.partition('=')
         name, _, b = where.partition('@')
+        b, _, spent = b.partition(':')
         path, _, method = path.partition('#')
         r = read_row(pathlib.Path(path), method or name)
         sr, cvr = np.asarray(r['sr']), np.asarray(r['cvr'])
         if len(sr) != out['tasks']:
             print(f'{path}: {len(sr)} layouts, not {out["tasks"]}', file=sys.stderr)
             return 2
+        calls = r['solver_calls']
+        if spent:
+            calls = int(spent)
+        elif calls is None:
+            calls = int(b)
+        elif 'budgets' not in json.loads(pathlib.Path(path).read_text()):
+            calls -= 1          # evaluate's count holds the final 0.1 m solve; this file's not
         out['rows'].setdefault(name, {})[int(b)] = {
             'sr': sr.tolist(), 'cvr': cvr.tolist(), 'sr_mean': float(sr.mean()),
             'sr_std': float(sr.std()), 'cvr_mean': float(cvr.mean()),
-            'cvr_std': float(cvr.std()), 'solver_calls': int(b), 'adapt_s': float('nan')}
+            'cvr_std': float(cvr.std()), 'solver_calls': calls, 'adapt_s': float('nan')}
         out['budgets'] = sorted(set(out['budgets']) | {int(b)})
     out['rows'] = {n: {int(b): r for b, r in by_b.items()} for n, by_b in out['rows'].items()}
     pathlib.Path(args.out).write_text(json.dumps(out))
