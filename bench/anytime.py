@@ -196,6 +196,7 @@ def main(argv=None) -> int:
                    help="a row at budget B from a results file; CALLS: the solver calls it spent "
                         "where the file does not say (default: the file's, else B)")
     p.add_argument('--ref', default='micrl', help='the row the others are paired with')
+    p.add_argument('--note', default='', help="how the rows were made: the file's 'note'")
     p.add_argument('--quiet', action='store_true')
     args = p.parse_args(argv)
     args.budgets = [int(b) for b in args.budgets.split(',') if b]
@@ -245,7 +246,9 @@ def main(argv=None) -> int:
             'cvr_std': float(cvr.std()), 'solver_calls': calls, 'adapt_s': float('nan')}
         out['budgets'] = sorted(set(out['budgets']) | {int(b)})
     out['rows'] = {n: {int(b): r for b, r in by_b.items()} for n, by_b in out['rows'].items()}
-    pathlib.Path(args.out).write_text(json.dumps(out))
+    if args.note:
+        out['note'] = args.note
+    pathlib.Path(args.out).write_text(json.dumps(out, indent=1) + '\n')
     print(report(out, args.ref))
     if args.plot:
         paper = json.loads(pathlib.Path(args.plot_paper).read_text()) if args.plot_paper else None

@@ -546,9 +546,6 @@ def test_the_anytime_prose():
     assert (paper['policy'], paper['tasks']) == ('paper', 100)
     val = load('anytime-validation')['rows']
 
-    def rate(r):
-        return f"{r['sr_mean']:.3f} / {r['cvr_mean']:.3f}"
-
     quoted(19, [
         f"its prior flies {default['1']['sr_mean']:.2f} and {default['3']['sr_mean']:.2f}.",
         f"The anytime prior flies {rate(any_['1'])} at B = 1 (the default prior "
@@ -563,9 +560,67 @@ def test_the_anytime_prose():
         f"one fine-tuning step ({ci(delta(any_['1'], a['icrl-pre']['1']))})",
         f"which flies {rate(a['pooled-anytime']['1'])} at B = 1 "
         f"({ci(delta(any_['1'], a['pooled-anytime']['1']))}, paired;",
-        f"the anytime prior flies {rate(paper['rows']['micrl-anytime']['1'])} at B = 1",
+        f"the anytime prior flies {rate(paper['rows']['micrl-anytime']['1'])}, below all three",
         f"(on validation {val['cand_d8']['10']['sr_mean']:.2f} against the anytime prior's "
         f"{val['cand_b']['10']['sr_mean']:.2f}; its own tuning flies "
         f"{a['pooled-tuned']['10']['sr_mean']:.3f} there",
         '(100 layouts of seed 1 × 10 rollouts, `generalize`, kinematic,',
         '(validation, seed 2, 20 layouts × 5 rollouts, `generalize`, kinematic;'])
+
+
+PAPER_ROWS = {'M-ICRL (Meta-SGD), the default prior': 'micrl',
+              'M-ICRL (Meta-SGD), anytime prior': 'micrl-anytime', 'M-ICRL (paper)': 'micrl-paper',
+              'the control at its own tuning': 'pooled-tuned', 'ICRL(pre)': 'icrl-pre',
+              'ICRL': 'icrl', 'Meta-IRL': 'meta-irl'}
+
+
+def test_the_anytime_curve_with_the_papers_policy():
+    """§19's paper's-policy table from anytime-paper.json: every method at every budget, SR ±
+    std, CVR, solver calls and the paired differences to both variant priors; its prose; the
+    rows at a method's own budget are heldout-fair.json's paper column."""
+    _, rows = table(19, "B (paper's policy)")
+    a, fair = load('anytime-paper')['rows'], load('heldout-fair')['rows']
+    assert len(rows) == 5 * len(PAPER_ROWS)
+    for b, label, sr, cvr, calls, d_def, d_any in rows:
+        r = a[PAPER_ROWS[label]][b]
+        agree(sr, [r['sr_mean'], r['sr_std']])
+        agree(cvr, [r['cvr_mean']])
+        agree(calls, [r['solver_calls']])
+        for cell, ref in ((d_def, 'micrl'), (d_any, 'micrl-anytime')):
+            if cell != '—':
+                agree(cell, delta(a[ref][b], r))
+    for k in ('micrl', 'pooled-tuned', 'meta-irl'):
+        assert a[k]['10']['sr'] == fair[k]['paper']['sr']
+    assert a['micrl-paper']['30']['sr'] == fair['micrl-paper']['paper']['sr']
+    for k in ('icrl', 'icrl-pre'):
+        assert a[k]['100']['sr'] == fair[k]['paper']['sr']
+    best1 = sorted(a, key=lambda k: -a[k]['1']['sr_mean'])[:4]
+    assert best1 == ['icrl-pre', 'meta-irl', 'pooled-tuned', 'micrl-anytime']
+    for k in a:
+        if k != 'micrl-anytime':
+            assert delta(a['micrl-anytime']['3'], a[k]['3'])[1] > 0, k
+        if k != 'micrl-paper':
+            assert all(a[k][b]['sr_mean'] > a['micrl-paper'][b]['sr_mean'] for b in a[k]), k
+    quoted(19, [f"({ci(delta(a['micrl-anytime']['1'], a['icrl-pre']['1']))} against ICRL(pre))",
+                f"the control {ci(delta(a['micrl-anytime']['3'], a['pooled-tuned']['3']))}",
+                f"ICRL(pre) {ci(delta(a['micrl-anytime']['3'], a['icrl-pre']['3']))}",
+                f"Meta-IRL {ci(delta(a['micrl-anytime']['3'], a['meta-irl']['3']))}",
+                f"(default − anytime {ci(delta(a['micrl']['10'], a['micrl-anytime']['10']))})",
+                f"ICRL(pre) at 30: {ci(delta(a['micrl']['30'], a['icrl-pre']['30']))}",
+                f"({ci(delta(a['micrl']['100'], a['icrl']['100']))}; anytime "
+                f"{ci(delta(a['micrl-anytime']['100'], a['icrl']['100']))})",
+                f"(default − paper {ci(delta(a['micrl']['3'], a['micrl-paper']['3']))})",
+                f"at B = 1 it is below it ({ci(delta(a['micrl']['1'], a['micrl-paper']['1']))})",
+                f"with a CVR of {a['micrl-paper']['1']['cvr_mean']:.3f} against "
+                f"{a['micrl']['1']['cvr_mean']:.3f}",
+                f"{rate(a['micrl-anytime']['3'])} with the paper's policy",
+                f"ICRL(pre)'s one fine-tuning step ({a['icrl-pre']['1']['sr_mean']:.3f}), then "
+                f"Meta-IRL ({a['meta-irl']['1']['sr_mean']:.3f}) and the control "
+                f"({a['pooled-tuned']['1']['sr_mean']:.3f})",
+                f"({a['micrl-paper']['1']['sr_mean']:.3f} at B = 1, "
+                f"{a['micrl-paper']['30']['sr_mean']:.3f} at its eleven calls)"])
+
+
+def rate(r: dict) -> str:
+    """'SR / CVR' of a row at three decimals."""
+    return f"{r['sr_mean']:.3f} / {r['cvr_mean']:.3f}"
