@@ -1,7 +1,8 @@
 """Is the paper's hyper-gradient a descent direction of the meta-objective it is used on?
 
     python bench/hypergrad_check.py --data DIR/manifest.json [--prior micrl-paper.pt]
-        [--tasks 0,1,...] [--set K=11,lam=1 ...] [--eps 3e-3,1e-2] [--json OUT.json]
+        [--tasks 0,1,...] [--set K=11,lam=1 ...] [--eps 3e-3,1e-2] [--objective] [--init]
+        [--json OUT.json]
 
 For each training task i of ``--data`` (its D_tr and its first 10 D_eval demonstrations) and
 each setting of the lower level (``--set``: MetaConfig fields over the prior's own), the
@@ -16,6 +17,8 @@ Algorithm 2's hyper-gradient g = (∇_θ, ∇_ω): predicted (‖g‖) and measu
 differences of F_i at each ``--eps`` (solver tolerance 1e-10). A measured slope ≤ 0 means
 that the meta-step −g does not descend F_i. The same two slopes for Algorithm 3's ∂F/∂φ on
 its own (the reward part before the ±δ correction) isolate the implicit term.
+``--objective`` prints only each F_i and their mean (``--init``: at the networks'
+initialisation): whether meta-training lowered the objective on a fixed set of tasks.
 """
 
 from __future__ import annotations
@@ -80,6 +83,10 @@ def main(argv=None) -> int:
     ap.add_argument('--set', action='append', default=[], metavar='FIELD=V,...',
                     help="lower-level settings over the prior's MetaConfig ('' = as shipped)")
     ap.add_argument('--eps', default='3e-3,1e-2')
+    ap.add_argument('--objective', action='store_true',
+                    help='only F_i of each task and their mean (no slopes): the objective itself')
+    ap.add_argument('--init', action='store_true',
+                    help="the networks' initialisation in place of the prior's θ, ω")
     ap.add_argument('--json', default='')
     args = ap.parse_args(argv)
     prior = Prior.load(args.prior) if args.prior else load_default_prior('micrl-paper')
@@ -87,7 +94,8 @@ def main(argv=None) -> int:
     base = meta.MetaConfig(**cfg['meta'])
     data = load_dataset(args.data, max_eval=10)
     model = build_model(cfg, use_cost=True)
-    theta, omega = prior.theta.to(model.dtype), prior.omega.to(model.dtype)
+    theta, omega = (model.initial() if args.init else
+                    (prior.theta.to(model.dtype), prior.omega.to(model.dtype)))
     eps = [float(e) for e in args.eps.split(',')]
     out = {}
     for spec in args.set or ['']:
@@ -99,6 +107,9 @@ def main(argv=None) -> int:
                          gamma=cfg['gamma'], counter=CallCounter(), tol=1e-10)
             ev = Problem(model, t.goal_box(), t.eval, gamma=cfg['gamma'], counter=tr.counter,
                          task=tr.task, tol=1e-10)
+            if args.objective:
+                rows.append({'task': t.task_id, 'F': objective(tr, ev, theta, omega, mc)})
+                continue
             r = dict(check_task(tr, ev, theta, omega, mc, eps), task=t.task_id)
             rows.append(r)
             print(f"{spec or 'shipped':<22} {t.task_id}: residual {r['residual']:7.3g} "
@@ -107,6 +118,11 @@ def main(argv=None) -> int:
                   ', '.join(f'{s:+.4g}' for s in r['measured']) +
                   f"  | ∂F/∂φ: {r['phi_predicted']:+.4g}, measured " +
                   ', '.join(f'{s:+.4g}' for s in r['phi_measured']), flush=True)
+        if args.objective:
+            print(f"{spec or 'shipped':<22} mean F over {len(rows)} tasks "
+                  f"{np.mean([r['F'] for r in rows]):.3f}", flush=True)
+            out[spec or 'shipped'] = {'config': dataclasses.asdict(mc), 'tasks': rows}
+            continue
         m = np.array([r['measured'] for r in rows])
         ratio = np.array([r['residual'] / r['residual_at_omega'] for r in rows])
         rel = m[:, 0] / np.array([r['predicted'] for r in rows])

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import re
 
+import numpy as np
 import pytest
 from results_doc import ROOT, load
 
@@ -102,9 +103,15 @@ def test_the_caveats_are_the_results_files():
                   f"{heldout['meta-irl']['sr_mean']:.3f}")
     check = {k: v['tasks'] for k, v in load('hypergrad-check').items()}
     fails = {k: sum(not all(s > 0 for s in r['measured']) for r in t) for k, t in check.items()}
-    quoted.append(f"fails to descend it on {fails['shipped']} of {len(check['shipped'])} tasks "
-                  f"(on {'none' if fails['K=51,lam=100'] == 0 else fails['K=51,lam=100']} "
-                  'once solved)')
+    assert fails['K=51,lam=100'] == 0
+    quoted.append(f"fails to descend it on {fails['shipped']} of {len(check['shipped'])} tasks; "
+                  'with (3) solved (51 calls) it falls, but flies worse')
+    k51 = load('micrl-paper-k51')
+    mean_f = {k: [np.mean([r['F'] for r in o[w]]) for w in ('init', 'trained')]
+              for k, o in k51['objective'].items()}
+    assert mean_f['K=11,lam=1'][1] > mean_f['K=11,lam=1'][0]            # "rises"
+    assert mean_f['K=51,lam=100'][1] < mean_f['K=51,lam=100'][0]        # "it falls"
+    assert k51['validation']['k51']['sr_mean'] < 0.67                     # "flies worse"
     best = max(anytime['pooled-tuned'], key=lambda b: anytime['pooled-tuned'][b]['sr_mean'])
     assert best == '3'
     d, lo, hi = paired(loop['micrl']['closed-loop']['sr'], loop['icrl']['closed-loop']['sr'])

@@ -624,3 +624,22 @@ def test_the_anytime_curve_with_the_papers_policy():
 def rate(r: dict) -> str:
     """'SR / CVR' of a row at three decimals."""
     return f"{r['sr_mean']:.3f} / {r['cvr_mean']:.3f}"
+
+
+def test_the_papers_micrl_with_its_lower_level_solved():
+    """§18's K = 51 table from micrl-paper-k51.json: the fixed tasks' objective at the
+    initialisation and trained, the tasks where it fell, the training log's first and last
+    ten iterations, the validation rates (the shipped run's, 0.67 / 0.33, from the sweep)."""
+    _, rows = table(18, 'run')
+    run = load('micrl-paper-k51')
+    assert len(rows) == 2
+    for row, key in zip(rows, ('K=11,lam=1', 'K=51,lam=100'), strict=True):
+        o, c = run['objective'][key], run['curve'][key]
+        agree(row[1], [np.mean([r['F'] for r in o[k]]) for k in ('init', 'trained')])
+        fell = sum(b['F'] < a['F'] for a, b in zip(o['init'], o['trained'], strict=True))
+        agree(row[2], [fell, len(o['init'])])
+        agree(row[3], [np.mean(c[:10]), np.mean(c[-10:])])
+        assert f"{o['iterations']} iterations" in row[0] and len(c) == o['iterations']
+    v = run['validation']
+    assert (v['tasks'], v['seed'], v['rollouts'], v['policy']) == (20, 2, 5, 'paper')
+    agree(rows[1][4], [v['k51']['sr_mean'], v['k51']['cvr_mean']])
