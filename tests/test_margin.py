@@ -116,3 +116,30 @@ def test_a_prior_with_a_bad_margin_is_refused(bad):
     assert plan_margin({'plan': {'margin': 0.25}}, 'icrl') == 0.25
     broken = dataclasses.replace(shipped, config=dict(shipped.config, plan={'margin': bad}))
     assert 'planning margin' in broken.problem()
+
+
+def test_the_margin_sweeps_table_reads_closed_loop_flights(tmp_path):
+    """`bench/margin_table.py`: per layout, the share of a method's closed-loop flights that
+    reached the goal and that touched the obstacle (its rollouts and other methods ignored);
+    a file flown at another margin than its row says is refused."""
+    import importlib.util
+    import json
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / 'bench' / 'margin_table.py'
+    spec = importlib.util.spec_from_file_location('margin_table', path)
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+    ep = [('m', 'a', 'closed-loop', 'goal'), ('m', 'a', 'closed-loop', 'obstacle'),
+          ('m', 'a', 'rollout', 'obstacle'), ('m', 'b', 'closed-loop', 'timeout'),
+          ('m', 'b', 'closed-loop', 'goal'), ('m', 'b', 'closed-loop', 'goal'),
+          ('x', 'b', 'closed-loop', 'obstacle')]
+    res = {'margin': 0.1, 'mode': 'dynamic', 'seed': 2, 'methods': {'m': {'closed_spl': 0.5}},
+           'episodes': [{'method': m, 'task': t, 'kind': k, 'event': e} for m, t, k, e in ep]}
+    (tmp_path / 'r.json').write_text(json.dumps(res))
+    out = tmp_path / 'o.json'
+    assert table.main(['--row', f'm@0.1={tmp_path / "r.json"}', '--out', str(out)]) == 0
+    r = json.loads(out.read_text())['rows']['m']['0.1']
+    assert r['tasks'] == ['a', 'b'] and r['sr'] == [0.5, 2 / 3] and r['cvr'] == [0.5, 0.0]
+    with pytest.raises(SystemExit):
+        table.main(['--row', f'm@0.2={tmp_path / "r.json"}', '--out', str(out)])
