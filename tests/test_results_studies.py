@@ -643,3 +643,19 @@ def test_the_papers_micrl_with_its_lower_level_solved():
     v = run['validation']
     assert (v['tasks'], v['seed'], v['rollouts'], v['policy']) == (20, 2, 5, 'paper')
     agree(rows[1][4], [v['k51']['sr_mean'], v['k51']['cvr_mean']])
+
+
+def test_the_margin_sweep_of_the_papers_micrl_and_the_control():
+    """§18's margin table from margin-sweep-paper-control.json; the bold cell and the chosen
+    margin are the rule's (highest closed-loop SR, ties to the smaller margin)."""
+    _, rows = table(18, 'margin (closed loop, dynamic + gusts 0.15, 20 layouts × 10)')
+    run = load('margin-sweep-paper-control')['rows']
+    margins = ['0', '0.1', '0.2', '0.3']
+    for row, key in zip(rows, ('micrl-paper', 'pooled-tuned'), strict=True):
+        r = run[key]
+        assert all(r[m]['mode'] == 'dynamic' and r[m]['seed'] == 2 and len(r[m]['tasks']) == 20
+                   for m in margins)
+        for cell, m in zip(row[1:5], margins, strict=True):
+            agree(cell, [r[m]['sr_mean'], r[m]['cvr_mean']])
+        best = max(margins, key=lambda m: (r[m]['sr_mean'], -float(m)))
+        assert row[5] == ('0' if best == '0' else f'{best} m')
