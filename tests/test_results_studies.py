@@ -659,3 +659,28 @@ def test_the_margin_sweep_of_the_papers_micrl_and_the_control():
             agree(cell, [r[m]['sr_mean'], r[m]['cvr_mean']])
         best = max(margins, key=lambda m: (r[m]['sr_mean'], -float(m)))
         assert row[5] == ('0' if best == '0' else f'{best} m')
+
+
+def test_the_chosen_margins_on_the_held_out_layouts():
+    """§18's re-flight at the chosen margins (heldout-margins.json): the rates, the paired
+    differences to margin 0, to the variant and to ICRL / ICRL(pre), as the prose quotes them;
+    the rows at margin 0 are heldout-fair.json's."""
+    r = {k: v['rules'] for k, v in load('heldout-margins')['rows'].items()}
+    fair = load('heldout-fair')['rows']
+    assert r['micrl-paper@0']['sr'] == fair['micrl-paper']['rules']['sr']
+    assert r['pooled-tuned@0']['sr'] == fair['pooled-tuned']['rules']['sr']
+
+    def rate(k):
+        return f"{r[k]['sr_mean']:.3f} / {r[k]['cvr_mean']:.3f}"
+
+    quoted(18, [f"0.1 m flies {rate('micrl-paper@0.1')} against {rate('micrl-paper@0')} at "
+                f"margin 0 (0.1 m − 0: {ci(delta(r['micrl-paper@0.1'], r['micrl-paper@0']))})",
+                f"the control at 0.3 m {rate('pooled-tuned@0.3')} against "
+                f"{rate('pooled-tuned@0')} "
+                f"({ci(delta(r['pooled-tuned@0.3'], r['pooled-tuned@0']))})",
+                f"chosen margin is {ci(delta(r['micrl'], r['pooled-tuned@0.3']))}",
+                f"below ICRL ({ci(delta(r['micrl-paper@0.1'], r['icrl']))}) and ICRL(pre) "
+                f"({ci(delta(r['micrl-paper@0.1'], r['icrl-pre']))})"])
+    for a, b in (('micrl-paper@0.1', 'micrl-paper@0'), ('pooled-tuned@0.3', 'pooled-tuned@0')):
+        _, lo, hi = delta(r[a], r[b])
+        assert lo < 0 < hi
