@@ -58,16 +58,15 @@ def slopes(f, x0, direction, eps) -> list[float]:
 
 def check_task(tr, ev, theta, omega, cfg, eps) -> dict:
     phi, _, _ = meta.adapt_reward(tr, theta, omega, cfg)
-    eta = meta.lower_level(ev, phi, omega, cfg.K, cfg.tau, cfg.lam, cfg.lower)
+    part = meta.partial_gradient(ev, ev, phi, omega, cfg)      # η̂ on D_eval and ∂F/∂φ
     res0 = float(ev.grad_eta(phi, omega).norm())
-    res = float((ev.grad_eta(phi, eta) + cfg.lam * (eta - omega)).norm())
+    res = float((ev.grad_eta(phi, part.eta) + cfg.lam * (part.eta - omega)).norm())
     hg = meta.hyper_gradient(tr, ev, ev, theta, omega, phi, cfg)
     g = torch.cat([hg.g_theta, hg.g_omega])
     n_t = theta.numel()
     u = g / g.norm()
     full = slopes(lambda x: objective(tr, ev, x[:n_t], x[n_t:], cfg),
                   torch.cat([theta, omega]), u, eps)
-    part = meta.partial_gradient(ev, ev, phi, omega, cfg)
     v = part.d_theta / part.d_theta.norm()
     inner = slopes(lambda p: meta.partial_gradient(ev, ev, p, omega, cfg).nll, phi, v, eps)
     return {'F': float(hg.nll_eval), 'residual': res, 'residual_at_omega': res0,
